@@ -1,0 +1,3 @@
+from edgegrasp.cli import main
+
+main()
