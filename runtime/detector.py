@@ -1,0 +1,244 @@
+"""The onnxruntime detector: image(s) in, `Detections` in original-image pixels out."""
+
+from __future__ import annotations
+
+import os
+import time
+from dataclasses import asdict, dataclass
+from typing import Any, Sequence
+
+import numpy as np
+
+from edgegrasp.results import Detections
+from edgegrasp.runtime.model_info import ModelInfo, ModelMetadataError, create_session
+from edgegrasp.runtime.nms import postprocess
+from edgegrasp.runtime.preprocess import LetterboxTransform, letterbox, to_rgb
+
+#: Providers in order of preference; the first ones available are used.
+PREFERRED_PROVIDERS = ("TensorrtExecutionProvider", "CUDAExecutionProvider", "CPUExecutionProvider")
+
+
+@dataclass(frozen=True)
+class Thresholds:
+    conf: float
+    iou: float
+
+
+#: Named threshold presets. "paper" is the YOLO-GS paper's evaluation setting.
+PRESETS: dict[str, Thresholds] = {
+    "default": Thresholds(conf=0.25, iou=0.45),
+    "paper": Thresholds(conf=0.5, iou=0.3),
+}
+PAPER_THRESHOLDS = PRESETS["paper"]
+
+
+@dataclass
+class Timing:
+    """Wall-clock milliseconds of one detect call (frames > 1 for a batch)."""
+
+    preprocess_ms: float = 0.0
+    inference_ms: float = 0.0
+    nms_ms: float = 0.0
+    frames: int = 1
+
+    @property
+    def total_ms(self) -> float:
+        return self.preprocess_ms + self.inference_ms + self.nms_ms
+
+    def per_frame(self) -> "Timing":
+        n = max(self.frames, 1)
+        return Timing(self.preprocess_ms / n, self.inference_ms / n, self.nms_ms / n, 1)
+
+    def to_dict(self) -> dict:
+        d = {k: round(v, 3) for k, v in asdict(self).items() if k != "frames"}
+        d["total_ms"] = round(self.total_ms, 3)
+        if self.frames != 1:
+            d["frames"] = self.frames
+        return d
+
+
+def select_providers(requested: Sequence[Any] | None = None) -> list[Any]:
+    """The providers to use: `requested` (checked) or TensorRT > CUDA > CPU, whichever are available."""
+    import onnxruntime as ort
+
+    available = ort.get_available_providers()
+    if requested:
+        names = [p[0] if isinstance(p, (tuple, list)) else p for p in requested]
+        unknown = [n for n in names if n not in available]
+        if unknown:
+            raise ValueError(f"execution provider(s) {unknown} not available; available: {available}")
+        return list(requested)
+    chosen = [p for p in PREFERRED_PROVIDERS if p in available]
+    return chosen or list(available)
+
+
+def session_options(threads: int | None = None) -> Any:
+    import onnxruntime as ort
+
+    opts = ort.SessionOptions()
+    opts.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
+    opts.execution_mode = ort.ExecutionMode.ORT_SEQUENTIAL
+    opts.intra_op_num_threads = int(threads) if threads else 0  # 0 = onnxruntime's default (physical cores)
+    opts.inter_op_num_threads = 1
+    # Without this the intra-op workers keep spinning after each run and
+    # fight grasp extraction (OpenCV) for the cores: see DESIGN.md.
+    opts.add_session_config_entry("session.force_spinning_stop", "1")
+    opts.log_severity_level = 3
+    return opts
+
+
+class Detector:
+    """One onnxruntime session for one exported model.
+
+    Thread safety: onnxruntime sessions may be run concurrently, but
+    `last_timing` is shared; callers that need per-call timings from several
+    threads use `detect_with_timing`.
+    """
+
+    def __init__(
+        self,
+        model_path: str | os.PathLike,
+        threads: int | None = None,
+        providers: Sequence[Any] | None = None,
+        conf: float = 0.25,
+        iou: float = 0.45,
+        max_det: int = 300,
+        multi_label: bool = False,
+    ) -> None:
+        _check_thresholds(conf, iou, max_det)
+        self.model_path = os.fspath(model_path)
+        self.conf, self.iou, self.max_det, self.multi_label = conf, iou, max_det, multi_label
+        self.threads = threads
+        self.providers = select_providers(providers)
+        self.session = create_session(self.model_path, session_options(threads), self.providers)
+        self.info: ModelInfo = ModelInfo.from_session(self.session, self.model_path)
+        self._input_dtype = np.float16 if self.info.input_dtype == "float16" else np.float32
+        self.last_timing: Timing | None = None
+
+    @classmethod
+    def from_preset(cls, model_path: str | os.PathLike, preset: str = "paper", **kwargs: Any) -> "Detector":
+        """Detector with a named threshold preset ("default", or "paper": conf 0.5, IoU 0.3)."""
+        if preset not in PRESETS:
+            raise ValueError(f"unknown preset {preset!r}; choose from {sorted(PRESETS)}")
+        t = PRESETS[preset]
+        return cls(model_path, conf=t.conf, iou=t.iou, **kwargs)
+
+    @property
+    def names(self) -> tuple[str, ...]:
+        return self.info.names
+
+    @property
+    def active_providers(self) -> list[str]:
+        return list(self.session.get_providers())
+
+    def __repr__(self) -> str:
+        return (
+            f"Detector({self.info.path.name!r}, model={self.info.model!r}, imgsz={self.info.imgsz}, "
+            f"precision={self.info.precision}, providers={self.active_providers}, conf={self.conf}, iou={self.iou})"
+        )
+
+    # -- core ---------------------------------------------------------------------------------
+
+    def _prepare(self, image: np.ndarray, color: str) -> tuple[np.ndarray, LetterboxTransform]:
+        pp = self.info.preprocess
+        chw, t = letterbox(to_rgb(image, color), self.info.imgsz, pp.letterbox_pad, pp.scale)
+        if pp.channel_order == "BGR":
+            chw = chw[::-1]
+        return chw, t
+
+    def _run(self, batch: np.ndarray) -> np.ndarray:
+        out = self.session.run([self.info.output_name], {self.info.input_name: batch.astype(self._input_dtype, copy=False)})[0]
+        out = np.asarray(out)
+        k = 5 + self.info.num_classes
+        if out.ndim != 3 or out.shape[0] != len(batch) or out.shape[2] != k:
+            raise ModelMetadataError(
+                f"{self.info.path}: output {self.info.output_name!r} has shape {list(out.shape)}, "
+                f"expected [{len(batch)}, A, {k}]"
+            )
+        return out
+
+    def _post(self, pred: np.ndarray, t: LetterboxTransform, conf: float, iou: float, max_det: int) -> Detections:
+        xyxy, scores, cls = postprocess(pred, conf, iou, max_det, self.multi_label)
+        return Detections(t.to_original(xyxy, clip=True), scores, cls, list(self.info.names))
+
+    def detect_batch_with_timing(
+        self,
+        images: Sequence[np.ndarray],
+        color: str = "bgr",
+        conf: float | None = None,
+        iou: float | None = None,
+        max_det: int | None = None,
+    ) -> tuple[list[Detections], Timing]:
+        """Detect in several images: one N-batch run if the model has a dynamic batch, else a loop."""
+        conf = self.conf if conf is None else conf
+        iou = self.iou if iou is None else iou
+        max_det = self.max_det if max_det is None else max_det
+        _check_thresholds(conf, iou, max_det)
+        images = list(images)
+        timing = Timing(frames=len(images))
+        if not images:
+            return [], timing
+        t0 = time.perf_counter()
+        prepared = [self._prepare(img, color) for img in images]
+        t1 = time.perf_counter()
+        timing.preprocess_ms = (t1 - t0) * 1e3
+        if self.info.dynamic_batch and len(prepared) > 1:
+            preds = self._run(np.stack([chw for chw, _ in prepared]))
+        else:
+            preds = [self._run(chw[None])[0] for chw, _ in prepared]
+        t2 = time.perf_counter()
+        timing.inference_ms = (t2 - t1) * 1e3
+        results = [self._post(preds[i], t, conf, iou, max_det) for i, (_, t) in enumerate(prepared)]
+        timing.nms_ms = (time.perf_counter() - t2) * 1e3
+        return results, timing
+
+    def detect_with_timing(self, image: np.ndarray, color: str = "bgr", **kwargs: Any) -> tuple[Detections, Timing]:
+        dets, timing = self.detect_batch_with_timing([image], color, **kwargs)
+        return dets[0], timing
+
+    # -- public conveniences ------------------------------------------------------------------
+
+    def detect(
+        self,
+        image: np.ndarray,
+        color: str = "bgr",
+        conf: float | None = None,
+        iou: float | None = None,
+        max_det: int | None = None,
+    ) -> Detections:
+        """Detections in original-image pixels (boxes clipped to the image); timings in `last_timing`.
+
+        `image`: a cv2 frame (BGR, the default) or RGB with color="rgb"; gray,
+        4-channel, uint16 and float images are accepted too (see `to_rgb`).
+        """
+        dets, self.last_timing = self.detect_with_timing(image, color, conf=conf, iou=iou, max_det=max_det)
+        return dets
+
+    __call__ = detect
+
+    def detect_batch(
+        self,
+        images: Sequence[np.ndarray],
+        color: str = "bgr",
+        conf: float | None = None,
+        iou: float | None = None,
+        max_det: int | None = None,
+    ) -> list[Detections]:
+        dets, self.last_timing = self.detect_batch_with_timing(images, color, conf=conf, iou=iou, max_det=max_det)
+        return dets
+
+    def warmup(self, runs: int = 1) -> None:
+        """Run a blank frame so the first real frame does not pay for lazy initialisation."""
+        h, w = self.info.imgsz
+        blank = np.full((h, w, 3), self.info.preprocess.letterbox_pad, np.uint8)
+        for _ in range(runs):
+            self.detect_with_timing(blank)
+
+
+def _check_thresholds(conf: float, iou: float, max_det: int) -> None:
+    if not 0.0 <= float(conf) <= 1.0:
+        raise ValueError(f"conf must be in [0, 1], got {conf}")
+    if not 0.0 <= float(iou) <= 1.0:
+        raise ValueError(f"iou must be in [0, 1], got {iou}")
+    if int(max_det) < 1:
+        raise ValueError(f"max_det must be >= 1, got {max_det}")

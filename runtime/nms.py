@@ -1,0 +1,119 @@
+"""Decoding of the model's predictions and class-aware NMS, in numpy.
+
+Conventions (the brute-force reference in tests/runtime/test_nms.py uses the same):
+- score = objectness * class probability; a candidate is kept when score >= conf;
+- a box is suppressed by a higher-scoring kept box of the same class when
+  their IoU is > iou (strictly); boxes of different classes never suppress
+  each other;
+- ties in score are broken by the lower candidate index (stable sort);
+- IoU uses continuous coordinates (area = (x2 - x1) * (y2 - y1), no +1).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+MAX_NMS_CANDIDATES = 30000
+
+
+def box_iou(box: np.ndarray, boxes: np.ndarray) -> np.ndarray:
+    """IoU of one xyxy box against [N, 4] boxes."""
+    xx1 = np.maximum(box[0], boxes[:, 0])
+    yy1 = np.maximum(box[1], boxes[:, 1])
+    xx2 = np.minimum(box[2], boxes[:, 2])
+    yy2 = np.minimum(box[3], boxes[:, 3])
+    inter = np.clip(xx2 - xx1, 0, None) * np.clip(yy2 - yy1, 0, None)
+    area = (box[2] - box[0]) * (box[3] - box[1])
+    areas = (boxes[:, 2] - boxes[:, 0]) * (boxes[:, 3] - boxes[:, 1])
+    union = area + areas - inter
+    return np.where(union > 0, inter / np.where(union > 0, union, 1), 0.0)
+
+
+def nms(boxes: np.ndarray, scores: np.ndarray, iou: float = 0.45, max_det: int | None = None) -> np.ndarray:
+    """Greedy single-class NMS; returns kept indices in descending score order."""
+    boxes = np.asarray(boxes, dtype=np.float64).reshape(-1, 4)
+    scores = np.asarray(scores, dtype=np.float64).reshape(-1)
+    order = np.argsort(-scores, kind="stable")
+    keep: list[int] = []
+    limit = len(order) if max_det is None else max_det
+    while order.size and len(keep) < limit:
+        i = order[0]
+        keep.append(int(i))
+        if order.size == 1:
+            break
+        rest = order[1:]
+        order = rest[box_iou(boxes[i], boxes[rest]) <= iou]
+    return np.asarray(keep, dtype=np.int64)
+
+
+def batched_nms(
+    boxes: np.ndarray,
+    scores: np.ndarray,
+    class_ids: np.ndarray,
+    iou: float = 0.45,
+    max_det: int | None = 300,
+) -> np.ndarray:
+    """Class-aware NMS: boxes are shifted by a per-class offset so classes never overlap.
+
+    Returns kept indices in descending score order, at most max_det.
+    """
+    boxes = np.asarray(boxes, dtype=np.float64).reshape(-1, 4)
+    if len(boxes) == 0:
+        return np.zeros(0, dtype=np.int64)
+    class_ids = np.asarray(class_ids).reshape(-1)
+    span = float(np.abs(boxes).max()) * 2.0 + 1.0
+    shifted = boxes + (class_ids.astype(np.float64) * span)[:, None]
+    return nms(shifted, scores, iou, max_det)
+
+
+def cxcywh_to_xyxy(b: np.ndarray) -> np.ndarray:
+    out = np.empty_like(b)
+    half_w, half_h = b[..., 2] / 2, b[..., 3] / 2
+    out[..., 0] = b[..., 0] - half_w
+    out[..., 1] = b[..., 1] - half_h
+    out[..., 2] = b[..., 0] + half_w
+    out[..., 3] = b[..., 1] + half_h
+    return out
+
+
+def postprocess(
+    pred: np.ndarray,
+    conf: float = 0.25,
+    iou: float = 0.45,
+    max_det: int = 300,
+    multi_label: bool = False,
+    max_candidates: int = MAX_NMS_CANDIDATES,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """One image's predictions [A, 5 + C] -> (xyxy [K, 4] in input pixels, scores [K], class ids [K]).
+
+    multi_label=False keeps each anchor's best class only; True keeps every
+    class whose score passes conf (as in mAP evaluation).
+    """
+    pred = np.asarray(pred)
+    if pred.ndim != 2 or pred.shape[1] < 6:
+        raise ValueError(f"predictions must be [A, 5 + C] with C >= 1, got shape {pred.shape}")
+    pred = pred.astype(np.float32, copy=False)
+    obj = pred[:, 4]
+    # Cheap prefilter: score <= objectness, so anchors with obj < conf can never pass.
+    cand = np.flatnonzero(obj >= conf) if conf > 0 else np.arange(len(pred))
+    p = pred[cand]
+    cls_scores = p[:, 5:] * p[:, 4:5]
+    if multi_label:
+        rows, cols = np.nonzero(cls_scores >= conf)
+        scores = cls_scores[rows, cols]
+        class_ids = cols.astype(np.int64)
+        boxes = p[rows, :4]
+    else:
+        class_ids = cls_scores.argmax(1).astype(np.int64)
+        scores = cls_scores[np.arange(len(p)), class_ids]
+        ok = scores >= conf
+        boxes, scores, class_ids = p[ok, :4], scores[ok], class_ids[ok]
+    finite = np.isfinite(boxes).all(1) & np.isfinite(scores) & (boxes[:, 2] > 0) & (boxes[:, 3] > 0)
+    boxes, scores, class_ids = boxes[finite], scores[finite], class_ids[finite]
+    if len(scores) > max_candidates:
+        top = np.argsort(-scores, kind="stable")[:max_candidates]
+        top.sort()  # keep original order so ties still break by index
+        boxes, scores, class_ids = boxes[top], scores[top], class_ids[top]
+    xyxy = cxcywh_to_xyxy(boxes.astype(np.float64))
+    keep = batched_nms(xyxy, scores, class_ids, iou, max_det)
+    return xyxy[keep].astype(np.float32), scores[keep].astype(np.float32), class_ids[keep]
