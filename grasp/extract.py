@@ -1,0 +1,220 @@
+"""Grasp extraction for detection boxes: crop, per-shape fit, depth, camera and robot frames.
+
+`extract_grasp` never raises on bad input data (an empty, degenerate,
+non-finite or out-of-image box, an image of the wrong shape, an OpenCV
+error on a strange crop): it returns `Grasp.failed(shape, reason)`. Only
+programming errors (an unknown shape name) raise.
+
+Meaning of `ok` and `reason`: `ok` is about the 2-D grasp. A grasp found in
+pixels stays ok when depth is missing or unusable; `reason` then carries a
+note ("depth: ..."), as it does when a documented fallback found the grasp
+("fallback: ..."). Several notes are joined with "; ".
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Sequence
+
+import cv2
+import numpy as np
+
+from edgegrasp.grasp import shapes as _shapes
+from edgegrasp.grasp.camera import CameraIntrinsics, as_transform, camera_to_robot
+from edgegrasp.grasp.depth import depth_at
+from edgegrasp.grasp.params import GraspParams
+from edgegrasp.results import Detections, Grasp, ShapeType
+
+CUT_OFF_REASON = "cut off by the image border"
+
+
+@dataclass
+class GraspGeometry:
+    """What the pick planner needs beyond a `Grasp`, in image pixels.
+
+    center_uv: the dish centre. extent_closing / extent_across: the dish's
+    extent along the closing axis (yaw) and across it. rim: the gripper
+    grips the rim at the grasp point (circle, square, ellipse) rather than
+    straddling the whole dish (polygon, irregular).
+    """
+
+    center_uv: tuple[float, float]
+    extent_closing: float
+    extent_across: float
+    rim: bool
+
+
+def _to_gray_u8(crop: np.ndarray) -> np.ndarray:
+    """Any supported crop (gray, BGR/RGB, BGRA, 8/16-bit or float) -> contiguous uint8 gray."""
+    if crop.ndim == 3:
+        if crop.shape[2] == 1:
+            crop = crop[:, :, 0]
+        elif crop.shape[2] in (3, 4):
+            if crop.dtype not in (np.uint8, np.uint16, np.float32):
+                crop = crop.astype(np.float32)
+            code = cv2.COLOR_BGR2GRAY if crop.shape[2] == 3 else cv2.COLOR_BGRA2GRAY
+            crop = cv2.cvtColor(np.ascontiguousarray(crop), code)
+        else:
+            raise ValueError(f"image has {crop.shape[2]} channels")
+    if crop.dtype == np.uint8:
+        return np.ascontiguousarray(crop)
+    f = crop.astype(np.float32)
+    f[~np.isfinite(f)] = 0
+    lo, hi = float(f.min()), float(f.max())
+    if hi - lo < 1e-12:
+        return np.zeros(f.shape, np.uint8)
+    return np.clip((f - lo) * (255.0 / (hi - lo)) + 0.5, 0, 255).astype(np.uint8)
+
+
+def _join(*notes: str | None) -> str | None:
+    out = [n for n in notes if n]
+    return "; ".join(out) if out else None
+
+
+def extract_grasp_geometry(
+    image: np.ndarray,
+    box_xyxy: Sequence[float],
+    shape: "ShapeType | str",
+    depth: np.ndarray | None = None,
+    camera: CameraIntrinsics | None = None,
+    cam_to_robot: np.ndarray | None = None,
+    params: GraspParams | None = None,
+) -> tuple[Grasp, GraspGeometry | None]:
+    """As `extract_grasp`, also returning the fitted dish geometry (None when the grasp failed)."""
+    shape = ShapeType.parse(shape)
+    p = params or GraspParams()
+    try:
+        img = np.asarray(image)
+        if img.ndim not in (2, 3) or img.shape[0] == 0 or img.shape[1] == 0:
+            return Grasp.failed(shape, f"invalid image of shape {img.shape}"), None
+        H, W = img.shape[:2]
+        box = np.asarray(box_xyxy, dtype=np.float64).reshape(-1)
+        if box.size != 4 or not np.all(np.isfinite(box)):
+            return Grasp.failed(shape, "invalid box (not four finite numbers)"), None
+        x1, y1, x2, y2 = box
+        if x2 <= x1 or y2 <= y1:
+            return Grasp.failed(shape, "degenerate box"), None
+        if x2 <= 0 or y2 <= 0 or x1 >= W - 1 or y1 >= H - 1:
+            return Grasp.failed(shape, "box outside the image"), None
+        m = p.border_margin_px
+        if p.reject_cut_off and (x1 <= m or y1 <= m or x2 >= W - 1 - m or y2 >= H - 1 - m):
+            return Grasp.failed(shape, CUT_OFF_REASON), None
+        bx1, by1, bx2, by2 = max(x1, 0.0), max(y1, 0.0), min(x2, W - 1.0), min(y2, H - 1.0)
+        if min(bx2 - bx1, by2 - by1) < p.min_box_px:
+            return Grasp.failed(shape, "box too small"), None
+        margin = max(p.crop_margin_min_px, p.crop_margin_frac * min(bx2 - bx1, by2 - by1))
+        cx0, cy0 = int(max(0, np.floor(bx1 - margin))), int(max(0, np.floor(by1 - margin)))
+        cx1, cy1 = int(min(W, np.ceil(bx2 + margin) + 1)), int(min(H, np.ceil(by2 + margin) + 1))
+        gray = _to_gray_u8(img[cy0:cy1, cx0:cx1])
+        crop = _shapes.Crop(gray=gray, box=np.array([bx1 - cx0, by1 - cy0, bx2 - cx0, by2 - cy0]), params=p)
+        fit = _shapes.FITTERS[shape.value](crop)
+    except _shapes.NoGrasp as e:
+        return Grasp.failed(shape, str(e)), None
+    except (cv2.error, ValueError, FloatingPointError, np.linalg.LinAlgError, ZeroDivisionError) as e:
+        return Grasp.failed(shape, f"grasp extraction error: {type(e).__name__}: {str(e).strip()[:120]}"), None
+
+    u, v = float(fit.point[0] + cx0), float(fit.point[1] + cy0)
+    if not (np.isfinite(u) and np.isfinite(v) and np.isfinite(fit.yaw_deg)) or not (-1 <= u <= W and -1 <= v <= H):
+        return Grasp.failed(shape, "grasp point outside the image"), None
+    center = (float(fit.center[0] + cx0), float(fit.center[1] + cy0))
+    geom = GraspGeometry(center, float(fit.extent_closing), float(fit.extent_across), fit.rim)
+
+    depth_m, cam_xyz, rob_xyz, depth_note = _depth_and_frames(depth, u, v, center, fit.rim, camera, cam_to_robot, p)
+    g = Grasp(
+        shape=shape, ok=True, u=u, v=v, yaw_deg=float(fit.yaw_deg), depth_m=depth_m,
+        camera_xyz=cam_xyz, robot_xyz=rob_xyz, reason=_join(fit.note, depth_note),
+    )  # fmt: skip
+    return g, geom
+
+
+def _depth_and_frames(depth, u, v, center, rim, camera, cam_to_robot, p: GraspParams):
+    if depth is None:
+        return None, None, None, None
+    du, dv = u, v
+    if rim and p.rim_depth_inset_px > 0:
+        vec = np.array([center[0] - u, center[1] - v])
+        n = float(np.hypot(*vec))
+        if n > 1e-6:
+            step = min(p.rim_depth_inset_px, 0.5 * n)
+            du, dv = u + vec[0] / n * step, v + vec[1] / n * step
+    scale = camera.depth_scale if camera is not None else 0.001
+    try:
+        z, note = depth_at(depth, du, dv, scale, p)
+    except (ValueError, TypeError) as e:
+        return None, None, None, f"depth: {e}"
+    if z is None:
+        return None, None, None, note
+    if camera is None:
+        return z, None, None, "no camera intrinsics: camera and robot XYZ not computed"
+    cam = camera.deproject(u, v, z)
+    rob = None
+    if cam_to_robot is not None:
+        try:
+            rob = camera_to_robot(cam, as_transform(cam_to_robot))
+        except ValueError as e:
+            return z, cam, None, str(e)
+    return z, cam, rob, None
+
+
+def extract_grasp(
+    image: np.ndarray,
+    box_xyxy: Sequence[float],
+    shape: "ShapeType | str",
+    depth: np.ndarray | None = None,
+    camera: CameraIntrinsics | None = None,
+    cam_to_robot: np.ndarray | None = None,
+    params: GraspParams | None = None,
+) -> Grasp:
+    """The grasp for one detection box.
+
+    image: HxW or HxWxC (C = 1, 3 or 4; BGR or RGB, it is grayed), uint8,
+    uint16 or float. box_xyxy: x1, y1, x2, y2 in image pixels. shape: the
+    class's `ShapeType`. depth: optional HxW depth aligned with the image
+    (uint16 in camera.depth_scale units, default millimetres, 0 = hole; or
+    float metres). camera: intrinsics for camera-frame XYZ. cam_to_robot:
+    4x4 camera-to-robot transform for robot-frame XYZ. params: tuning
+    (`GraspParams`). Never raises on bad data: see the module docstring.
+    """
+    return extract_grasp_geometry(image, box_xyxy, shape, depth, camera, cam_to_robot, params)[0]
+
+
+def _shape_for(shapes: "Sequence[ShapeType | str] | dict", cid: int) -> ShapeType:
+    if isinstance(shapes, dict):
+        s = shapes.get(cid, shapes.get(str(cid), ShapeType.IRREGULAR))
+    else:
+        s = shapes[cid] if 0 <= cid < len(shapes) else ShapeType.IRREGULAR
+    return ShapeType.parse(s)
+
+
+def extract_grasps_geometry(
+    image: np.ndarray,
+    detections: Detections,
+    shapes: "Sequence[ShapeType | str] | dict",
+    depth: np.ndarray | None = None,
+    camera: CameraIntrinsics | None = None,
+    cam_to_robot: np.ndarray | None = None,
+    params: GraspParams | None = None,
+) -> tuple[list[Grasp], list[GraspGeometry | None]]:
+    """As `extract_grasps`, also returning each detection's `GraspGeometry` (for `plan_picks`)."""
+    grasps, geoms = [], []
+    for i in range(len(detections)):
+        g, geo = extract_grasp_geometry(
+            image, detections.xyxy[i], _shape_for(shapes, int(detections.class_id[i])), depth, camera, cam_to_robot, params
+        )
+        grasps.append(g)
+        geoms.append(geo)
+    return grasps, geoms
+
+
+def extract_grasps(
+    image: np.ndarray,
+    detections: Detections,
+    shapes: "Sequence[ShapeType | str] | dict",
+    depth: np.ndarray | None = None,
+    camera: CameraIntrinsics | None = None,
+    cam_to_robot: np.ndarray | None = None,
+    params: GraspParams | None = None,
+) -> list[Grasp]:
+    """One `Grasp` per detection, in order. shapes: the shape type of each class id (a list indexed
+    by class id, or a dict); class ids without one are treated as irregular."""
+    return extract_grasps_geometry(image, detections, shapes, depth, camera, cam_to_robot, params)[0]

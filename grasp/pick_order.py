@@ -1,0 +1,303 @@
+"""Pick order: which dishes a parallel-jaw gripper can take without touching a neighbour, in order.
+
+Model (top-down view, in pixels by default):
+
+- The gripper's two jaws are rectangles `jaw_thickness` long along the
+  closing axis and `jaw_width` across it, centred on the closing axis at
+  +- (opening / 2 + jaw_thickness / 2) from the grasp centre.
+- **Rim grasps** (circle, square, ellipse: the grasp point lies on the rim)
+  grip the rim wall: the jaws straddle the rim at the grasp point along the
+  radial closing axis, opened to `rim_opening` (rim wall plus clearance). The
+  dish's size does not matter, so a dish wider than `max_opening` on both
+  axes is still pickable this way. One jaw lies inside the dish, one outside.
+- **Centre grasps** (polygon, irregular: the grasp point is the centre) must
+  straddle the whole dish: on the closing axis (the grasp's yaw) or across
+  it, the opening is the dish's extent on that axis plus 2 * `clearance`,
+  which must not exceed `max_opening`; the first axis whose jaws fit and
+  touch nothing is used (`PickStep.axis`, `PickStep.yaw_deg`). A dish too
+  wide on both axes is "too_large".
+- A jaw touches a neighbour when its rectangle intersects the neighbour's
+  detection box (boxes are conservative: a round dish's box corners are
+  empty). Every other detection still on the table is an obstacle,
+  including those without a grasp.
+- Stacking: a detection whose box lies mostly (`contained_frac`) inside
+  another's is taken to rest on or in it (a cup on a plate): it does not
+  count as blocked by the one below, and the one below is blocked by it
+  until it is gone, whatever the jaws (no dish is lifted with another on it).
+- Order: among the dishes pickable now, the one nearest the drop point
+  (`drop_point_uv` in pixels, or `drop_point_xyz` in metres, robot frame
+  when every grasp has robot_xyz, else camera frame); without a drop point,
+  the highest confidence first. It is removed, and the rest are re-evaluated
+  (removal is simulated until nothing more can be picked), so a blocked dish
+  becomes pickable once its blocking neighbours are gone.
+
+Units: with `GripperSpec(units="m")` the gripper sizes are metres and are
+converted per dish to pixels at the dish's grasp depth (`camera` required;
+a grasp without depth uses the median depth of the others).
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field
+from typing import Sequence
+
+import numpy as np
+
+from edgegrasp.grasp.camera import CameraIntrinsics
+from edgegrasp.results import Detections, Grasp, ShapeType
+
+RIM_SHAPES = (ShapeType.CIRCLE, ShapeType.SQUARE, ShapeType.ELLIPSE)
+
+
+@dataclass(frozen=True)
+class GripperSpec:
+    """Parallel-jaw gripper footprint, in `units` ("px" or "m")."""
+
+    max_opening: float = 90.0
+    """Widest jaw opening."""
+    jaw_width: float = 18.0
+    """Jaw extent across the closing axis."""
+    jaw_thickness: float = 8.0
+    """Jaw extent along the closing axis."""
+    clearance: float = 3.0
+    """Free space between each jaw and the dish for a centre grasp."""
+    rim_opening: float = 14.0
+    """Opening for a rim grasp: the rim wall plus clearance on both sides."""
+    units: str = "px"
+
+    def __post_init__(self) -> None:
+        if self.units not in ("px", "m"):
+            raise ValueError(f"GripperSpec.units must be 'px' or 'm', got {self.units!r}")
+
+    def scaled(self, k: float) -> "GripperSpec":
+        return GripperSpec(
+            self.max_opening * k, self.jaw_width * k, self.jaw_thickness * k, self.clearance * k,
+            self.rim_opening * k, "px",
+        )  # fmt: skip
+
+
+@dataclass
+class PickStep:
+    """Status of one detection in a plan.
+
+    status: "pick" (in `PickPlan.order` at position `order`), "blocked"
+    (never became reachable; `blocked_by` lists the neighbours in the way
+    at the end), "too_large" (a centre grasp wider than the gripper on both
+    axes), "no_grasp" (the grasp failed; `reason` says why). For picks,
+    `blocked_by` lists the neighbours that blocked it at the start (empty if
+    it was free from the start). axis: "closing" (the grasp's yaw), "across"
+    (yaw + 90, centre grasps only) or "rim". yaw_deg: the yaw to execute.
+    """
+
+    index: int
+    status: str
+    order: int | None = None
+    axis: str | None = None
+    yaw_deg: float | None = None
+    blocked_by: list[int] = field(default_factory=list)
+    reason: str | None = None
+
+
+@dataclass
+class PickPlan:
+    order: list[int]
+    """Detection indices in pick order."""
+    objects: list[PickStep]
+    """One entry per detection, in detection order."""
+    units: str = "px"
+
+    @property
+    def waiting(self) -> list[int]:
+        """Detections left on the table (blocked, too large or without a grasp)."""
+        return [s.index for s in self.objects if s.status != "pick"]
+
+    def to_dict(self) -> dict:
+        return {"order": list(self.order), "units": self.units, "objects": [asdict(s) for s in self.objects]}
+
+
+# ------------------------------------------------------------------ geometry
+
+
+def _rect_corners(center: np.ndarray, d: np.ndarray, length: float, width: float) -> np.ndarray:
+    n = np.array([-d[1], d[0]])
+    hl, hw = length / 2.0, width / 2.0
+    return np.array([center + s * hl * d + t * hw * n for s, t in ((1, 1), (-1, 1), (-1, -1), (1, -1))])
+
+
+def rect_intersects_box(corners: np.ndarray, box: np.ndarray, eps: float = 1e-6) -> bool:
+    """Separating-axis test: rotated rectangle (4, 2) vs axis-aligned box x1, y1, x2, y2 (touching = no)."""
+    bc = np.array([[box[0], box[1]], [box[2], box[1]], [box[2], box[3]], [box[0], box[3]]], np.float64)
+    e0, e1 = corners[1] - corners[0], corners[2] - corners[1]
+    for ax in (np.array([1.0, 0.0]), np.array([0.0, 1.0]), e0, e1):
+        nrm = np.hypot(*ax)
+        if nrm < 1e-12:
+            continue
+        ax = ax / nrm
+        a, b = corners @ ax, bc @ ax
+        if a.max() <= b.min() + eps or b.max() <= a.min() + eps:
+            return False
+    return True
+
+
+def _overlap_frac(inner: np.ndarray, outer: np.ndarray) -> float:
+    """Fraction of box `inner`'s area inside box `outer`."""
+    w = max(0.0, min(inner[2], outer[2]) - max(inner[0], outer[0]))
+    h = max(0.0, min(inner[3], outer[3]) - max(inner[1], outer[1]))
+    area = max(1e-9, (inner[2] - inner[0]) * (inner[3] - inner[1]))
+    return w * h / area
+
+
+def _unit(deg: float) -> np.ndarray:
+    t = np.radians(deg)
+    return np.array([np.cos(t), np.sin(t)])
+
+
+def _fold(deg: float) -> float:
+    return float((deg + 90.0) % 180.0 - 90.0)
+
+
+def jaw_footprints(center: np.ndarray, closing_deg: float, opening: float, g: GripperSpec) -> list[np.ndarray]:
+    """The two jaw rectangles (each (4, 2) corners) for an opening centred at `center`."""
+    d = _unit(closing_deg)
+    off = opening / 2.0 + g.jaw_thickness / 2.0
+    return [_rect_corners(center + s * off * d, d, g.jaw_thickness, g.jaw_width) for s in (1, -1)]
+
+
+# ------------------------------------------------------------------ planner
+
+
+def plan_picks(
+    detections: Detections,
+    grasps: Sequence[Grasp],
+    gripper: GripperSpec = GripperSpec(),
+    drop_point_uv: Sequence[float] | None = None,
+    drop_point_xyz: Sequence[float] | None = None,
+    geometries: Sequence | None = None,
+    camera: CameraIntrinsics | None = None,
+    contained_frac: float = 0.9,
+) -> PickPlan:
+    """Plan the pick sequence for one frame (see the module docstring for the model).
+
+    detections / grasps: one grasp per detection (`extract_grasps`).
+    geometries: optional `GraspGeometry` per detection (`extract_grasps_geometry`)
+    giving the dish centre and extents; without it they are estimated from
+    the box (the box's extent along each axis: conservative for rotated dishes).
+    """
+    n = len(detections)
+    if len(grasps) != n:
+        raise ValueError(f"{len(grasps)} grasps for {n} detections")
+    if geometries is not None and len(geometries) != n:
+        raise ValueError(f"{len(geometries)} geometries for {n} detections")
+    boxes = detections.xyxy.astype(np.float64)
+
+    # Per-dish gripper in pixels.
+    specs: list[GripperSpec] = []
+    if gripper.units == "m":
+        if camera is None:
+            raise ValueError("a gripper in metres needs the camera intrinsics")
+        zs = [g.depth_m for g in grasps if g.ok and g.depth_m is not None and np.isfinite(g.depth_m)]
+        if not zs:
+            raise ValueError("a gripper in metres needs grasp depths (pass depth to extract_grasps)")
+        zmed = float(np.median(zs))
+        for g in grasps:
+            z = g.depth_m if (g.depth_m is not None and np.isfinite(g.depth_m) and g.depth_m > 0) else zmed
+            specs.append(gripper.scaled(camera.metres_to_px(1.0, z)))
+    else:
+        specs = [gripper] * n
+
+    # Dish centre and extents.
+    centers, ext = [], []
+    for i in range(n):
+        b = boxes[i]
+        geo = geometries[i] if geometries is not None else None
+        if geo is not None:
+            centers.append(np.asarray(geo.center_uv, np.float64))
+            ext.append((float(geo.extent_closing), float(geo.extent_across)))
+        else:
+            centers.append(np.array([(b[0] + b[2]) / 2, (b[1] + b[3]) / 2]))
+            yaw = grasps[i].yaw_deg if np.isfinite(grasps[i].yaw_deg) else 0.0
+            d = np.abs(_unit(yaw))
+            w, h = b[2] - b[0], b[3] - b[1]
+            ext.append((w * d[0] + h * d[1], w * d[1] + h * d[0]))
+
+    # Stacking: on_top[j] = detections resting on/in j.
+    on_top: list[set[int]] = [set() for _ in range(n)]
+    below: list[set[int]] = [set() for _ in range(n)]
+    for i in range(n):
+        for j in range(n):
+            if i != j and _overlap_frac(boxes[i], boxes[j]) >= contained_frac and _overlap_frac(boxes[j], boxes[i]) < contained_frac:
+                on_top[j].add(i)
+                below[i].add(j)
+
+    def options(i: int) -> list[tuple[str, float, list[np.ndarray]]]:
+        g, sp = grasps[i], specs[i]
+        p = np.array([g.u, g.v])
+        if g.shape in RIM_SHAPES:
+            out = p - centers[i]
+            yaw = _fold(np.degrees(np.arctan2(out[1], out[0]))) if np.hypot(*out) > 1e-6 else g.yaw_deg
+            return [("rim", g.yaw_deg, jaw_footprints(p, yaw, sp.rim_opening, sp))]
+        res = []
+        for axis, yaw, e in (("closing", g.yaw_deg, ext[i][0]), ("across", _fold(g.yaw_deg + 90.0), ext[i][1])):
+            opening = e + 2 * sp.clearance
+            if opening <= sp.max_opening:
+                res.append((axis, yaw, jaw_footprints(p, yaw, opening, sp)))
+        return res
+
+    def evaluate(i: int, present: set[int]) -> tuple[bool, str | None, float | None, list[int]]:
+        """(pickable, axis, yaw, blockers) for detection i with `present` others on the table."""
+        opts = options(i)
+        stacked = sorted(on_top[i] & present)
+        blockers: set[int] = set(stacked)
+        for axis, yaw, jaws in opts:
+            hit = {
+                j for j in present
+                if j != i and j not in below[i] and any(rect_intersects_box(c, boxes[j]) for c in jaws)
+            }  # fmt: skip
+            if not hit and not stacked:
+                return True, axis, yaw, []
+            blockers |= hit
+        return False, None, None, sorted(blockers)
+
+    steps = [PickStep(index=i, status="no_grasp", reason=grasps[i].reason) for i in range(n)]
+    candidates = []
+    for i, g in enumerate(grasps):
+        if not (g.ok and np.isfinite(g.u) and np.isfinite(g.v)):
+            continue
+        if not options(i):
+            steps[i] = PickStep(index=i, status="too_large", reason="wider than the gripper's opening on both axes")
+            continue
+        candidates.append(i)
+
+    def distance(i: int) -> float:
+        g = grasps[i]
+        if drop_point_xyz is not None:
+            use_robot = all(grasps[j].robot_xyz is not None for j in candidates)
+            xyz = g.robot_xyz if use_robot else g.camera_xyz
+            if xyz is not None:
+                return float(np.linalg.norm(np.subtract(xyz, drop_point_xyz)))
+            return float("inf")
+        if drop_point_uv is not None:
+            return float(np.hypot(g.u - drop_point_uv[0], g.v - drop_point_uv[1]))
+        return -float(detections.confidence[i])
+
+    present = set(range(n))
+    first_blockers = {i: evaluate(i, present - {i})[3] for i in candidates}
+    todo = set(candidates)
+    order: list[int] = []
+    while todo:
+        free = []
+        for i in todo:
+            ok, axis, yaw, _ = evaluate(i, present - {i})
+            if ok:
+                free.append((distance(i), i, axis, yaw))
+        if not free:
+            break
+        _, i, axis, yaw = min(free)
+        steps[i] = PickStep(index=i, status="pick", order=len(order), axis=axis, yaw_deg=yaw, blocked_by=first_blockers[i])
+        order.append(i)
+        todo.discard(i)
+        present.discard(i)
+    for i in sorted(todo):
+        blockers = evaluate(i, present - {i})[3]
+        steps[i] = PickStep(index=i, status="blocked", blocked_by=blockers, reason="jaws would touch a neighbour" if blockers else None)
+    return PickPlan(order=order, objects=steps, units="m" if gripper.units == "m" else "px")
