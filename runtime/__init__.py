@@ -1,1 +1,76 @@
+"""edgegrasp.runtime: what runs on the robot computer (onnxruntime, numpy, OpenCV; never torch).
 
+Public API
+----------
+Detector(model_path, threads=None, providers=None, conf=0.25, iou=0.45, max_det=300)
+    .info (ModelInfo), .detect(image, color="bgr") / __call__ -> Detections,
+    .detect_batch(images), .detect_with_timing(image) -> (Detections, Timing),
+    .last_timing, Detector.from_preset(path, "paper") (conf 0.5, IoU 0.3).
+GraspPipeline(detector, camera=None, cam_to_robot=None, grasp_params=None, gripper=None)
+    .run(color, depth=None) -> FrameResult (.detections, .grasps, .pick_order,
+    .picks, .timings, .to_json()).
+read_model_info(path) -> ModelInfo; ModelLoadError / ModelMetadataError.
+letterbox(image, imgsz, pad_value=114) -> (chw float32, LetterboxTransform); to_rgb(image, color).
+batched_nms / postprocess (numpy, class-aware).
+open_source(source, depth=None, missing_depth="error") -> iterable of Frame.
+annotate(image, detections, grasps, pick_order) -> BGR image (edgegrasp.runtime.draw).
+create_app(pipeline_or_model_path, ...) -> FastAPI app (edgegrasp.runtime.daemon; imports fastapi).
+"""
+
+from edgegrasp.runtime.detector import PAPER_THRESHOLDS, PRESETS, Detector, Thresholds, Timing, select_providers
+from edgegrasp.runtime.model_info import (
+    ModelError,
+    ModelInfo,
+    ModelLoadError,
+    ModelMetadataError,
+    ModelNotFoundError,
+    Preprocess,
+    read_model_info,
+)
+from edgegrasp.runtime.nms import batched_nms, nms, postprocess
+from edgegrasp.runtime.pipeline import FrameResult, GraspPipeline, load_camera, load_transform
+from edgegrasp.runtime.preprocess import LetterboxTransform, letterbox, letterbox_transform, preprocess, to_rgb
+from edgegrasp.runtime.sources import (
+    DepthMissingError,
+    Frame,
+    ImageReadError,
+    SourceError,
+    open_source,
+    read_depth,
+    read_image,
+)
+
+__all__ = [
+    "PAPER_THRESHOLDS",
+    "PRESETS",
+    "DepthMissingError",
+    "Detector",
+    "Frame",
+    "FrameResult",
+    "GraspPipeline",
+    "ImageReadError",
+    "LetterboxTransform",
+    "ModelError",
+    "ModelInfo",
+    "ModelLoadError",
+    "ModelMetadataError",
+    "ModelNotFoundError",
+    "Preprocess",
+    "SourceError",
+    "Thresholds",
+    "Timing",
+    "batched_nms",
+    "letterbox",
+    "letterbox_transform",
+    "load_camera",
+    "load_transform",
+    "nms",
+    "open_source",
+    "postprocess",
+    "preprocess",
+    "read_depth",
+    "read_image",
+    "read_model_info",
+    "select_providers",
+    "to_rgb",
+]
