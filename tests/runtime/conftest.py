@@ -106,3 +106,9 @@ def make_model(tmp_path) -> Callable[..., Path]:
 @pytest.fixture
 def toy_model(make_model) -> Path:
     return make_model()
+
+
+@pytest.fixture
+def rows_to_preds() -> Callable[..., np.ndarray]:
+    """The `pred_rows` helper (test modules cannot import conftest under --import-mode=importlib)."""
+    return pred_rows

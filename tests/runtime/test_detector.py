@@ -1,0 +1,96 @@
+import numpy as np
+import pytest
+
+from edgegrasp.runtime import PAPER_THRESHOLDS, Detector, Timing, letterbox_transform
+
+
+def xyxy_to_row(b, obj, cid, p=1.0):
+    x1, y1, x2, y2 = b
+    return ((x1 + x2) / 2, (y1 + y2) / 2, x2 - x1, y2 - y1, obj, cid, p)
+
+
+@pytest.mark.parametrize("hw", [(480, 640), (640, 480), (64, 64), (100, 37), (1080, 1920), (31, 257)])
+def test_boxes_come_back_in_original_pixels_exactly(make_model, rows_to_preds, hw):
+    h, w = hw
+    truth = np.array([[w * 0.1, h * 0.2, w * 0.6, h * 0.7], [w * 0.5, h * 0.05, w * 0.9, h * 0.5]])
+    t = letterbox_transform((h, w), (64, 64))
+    inp = t.to_input(truth)
+    model = make_model(rows_to_preds([xyxy_to_row(inp[0], 0.9, 0), xyxy_to_row(inp[1], 0.8, 2)], anchors=6))
+    det = Detector(model, threads=1)
+    d = det(np.zeros((h, w, 3), np.uint8))
+    assert d.class_id.tolist() == [0, 2]
+    assert np.allclose(d.xyxy, truth, atol=1e-3 * max(h, w) / 64 + 1e-3)
+    assert d.names == ["plate", "bowl", "cup"]
+
+
+def test_boxes_are_clipped_to_the_image(make_model, rows_to_preds):
+    # A box spilling over the letterbox padding: 64x64 input, 128x64 (w x h) image -> pad top 16.
+    model = make_model(rows_to_preds([(32, 32, 80, 60, 0.9, 1, 1.0)]))
+    d = Detector(model, threads=1)(np.zeros((64, 128, 3), np.uint8))
+    assert np.allclose(d.xyxy, [[0, 0, 128, 64]])
+
+
+def test_conf_and_iou_thresholds(make_model, rows_to_preds):
+    rows = [
+        (32, 32, 20, 20, 0.9, 0, 1.0),  # 0.9
+        (33, 32, 20, 20, 0.7, 0, 1.0),  # 0.7, IoU ~0.9 with the first
+        (10, 10, 6, 6, 0.6, 1, 0.75),   # 0.45
+        (50, 50, 6, 6, 0.4, 2, 1.0),    # 0.4
+    ]
+    model = make_model(rows_to_preds(rows, anchors=10))
+    img = np.zeros((64, 64, 3), np.uint8)
+    det = Detector(model, threads=1)
+    assert np.allclose(det(img).confidence, [0.9, 0.45, 0.4])
+    assert np.allclose(det(img, conf=0.42).confidence, [0.9, 0.45])
+    assert np.allclose(det(img, iou=0.95).confidence, [0.9, 0.7, 0.45, 0.4])
+    assert np.allclose(det(img, max_det=1).confidence, [0.9])
+    paper = Detector.from_preset(model, "paper", threads=1)
+    assert (paper.conf, paper.iou) == (PAPER_THRESHOLDS.conf, PAPER_THRESHOLDS.iou) == (0.5, 0.3)
+    assert np.allclose(paper(img).confidence, [0.9])
+    with pytest.raises(ValueError):
+        det(img, conf=1.5)
+    with pytest.raises(ValueError, match="preset"):
+        Detector.from_preset(model, "nope")
+
+
+def test_timings_and_session_options(toy_model):
+    det = Detector(toy_model, threads=1)
+    assert det.last_timing is None
+    det(np.zeros((48, 64, 3), np.uint8))
+    t = det.last_timing
+    assert isinstance(t, Timing) and t.preprocess_ms > 0 and t.inference_ms > 0 and t.nms_ms > 0
+    assert set(t.to_dict()) == {"preprocess_ms", "inference_ms", "nms_ms", "total_ms"}
+    assert det.active_providers[-1] == "CPUExecutionProvider"
+    with pytest.raises(ValueError, match="not available"):
+        Detector(toy_model, providers=["NoSuchExecutionProvider"])
+
+
+def test_input_kinds_give_the_same_detections(make_model, rows_to_preds):
+    h, w = 40, 70
+    t = letterbox_transform((h, w), (64, 64))
+    model = make_model(rows_to_preds([xyxy_to_row(t.to_input([[5, 5, 30, 30]])[0], 0.9, 0)]))
+    det = Detector(model, threads=1)
+    rgb = np.random.default_rng(0).integers(0, 256, (h, w, 3), dtype=np.uint8)
+    kinds = [
+        (rgb[:, :, ::-1], "bgr"), (rgb, "rgb"), (rgb[:, :, 0], "bgr"), (rgb[:, :, :1], "bgr"),
+        (np.dstack([rgb, np.full((h, w), 255, np.uint8)]), "rgb"), (rgb.astype(np.uint16) * 257, "rgb"),
+        (rgb / 255.0, "rgb"),
+    ]
+    for img, color in kinds:
+        d = det(img, color=color)
+        assert np.allclose(d.xyxy, [[5, 5, 30, 30]], atol=1e-3), (img.shape, img.dtype)
+
+
+@pytest.mark.parametrize("dynamic", [True, False])
+def test_batch(make_model, rows_to_preds, dynamic):
+    model = make_model(rows_to_preds([(32, 32, 20, 10, 0.9, 0, 1.0)], anchors=4), dynamic_batch=dynamic)
+    det = Detector(model, threads=1)
+    assert det.info.dynamic_batch is dynamic
+    imgs = [np.zeros((64, 128, 3), np.uint8), np.zeros((128, 64), np.uint16), np.zeros((64, 64, 3), np.float32)]
+    out = det.detect_batch(imgs)
+    assert [d.xyxy.round(3).tolist() for d in out] == [det(i).xyxy.round(3).tolist() for i in imgs]
+    assert np.allclose(out[0].xyxy, [[44, 22, 84, 42]])  # scale 0.5, pad top 16
+    assert np.allclose(out[1].xyxy, [[12, 54, 52, 74]])  # scale 0.5, pad left 16
+    det.detect_batch(imgs)
+    assert det.last_timing.frames == 3
+    assert det.detect_batch([]) == []

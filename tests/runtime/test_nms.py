@@ -1,0 +1,108 @@
+import numpy as np
+import pytest
+
+from edgegrasp.runtime.nms import batched_nms, nms, postprocess
+
+
+def iou_ref(a, b):
+    ix = max(0.0, min(a[2], b[2]) - max(a[0], b[0]))
+    iy = max(0.0, min(a[3], b[3]) - max(a[1], b[1]))
+    inter = ix * iy
+    union = (a[2] - a[0]) * (a[3] - a[1]) + (b[2] - b[0]) * (b[3] - b[1]) - inter
+    return inter / union if union > 0 else 0.0
+
+
+def brute_force(boxes, scores, classes, iou, max_det):
+    """Per class: walk candidates by descending score (ties: lower index) and keep those
+    overlapping no kept box of their class by more than iou; then merge by score."""
+    kept = []
+    for c in sorted(set(classes.tolist())):
+        idx = sorted((i for i in range(len(boxes)) if classes[i] == c), key=lambda i: (-scores[i], i))
+        mine = []
+        for i in idx:
+            if all(iou_ref(boxes[i], boxes[j]) <= iou for j in mine):
+                mine.append(i)
+        kept += mine
+    kept.sort(key=lambda i: (-scores[i], i))
+    return kept[:max_det]
+
+
+def random_boxes(rng, n, classes=3, extent=200):
+    xy = rng.uniform(0, extent, (n, 2))
+    wh = rng.uniform(5, 60, (n, 2))
+    boxes = np.concatenate([xy, xy + wh], 1)
+    scores = rng.choice(np.linspace(0.05, 1, 40), n)  # repeated values: ties happen
+    cls = rng.integers(0, classes, n)
+    return boxes, scores, cls
+
+
+@pytest.mark.parametrize("seed", range(12))
+@pytest.mark.parametrize("iou", [0.0, 0.3, 0.45, 0.7])
+def test_batched_nms_matches_brute_force(seed, iou):
+    rng = np.random.default_rng(seed)
+    boxes, scores, cls = random_boxes(rng, int(rng.integers(1, 120)))
+    got = batched_nms(boxes, scores, cls, iou, max_det=300).tolist()
+    assert got == brute_force(boxes, scores, cls, iou, 300)
+
+
+def test_max_det_and_empty():
+    rng = np.random.default_rng(5)
+    boxes, scores, cls = random_boxes(rng, 200, extent=2000)
+    got = batched_nms(boxes, scores, cls, 0.45, max_det=7).tolist()
+    assert got == brute_force(boxes, scores, cls, 0.45, 7) and len(got) == 7
+    assert batched_nms(np.zeros((0, 4)), np.zeros(0), np.zeros(0, int)).size == 0
+
+
+def test_classes_do_not_suppress_each_other():
+    boxes = np.array([[0, 0, 10, 10], [0, 0, 10, 10], [0, 0, 10, 10]], float)
+    assert sorted(batched_nms(boxes, np.array([0.9, 0.8, 0.7]), np.array([0, 1, 0]), 0.5).tolist()) == [0, 1]
+    assert nms(boxes, np.array([0.9, 0.8, 0.7]), 0.5).tolist() == [0]
+
+
+def test_iou_threshold_is_strict():
+    # IoU of these two is exactly 1/3.
+    boxes = np.array([[0, 0, 10, 10], [5, 0, 15, 10]], float)
+    assert nms(boxes, np.array([0.9, 0.8]), 1 / 3).tolist() == [0, 1]
+    assert nms(boxes, np.array([0.9, 0.8]), 0.33).tolist() == [0]
+
+
+def pred(rows, c=3):
+    p = np.zeros((len(rows), 5 + c), np.float32)
+    for i, (cx, cy, w, h, obj, probs) in enumerate(rows):
+        p[i, :5] = cx, cy, w, h, obj
+        p[i, 5:] = probs
+    return p
+
+
+def test_postprocess_conf_scores_and_decode():
+    p = pred([
+        (50, 50, 20, 10, 0.9, (0.1, 1.0, 0.2)),   # score 0.9, class 1
+        (52, 50, 20, 10, 0.8, (0.0, 0.75, 0.0)),  # score 0.6, class 1, IoU 0.82 with the first
+        (10, 10, 4, 4, 0.5, (1.0, 0.0, 0.0)),     # score 0.5 exactly
+        (90, 90, 8, 8, 0.3, (0.0, 0.0, 0.9)),     # score 0.27
+        (60, 60, 0, 8, 0.9, (1.0, 0.0, 0.0)),     # degenerate w = 0: dropped
+        (70, 70, np.nan, 8, 0.9, (1.0, 0, 0)),    # non-finite: dropped
+    ])
+    xyxy, s, c = postprocess(p, conf=0.25, iou=0.45)
+    assert c.tolist() == [1, 0, 2]
+    assert np.allclose(s, sorted(s, reverse=True))
+    assert np.allclose(xyxy[0], [40, 45, 60, 55])
+    xyxy, s, c = postprocess(p, conf=0.5, iou=0.45)  # conf keeps score >= conf
+    assert np.allclose(s, [0.9, 0.5]) and c.tolist() == [1, 0]
+    xyxy, s, c = postprocess(p, conf=0.5, iou=0.9)  # looser IoU keeps the overlapping box
+    assert np.allclose(s, [0.9, 0.6, 0.5])
+    xyxy, s, c = postprocess(p, conf=0.01, iou=0.45, max_det=2)
+    assert len(s) == 2
+
+
+def test_postprocess_multi_label():
+    p = pred([(50, 50, 20, 20, 1.0, (0.9, 0.8, 0.1))])
+    _, s, c = postprocess(p, conf=0.5, multi_label=True)
+    assert c.tolist() == [0, 1] and np.allclose(s, [0.9, 0.8])
+    _, s, c = postprocess(p, conf=0.5)
+    assert c.tolist() == [0]
+
+
+def test_postprocess_rejects_bad_shape():
+    with pytest.raises(ValueError, match="5 \\+ C"):
+        postprocess(np.zeros((10, 5), np.float32))
