@@ -31,6 +31,9 @@ from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from typing import Any
 
+from fastapi import FastAPI, HTTPException, Query, Request
+from fastapi.responses import JSONResponse
+
 from edgegrasp import __version__
 from edgegrasp.runtime.pipeline import GraspPipeline
 from edgegrasp.runtime.sources import ImageReadError, check_depth, decode_depth, decode_image
@@ -72,15 +75,20 @@ def parse_multipart(body: bytes, content_type: str) -> list[Part]:
     boundary = params.get("boundary")
     if not boundary:
         raise MultipartError("multipart/form-data without a boundary parameter")
-    delim = b"\r\n--" + boundary.encode("latin-1")
-    sections = (b"\r\n" + body).split(delim)
+    # A delimiter is CRLF "--" boundary followed by "--" (the end) or optional blanks and CRLF.
+    delim = re.compile(re.escape(b"\r\n--" + boundary.encode("latin-1")) + rb"(--|[ \t]*\r\n)")
+    data = b"\r\n" + body
+    marks = list(delim.finditer(data))
     parts: list[Part] = []
     closed = False
-    for sec in sections[1:]:  # sections[0] is the preamble
-        if sec.startswith(b"--"):
+    for k, m in enumerate(marks):  # data before the first delimiter is the preamble
+        if m.group(1) == b"--":
             closed = True
             break
-        head, sep, data = sec.partition(b"\r\n\r\n")
+        if k + 1 == len(marks):
+            break
+        sec = data[m.end() : marks[k + 1].start()]
+        head, sep, content = sec.partition(b"\r\n\r\n")
         if not sep:
             raise MultipartError("malformed multipart part (no blank line after its headers)")
         headers: dict[str, str] = {}
@@ -88,14 +96,14 @@ def parse_multipart(body: bytes, content_type: str) -> list[Part]:
             line = line.strip()
             if not line:
                 continue
-            k, colon, v = line.decode("utf-8", "replace").partition(":")
+            key, colon, value = line.decode("utf-8", "replace").partition(":")
             if not colon:
                 raise MultipartError(f"malformed multipart header line {line[:60]!r}")
-            headers[k.strip().lower()] = v.strip()
+            headers[key.strip().lower()] = value.strip()
         disp, dparams = _header_params(headers.get("content-disposition", ""))
         if disp != "form-data" or "name" not in dparams:
             raise MultipartError("multipart part without Content-Disposition: form-data; name=...")
-        parts.append(Part(dparams["name"], dparams.get("filename"), headers.get("content-type"), data))
+        parts.append(Part(dparams["name"], dparams.get("filename"), headers.get("content-type"), content))
     if not closed:
         raise MultipartError("multipart body is truncated (no closing boundary)")
     return parts
@@ -155,8 +163,6 @@ def create_app(
     max_pending: int = 8,
 ):
     """The FastAPI app for a pipeline (or a model path, from which one is built with the given options)."""
-    from fastapi import FastAPI, HTTPException, Query, Request
-    from fastapi.responses import JSONResponse
 
     if isinstance(pipeline_or_model_path, GraspPipeline):
         pipeline = pipeline_or_model_path

@@ -234,7 +234,7 @@ class ImageFilesSource(FrameSource):
                 if not self.skip_unreadable:
                     raise
                 self.skipped.append((p, str(e)))
-                warnings.warn(f"skipping {p}: {e}", stacklevel=2)
+                warnings.warn(f"skipping unreadable image: {e}", stacklevel=2)
                 continue
             yield self.depth.load(Frame(image=img, name=p.name, index=i, path=p), p.stem)
 

@@ -74,10 +74,8 @@ def predict(
 ) -> None:
     """Detect dishes, extract a grasp point per dish and plan the pick order."""
     from edgegrasp.runtime.detector import PRESETS, Detector
-    from edgegrasp.runtime.draw import annotate, save_annotated
     from edgegrasp.runtime.model_info import ModelError
     from edgegrasp.runtime.pipeline import GraspPipeline
-    from edgegrasp.runtime.sources import SourceError, open_source
 
     if preset not in PRESETS:
         raise fail(f"--preset must be one of {', '.join(sorted(PRESETS))}, got {preset!r}")
@@ -94,6 +92,20 @@ def predict(
         pipeline = GraspPipeline(detector, camera=camera, cam_to_robot=cam_to_robot, grasps=not no_grasp)
     except (OSError, ValueError, TypeError) as e:
         raise fail(str(e))
+
+    import warnings
+
+    old_format = warnings.formatwarning
+    warnings.formatwarning = lambda message, *args, **kwargs: f"warning: {message}\n"  # one line on stderr
+    try:
+        _run(pipeline, source, depth, missing_depth, skip_bad, max_frames, save, as_json)
+    finally:
+        warnings.formatwarning = old_format
+
+
+def _run(pipeline, source, depth, missing_depth, skip_bad, max_frames, save, as_json) -> None:
+    from edgegrasp.runtime.draw import annotate, save_annotated
+    from edgegrasp.runtime.sources import SourceError, open_source
 
     console = None
     if not as_json:

@@ -112,3 +112,10 @@ def toy_model(make_model) -> Path:
 def rows_to_preds() -> Callable[..., np.ndarray]:
     """The `pred_rows` helper (test modules cannot import conftest under --import-mode=importlib)."""
     return pred_rows
+
+
+@pytest.fixture(scope="module")
+def module_model(tmp_path_factory) -> Path:
+    """A toy model shared by a module's tests (e.g. one server for the daemon tests)."""
+    preds = pred_rows([(32, 32, 20, 10, 0.9, 0, 1.0), (16, 20, 8, 8, 0.8, 1, 0.9)], anchors=8)
+    return build_model(tmp_path_factory.mktemp("models") / "toy.onnx", preds)

@@ -1,0 +1,61 @@
+import json
+
+import cv2
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from edgegrasp.cli import app
+
+
+@pytest.fixture
+def folder(tmp_path):
+    d = tmp_path / "imgs"
+    d.mkdir()
+    for i, (h, w) in enumerate([(64, 96), (80, 80), (48, 64)]):
+        img = np.full((h, w, 3), 40, np.uint8)
+        cv2.circle(img, (w // 2, h // 2), 10, (200, 200, 200), -1)
+        cv2.imwrite(str(d / f"{i:06d}.png"), img)
+    return d
+
+
+def test_predict_folder_json_and_save(toy_model, folder, tmp_path):
+    out = tmp_path / "annotated"
+    r = CliRunner().invoke(app, ["predict", str(toy_model), str(folder), "--json", "--save", str(out), "--threads", "1"])
+    assert r.exit_code == 0, r.output
+    lines = [json.loads(line) for line in r.stdout.strip().splitlines()]
+    assert [x["source"] for x in lines] == ["000000.png", "000001.png", "000002.png"]
+    assert all(len(x["objects"]) == 2 and "grasp" in x["objects"][0] and "timings" in x for x in lines)
+    saved = sorted(p.name for p in out.iterdir())
+    assert saved == ["000000.png", "000001.png", "000002.png"]  # no temp files left behind
+    assert cv2.imread(str(out / "000000.png")).shape == (64, 96, 3)
+
+
+def test_predict_table_and_thresholds(toy_model, folder):
+    r = CliRunner().invoke(app, ["predict", str(toy_model), str(folder / "000000.png"), "--conf", "0.85", "--threads", "1"])
+    assert r.exit_code == 0, r.output
+    assert "plate" in r.stdout and "bowl" not in r.stdout and "1 frame(s)" in r.stdout
+    r = CliRunner().invoke(app, ["predict", str(toy_model), str(folder), "--preset", "paper", "--no-grasp", "--json"])
+    assert r.exit_code == 0 and all(len(json.loads(x)["objects"]) == 2 for x in r.stdout.splitlines())
+
+
+def test_predict_bad_inputs_exit_2(toy_model, folder, tmp_path):
+    runner = CliRunner()
+    broken = tmp_path / "broken.onnx"
+    broken.write_bytes(toy_model.read_bytes()[:50])
+    r = runner.invoke(app, ["predict", str(broken), str(folder)])
+    assert r.exit_code == 2 and "broken.onnx" in r.output
+    (folder / "000003.png").write_bytes(b"garbage")
+    r = runner.invoke(app, ["predict", str(toy_model), str(folder), "--json"])
+    assert r.exit_code == 2 and "000003.png" in r.output
+    r = runner.invoke(app, ["predict", str(toy_model), str(folder), "--json", "--skip-bad"])
+    assert r.exit_code == 0 and len(r.stdout.strip().splitlines()) == 3
+    r = runner.invoke(app, ["predict", str(toy_model), str(folder / "000000.png"), "--depth", str(tmp_path / "nodepth")])
+    assert r.exit_code == 2 and "nodepth" in r.output
+    r = runner.invoke(app, ["predict", str(toy_model), str(tmp_path / "missing")])
+    assert r.exit_code == 2 and "missing" in r.output
+
+
+def test_serve_help():
+    r = CliRunner().invoke(app, ["serve", "--help"])
+    assert r.exit_code == 0 and "--port" in r.output
