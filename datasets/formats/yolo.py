@@ -221,6 +221,12 @@ def _parse_row(
                       line=line, field=name)
             return None
         values.append(v)
+    if not polygon:
+        for name, v in zip(("w", "h"), values[2:]):
+            if v <= 0:
+                log.error(IssueKind.NON_POSITIVE_SIZE, file, f"{name} = {fmt(v, 6)} is not positive; row skipped",
+                          line=line, field=name)
+                return None
     for name, v in zip(names, values):
         if v < -tol or v > 1 + tol:
             log.error(IssueKind.OUT_OF_BOUNDS, file, f"{name} = {fmt(v, 6)} is outside 0..1 (normalised "
@@ -236,12 +242,6 @@ def _parse_row(
                  line=line)
     else:
         cx, cy, w, h = values
-        if w <= 0 or h <= 0:
-            which = "w" if w <= 0 else "h"
-            value = w if which == "w" else h
-            log.error(IssueKind.NON_POSITIVE_SIZE, file, f"{which} = {fmt(value, 6)} is not positive; row skipped",
-                      line=line, field=which)
-            return None
         x1, y1, x2, y2 = cx - w / 2, cy - h / 2, cx + w / 2, cy + h / 2
         if x1 < -tol or y1 < -tol or x2 > 1 + tol or y2 > 1 + tol:
             log.error(IssueKind.OUT_OF_BOUNDS, file, f"box edges ({fmt(x1, 4)}, {fmt(y1, 4)}, {fmt(x2, 4)}, "

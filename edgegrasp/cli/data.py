@@ -29,6 +29,7 @@ def _short(path: str, root) -> str:
 
 
 def _print_split(console, split: str, report: dict, issues, root=None) -> None:
+    from rich.markup import escape
     from rich.table import Table
 
     title = (
@@ -41,7 +42,7 @@ def _print_split(console, split: str, report: dict, issues, root=None) -> None:
         table.add_column(col, justify=just)
     for c in report["classes"]:
         style = "yellow" if c["boxes"] == 0 else None
-        table.add_row(str(c["id"]), c["name"], c["shape"], str(c["boxes"]), str(c["images"]), style=style)
+        table.add_row(str(c["id"]), escape(c["name"]), c["shape"], str(c["boxes"]), str(c["images"]), style=style)
     console.print(table)
     if not issues:
         console.print("  no issues")
@@ -61,7 +62,7 @@ def _print_split(console, split: str, report: dict, issues, root=None) -> None:
     for i in issues[:_SHOW_ISSUES]:
         colour = "red" if i.severity.value == "error" else "yellow"
         where = _short(i.file, root) + (f":{i.line}" if i.line is not None else "") + (f" [{i.field}]" if i.field else "")
-        console.print(f"  [{colour}]{i.severity.value}[/] {where}: {i.message}", markup=True, highlight=False,
+        console.print(f"  [{colour}]{i.severity.value}[/] {escape(where)}: {escape(i.message)}", highlight=False,
                       soft_wrap=True)
     if len(issues) > _SHOW_ISSUES:
         console.print(f"  ... and {len(issues) - _SHOW_ISSUES} more (--json lists all)")
@@ -118,7 +119,9 @@ def check(
     from rich.console import Console
 
     console = Console(width=max(100, Console().width))
-    console.print(f"[bold]{data}[/]  format {first.format}  {first.num_classes} classes  splits: {', '.join(splits)}")
+    from rich.markup import escape
+
+    console.print(f"[bold]{escape(str(data))}[/]  format {first.format}  {first.num_classes} classes  splits: {', '.join(splits)}")
     for s, ds in datasets.items():
         _print_split(console, s, reports[s], issues[s], ds.root)
     if code:
