@@ -11,7 +11,7 @@ GraspPipeline(detector, camera=None, cam_to_robot=None, grasp_params=None, gripp
     .picks, .timings, .to_json()).
 read_model_info(path) -> ModelInfo; ModelLoadError / ModelMetadataError.
 letterbox(image, imgsz, pad_value=114) -> (chw float32, LetterboxTransform); to_rgb(image, color).
-batched_nms / postprocess (numpy, class-aware).
+batched_nms / postprocess (numpy, class-aware; edgegrasp.runtime.nms).
 open_source(source, depth=None, missing_depth="error") -> iterable of Frame.
 annotate(image, detections, grasps, pick_order) -> BGR image (edgegrasp.runtime.draw).
 create_app(pipeline_or_model_path, ...) -> FastAPI app (edgegrasp.runtime.daemon; imports fastapi).
@@ -27,7 +27,7 @@ from edgegrasp.runtime.model_info import (
     Preprocess,
     read_model_info,
 )
-from edgegrasp.runtime.nms import batched_nms, nms, postprocess
+from edgegrasp.runtime.nms import batched_nms, postprocess
 from edgegrasp.runtime.pipeline import FrameResult, GraspPipeline, load_camera, load_transform
 from edgegrasp.runtime.preprocess import LetterboxTransform, letterbox, letterbox_transform, preprocess, to_rgb
 from edgegrasp.runtime.sources import (
@@ -64,7 +64,6 @@ __all__ = [
     "letterbox_transform",
     "load_camera",
     "load_transform",
-    "nms",
     "open_source",
     "postprocess",
     "preprocess",

@@ -16,17 +16,55 @@ import numpy as np
 MAX_NMS_CANDIDATES = 30000
 
 
-def box_iou(box: np.ndarray, boxes: np.ndarray) -> np.ndarray:
-    """IoU of one xyxy box against [N, 4] boxes."""
-    xx1 = np.maximum(box[0], boxes[:, 0])
-    yy1 = np.maximum(box[1], boxes[:, 1])
-    xx2 = np.minimum(box[2], boxes[:, 2])
-    yy2 = np.minimum(box[3], boxes[:, 3])
-    inter = np.clip(xx2 - xx1, 0, None) * np.clip(yy2 - yy1, 0, None)
-    area = (box[2] - box[0]) * (box[3] - box[1])
-    areas = (boxes[:, 2] - boxes[:, 0]) * (boxes[:, 3] - boxes[:, 1])
-    union = area + areas - inter
-    return np.where(union > 0, inter / np.where(union > 0, union, 1), 0.0)
+MATRIX_NMS_MAX = 1024
+"""Up to this many candidates the pairwise IoU matrix is computed at once (fast, O(K^2) memory)."""
+
+
+def _pairwise_iou(b: np.ndarray) -> np.ndarray:
+    x1, y1, x2, y2 = b[:, 0], b[:, 1], b[:, 2], b[:, 3]
+    areas = (x2 - x1) * (y2 - y1)
+    iw = np.minimum(x2[:, None], x2[None, :]) - np.maximum(x1[:, None], x1[None, :])
+    ih = np.minimum(y2[:, None], y2[None, :]) - np.maximum(y1[:, None], y1[None, :])
+    inter = np.maximum(iw, 0) * np.maximum(ih, 0)
+    union = areas[:, None] + areas[None, :] - inter
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return np.where(union > 0, inter / union, 0.0)
+
+
+def _greedy_matrix(boxes: np.ndarray, order: np.ndarray, iou: float, limit: int, class_ids=None) -> list[int]:
+    b = boxes[order]
+    over = _pairwise_iou(b) > iou
+    if class_ids is not None:
+        c = class_ids[order]
+        over &= c[:, None] == c[None, :]
+    suppressed = np.zeros(len(order), dtype=bool)
+    keep: list[int] = []
+    for k in range(len(order)):
+        if suppressed[k]:
+            continue
+        keep.append(int(order[k]))
+        if len(keep) >= limit:
+            break
+        suppressed |= over[k]
+    return keep
+
+
+def _greedy_loop(boxes: np.ndarray, order: np.ndarray, iou: float, limit: int) -> list[int]:
+    x1, y1, x2, y2 = (np.ascontiguousarray(boxes[:, j]) for j in range(4))
+    areas = (x2 - x1) * (y2 - y1)
+    keep: list[int] = []
+    while order.size and len(keep) < limit:
+        i = order[0]
+        keep.append(int(i))
+        rest = order[1:]
+        iw = np.minimum(x2[i], x2[rest]) - np.maximum(x1[i], x1[rest])
+        ih = np.minimum(y2[i], y2[rest]) - np.maximum(y1[i], y1[rest])
+        inter = np.maximum(iw, 0.0) * np.maximum(ih, 0.0)
+        union = areas[i] + areas[rest] - inter
+        with np.errstate(divide="ignore", invalid="ignore"):
+            ov = np.where(union > 0, inter / union, 0.0)
+        order = rest[ov <= iou]
+    return keep
 
 
 def nms(boxes: np.ndarray, scores: np.ndarray, iou: float = 0.45, max_det: int | None = None) -> np.ndarray:
@@ -34,15 +72,11 @@ def nms(boxes: np.ndarray, scores: np.ndarray, iou: float = 0.45, max_det: int |
     boxes = np.asarray(boxes, dtype=np.float64).reshape(-1, 4)
     scores = np.asarray(scores, dtype=np.float64).reshape(-1)
     order = np.argsort(-scores, kind="stable")
-    keep: list[int] = []
-    limit = len(order) if max_det is None else max_det
-    while order.size and len(keep) < limit:
-        i = order[0]
-        keep.append(int(i))
-        if order.size == 1:
-            break
-        rest = order[1:]
-        order = rest[box_iou(boxes[i], boxes[rest]) <= iou]
+    limit = len(order) if max_det is None else int(max_det)
+    if len(order) <= MATRIX_NMS_MAX:
+        keep = _greedy_matrix(boxes, order, iou, limit)
+    else:
+        keep = _greedy_loop(boxes, order, iou, limit)
     return np.asarray(keep, dtype=np.int64)
 
 
@@ -53,17 +87,25 @@ def batched_nms(
     iou: float = 0.45,
     max_det: int | None = 300,
 ) -> np.ndarray:
-    """Class-aware NMS: boxes are shifted by a per-class offset so classes never overlap.
+    """Class-aware NMS: only boxes of the same class suppress each other.
 
     Returns kept indices in descending score order, at most max_det.
     """
     boxes = np.asarray(boxes, dtype=np.float64).reshape(-1, 4)
     if len(boxes) == 0:
         return np.zeros(0, dtype=np.int64)
+    scores = np.asarray(scores, dtype=np.float64).reshape(-1)
     class_ids = np.asarray(class_ids).reshape(-1)
+    limit = len(boxes) if max_det is None else int(max_det)
+    order = np.argsort(-scores, kind="stable")
+    if len(order) <= MATRIX_NMS_MAX:
+        return np.asarray(_greedy_matrix(boxes, order, iou, limit, class_ids), dtype=np.int64)
+    # Many candidates: shift each class by an offset larger than the coordinate span so
+    # classes cannot overlap, then run the memory-light loop (it stops at max_det kept;
+    # per-class NMS measured slower there).
     span = float(np.abs(boxes).max()) * 2.0 + 1.0
     shifted = boxes + (class_ids.astype(np.float64) * span)[:, None]
-    return nms(shifted, scores, iou, max_det)
+    return np.asarray(_greedy_loop(shifted, order, iou, limit), dtype=np.int64)
 
 
 def cxcywh_to_xyxy(b: np.ndarray) -> np.ndarray:

@@ -1,6 +1,7 @@
 import numpy as np
 import pytest
 
+import edgegrasp.runtime.nms as nms_module
 from edgegrasp.runtime.nms import batched_nms, nms, postprocess
 
 
@@ -36,16 +37,24 @@ def random_boxes(rng, n, classes=3, extent=200):
     return boxes, scores, cls
 
 
+@pytest.fixture(params=["matrix", "loop"])
+def nms_path(request, monkeypatch):
+    """Run each test through both implementations: the IoU-matrix one and the per-class loop."""
+    if request.param == "loop":
+        monkeypatch.setattr(nms_module, "MATRIX_NMS_MAX", 0)
+    return request.param
+
+
 @pytest.mark.parametrize("seed", range(12))
 @pytest.mark.parametrize("iou", [0.0, 0.3, 0.45, 0.7])
-def test_batched_nms_matches_brute_force(seed, iou):
+def test_batched_nms_matches_brute_force(seed, iou, nms_path):
     rng = np.random.default_rng(seed)
     boxes, scores, cls = random_boxes(rng, int(rng.integers(1, 120)))
     got = batched_nms(boxes, scores, cls, iou, max_det=300).tolist()
     assert got == brute_force(boxes, scores, cls, iou, 300)
 
 
-def test_max_det_and_empty():
+def test_max_det_and_empty(nms_path):
     rng = np.random.default_rng(5)
     boxes, scores, cls = random_boxes(rng, 200, extent=2000)
     got = batched_nms(boxes, scores, cls, 0.45, max_det=7).tolist()
@@ -53,13 +62,13 @@ def test_max_det_and_empty():
     assert batched_nms(np.zeros((0, 4)), np.zeros(0), np.zeros(0, int)).size == 0
 
 
-def test_classes_do_not_suppress_each_other():
+def test_classes_do_not_suppress_each_other(nms_path):
     boxes = np.array([[0, 0, 10, 10], [0, 0, 10, 10], [0, 0, 10, 10]], float)
     assert sorted(batched_nms(boxes, np.array([0.9, 0.8, 0.7]), np.array([0, 1, 0]), 0.5).tolist()) == [0, 1]
     assert nms(boxes, np.array([0.9, 0.8, 0.7]), 0.5).tolist() == [0]
 
 
-def test_iou_threshold_is_strict():
+def test_iou_threshold_is_strict(nms_path):
     # IoU of these two is exactly 1/3.
     boxes = np.array([[0, 0, 10, 10], [5, 0, 15, 10]], float)
     assert nms(boxes, np.array([0.9, 0.8]), 1 / 3).tolist() == [0, 1]
