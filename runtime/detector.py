@@ -159,7 +159,10 @@ class Detector:
 
     def _post(self, pred: np.ndarray, t: LetterboxTransform, conf: float, iou: float, max_det: int) -> Detections:
         xyxy, scores, cls = postprocess(pred, conf, iou, max_det, self.multi_label)
-        return Detections(t.to_original(xyxy, clip=True), scores, cls, list(self.info.names))
+        boxes = t.to_original(xyxy, clip=True)
+        # A box lying wholly in the letterbox padding clips to nothing: drop it.
+        ok = (boxes[:, 2] > boxes[:, 0]) & (boxes[:, 3] > boxes[:, 1])
+        return Detections(boxes[ok], scores[ok], cls[ok], list(self.info.names))
 
     def detect_batch_with_timing(
         self,

@@ -48,7 +48,8 @@ def test_predict_bad_inputs_exit_2(toy_model, folder, tmp_path):
     (folder / "000003.png").write_bytes(b"garbage")
     r = runner.invoke(app, ["predict", str(toy_model), str(folder), "--json"])
     assert r.exit_code == 2 and "000003.png" in r.output
-    r = runner.invoke(app, ["predict", str(toy_model), str(folder), "--json", "--skip-bad"])
+    with pytest.warns(UserWarning, match="000003.png"):
+        r = runner.invoke(app, ["predict", str(toy_model), str(folder), "--json", "--skip-bad"])
     assert r.exit_code == 0 and len(r.stdout.strip().splitlines()) == 3
     r = runner.invoke(app, ["predict", str(toy_model), str(folder / "000000.png"), "--depth", str(tmp_path / "nodepth")])
     assert r.exit_code == 2 and "nodepth" in r.output

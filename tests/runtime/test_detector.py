@@ -28,6 +28,10 @@ def test_boxes_are_clipped_to_the_image(make_model, rows_to_preds):
     model = make_model(rows_to_preds([(32, 32, 80, 60, 0.9, 1, 1.0)]))
     d = Detector(model, threads=1)(np.zeros((64, 128, 3), np.uint8))
     assert np.allclose(d.xyxy, [[0, 0, 128, 64]])
+    # A box wholly inside the padding (rows 0..15 of the input) is dropped.
+    model = make_model(rows_to_preds([(32, 6, 10, 8, 0.9, 1, 1.0), (32, 32, 10, 10, 0.8, 0, 1.0)]))
+    d = Detector(model, threads=1)(np.zeros((64, 128, 3), np.uint8))
+    assert d.class_id.tolist() == [0]
 
 
 def test_conf_and_iou_thresholds(make_model, rows_to_preds):
