@@ -17,6 +17,7 @@ from edgegrasp.datasets.dataset import (
     Severity,
     box_iou,
 )
+from edgegrasp.datasets.check import split_leaks
 from edgegrasp.datasets.images import IMAGE_SUFFIXES, check_image, load_image, read_image_size
 from edgegrasp.datasets.loader import FORMATS, available_splits, convert, detect_format, load_dataset, load_splits
 from edgegrasp.datasets.shapes import infer_shape, resolve_shapes
@@ -41,4 +42,5 @@ __all__ = [
     "load_splits",
     "read_image_size",
     "resolve_shapes",
+    "split_leaks",
 ]
