@@ -143,7 +143,7 @@ class Detector:
         pp = self.info.preprocess
         chw, t = letterbox(to_rgb(image, color), self.info.imgsz, pp.letterbox_pad, pp.scale)
         if pp.channel_order == "BGR":
-            chw = chw[::-1]
+            chw = np.ascontiguousarray(chw[::-1])
         return chw, t
 
     def _run(self, batch: np.ndarray) -> np.ndarray:
