@@ -1,14 +1,17 @@
 """COCO instances json (bbox only).
 
-Reading: categories sorted by id become class ids 0..n-1 (a category may
-carry a non-standard "shape" key, which this writer adds); `file_name` is
+Reading: categories sorted by id become class ids 0..n-1; a class's shape
+type is the category's non-standard "shape" key, else its supercategory
+when that is a shape type name (as the synthetic set writes it), else
+inferred from the name; `file_name` is
 looked up relative to `image_root` if given, else the json's folder, then
 its `images/` subfolder. Crowd annotations are skipped with a warning. Each
 bad annotation is an `Issue` whose field is `annotations[i].bbox` (its index
 in the json list) and the annotation is skipped.
 
 Writing: image ids 1..N in sample order, category id = class id + 1,
-bbox [x, y, w, h] in pixels rounded to 1e-4.
+supercategory and "shape" = the shape type, bbox [x, y, w, h] in pixels
+rounded to 1e-4.
 """
 
 from __future__ import annotations
@@ -23,6 +26,7 @@ from edgegrasp.datasets.dataset import DatasetError, DetectionDataset, IssueKind
 from edgegrasp.datasets.formats._common import TOLERANCE, check_pixel_box, image_size, parse_number, sample_size
 from edgegrasp.datasets.shapes import resolve_shapes
 from edgegrasp.fileio import atomic_write_text
+from edgegrasp.results import ShapeType
 
 #: category id written for class id c is c + CATEGORY_OFFSET (image ids likewise start at 1)
 CATEGORY_OFFSET = 1
@@ -67,7 +71,7 @@ def read(
     if not names:
         raise DatasetError(f"{path}: no categories", path)
     try:
-        shapes = resolve_shapes(names, {i: c["shape"] for i, c in enumerate(cats) if c.get("shape")}, source=str(path))
+        shapes = resolve_shapes(names, {i: sh for i, c in enumerate(cats) if (sh := _category_shape(c))}, source=str(path))
     except ValueError as exc:
         raise DatasetError(str(exc), path) from None
 
@@ -140,6 +144,14 @@ def read(
     return DetectionDataset(names, shapes, samples, path.parent, log.issues, split or split_name(path), "coco")
 
 
+def _category_shape(cat: dict) -> str | None:
+    """A category's "shape", else its supercategory where that names a shape type (the synthetic set's way)."""
+    if cat.get("shape"):
+        return str(cat["shape"])
+    sup = str(cat.get("supercategory") or "").strip().lower()
+    return sup if sup in {s.value for s in ShapeType} else None
+
+
 def _int_or_none(v) -> int | None:
     try:
         return int(v) if v else None
@@ -156,12 +168,7 @@ def split_name(json_path: Path) -> str:
     return "train"
 
 
-def to_coco_dict(
-    dataset: DetectionDataset,
-    file_names: Sequence[str] | None = None,
-    *,
-    supercategory: str = "object",
-) -> dict:
+def to_coco_dict(dataset: DetectionDataset, file_names: Sequence[str] | None = None) -> dict:
     """The COCO instances dict of a dataset (image ids 1..N, category id = class id + 1)."""
     images, annotations = [], []
     for i, s in enumerate(dataset.samples):
@@ -176,7 +183,7 @@ def to_coco_dict(
                 "iscrowd": 0,
             })
     categories = [
-        {"id": i + CATEGORY_OFFSET, "name": n, "supercategory": supercategory, "shape": sh.value}
+        {"id": i + CATEGORY_OFFSET, "name": n, "supercategory": sh.value, "shape": sh.value}
         for i, (n, sh) in enumerate(zip(dataset.names, dataset.shapes))
     ]
     return {"info": {"description": "written by edgegrasp"}, "licenses": [], "images": images,

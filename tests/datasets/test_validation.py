@@ -216,7 +216,7 @@ def test_coco_bad_annotations(tmp_path, write_img):
     ann = {
         "images": [{"id": 1, "file_name": "a.jpg", "width": W, "height": H},
                    {"id": 2, "file_name": "missing.jpg", "width": W, "height": H}],
-        "categories": [{"id": 5, "name": "plate"}, {"id": 9, "name": "oval dish"}],
+        "categories": [{"id": 5, "name": "plate", "supercategory": "square"}, {"id": 9, "name": "oval dish"}],
         "annotations": [
             {"id": 1, "image_id": 1, "category_id": 9, "bbox": [10, 10, 20, 20]},
             {"id": 2, "image_id": 1, "category_id": 7, "bbox": [10, 10, 20, 20]},
@@ -229,7 +229,8 @@ def test_coco_bad_annotations(tmp_path, write_img):
     }
     (tmp_path / "ann.json").write_text(json.dumps(ann))
     ds = coco.read(tmp_path / "ann.json")
-    assert ds.names == ["plate", "oval dish"] and ds.shapes[1].value == "ellipse"
+    assert ds.names == ["plate", "oval dish"]
+    assert [s.value for s in ds.shapes] == ["square", "ellipse"]  # supercategory naming a shape, else inferred
     (s,) = ds.samples
     assert s.class_ids.tolist() == [1]
     np.testing.assert_allclose(s.boxes, [[10, 10, 30, 30]])
