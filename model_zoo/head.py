@@ -45,6 +45,11 @@ class DecoupledHead(nn.Module):
             nn.init.constant_(conv.bias, b)
 
     def forward(self, feats: tuple[torch.Tensor, ...]) -> "list[torch.Tensor] | torch.Tensor":
+        outputs = self.forward_raw(feats)
+        return outputs if self.training else self.decode(outputs)
+
+    def forward_raw(self, feats: tuple[torch.Tensor, ...]) -> list[torch.Tensor]:
+        """Per-level raw maps [N, 4 + 1 + C, H, W], whatever the mode."""
         outputs = []
         for i, x in enumerate(feats):
             x = self.stems[i](x)
@@ -53,22 +58,32 @@ class DecoupledHead(nn.Module):
             outputs.append(
                 torch.cat((self.reg_preds[i](reg_feat), self.obj_preds[i](reg_feat), self.cls_preds[i](cls_feat)), dim=1)
             )
-        if self.training:
-            return outputs
-        return self.decode(outputs)
+        return outputs
 
     def decode(self, outputs: list[torch.Tensor]) -> torch.Tensor:
-        decoded = []
-        for out, stride in zip(outputs, self.strides):
-            n, ch, h, w = out.shape
-            out = out.flatten(2).transpose(1, 2)  # [N, H*W, ch]
-            gy, gx = torch.meshgrid(
-                torch.arange(h, device=out.device, dtype=out.dtype),
-                torch.arange(w, device=out.device, dtype=out.dtype),
-                indexing="ij",
-            )
-            grid = torch.stack((gx, gy), dim=-1).reshape(1, h * w, 2)
-            xy = (out[..., :2] + grid) * stride
-            wh = torch.exp(out[..., 2:4]) * stride
-            decoded.append(torch.cat((xy, wh, torch.sigmoid(out[..., 4:])), dim=-1))
-        return torch.cat(decoded, dim=1)
+        raw, grid, stride = flatten_levels(outputs, self.strides)
+        xy = (raw[..., :2] + grid) * stride
+        wh = torch.exp(raw[..., 2:4]) * stride
+        return torch.cat((xy, wh, torch.sigmoid(raw[..., 4:])), dim=-1)
+
+
+def flatten_levels(
+    outputs: list[torch.Tensor], strides: tuple[int, ...]
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """Per-level maps [N, ch, H, W] -> raw [N, A, ch], grid cell corners [1, A, 2], strides [1, A, 1].
+
+    Anchors run level by level, row-major within a level: the order of the
+    exported model's predictions.
+    """
+    raws, grids, steps = [], [], []
+    for out, s in zip(outputs, strides):
+        n, ch, h, w = out.shape
+        raws.append(out.flatten(2).transpose(1, 2))
+        gy, gx = torch.meshgrid(
+            torch.arange(h, device=out.device, dtype=out.dtype),
+            torch.arange(w, device=out.device, dtype=out.dtype),
+            indexing="ij",
+        )
+        grids.append(torch.stack((gx, gy), dim=-1).reshape(1, h * w, 2))
+        steps.append(torch.full((1, h * w, 1), float(s), device=out.device, dtype=out.dtype))
+    return torch.cat(raws, 1), torch.cat(grids, 1), torch.cat(steps, 1)

@@ -1,0 +1,71 @@
+"""YOLO-GS training loss: SimOTA assignment, BCE for objectness and classes, CIoU for boxes."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from edgegrasp.model_zoo.assign import simota_assign
+from edgegrasp.model_zoo.boxes import ciou, cxcywh_to_xyxy
+from edgegrasp.model_zoo.head import flatten_levels
+
+
+@dataclass
+class LossItems:
+    total: torch.Tensor
+    box: float
+    obj: float
+    cls: float
+    num_fg: float
+
+
+class DetectionLoss(nn.Module):
+    """loss = box_weight * (1 - CIoU) + BCE(objectness) + BCE(classes, IoU-aware one-hot), over foreground count."""
+
+    def __init__(self, num_classes: int, strides: tuple[int, ...], box_weight: float = 5.0):
+        super().__init__()
+        self.num_classes = num_classes
+        self.strides = tuple(strides)
+        self.box_weight = box_weight
+
+    def forward(self, outputs: list[torch.Tensor], targets: list[tuple[torch.Tensor, torch.Tensor]]) -> LossItems:
+        """outputs: the model's training-mode maps; targets: per image (boxes xyxy px [M, 4], classes [M])."""
+        raw, grid, stride = flatten_levels(outputs, self.strides)
+        n = raw.shape[0]
+        xy = (raw[..., :2] + grid) * stride
+        wh = torch.exp(raw[..., 2:4].clamp(max=8.0)) * stride
+        boxes = cxcywh_to_xyxy(torch.cat((xy, wh), -1))
+        obj_logit = raw[..., 4]
+        cls_logit = raw[..., 5:]
+        centers = ((grid + 0.5) * stride)[0]
+        anchor_strides = stride[0, :, 0]
+
+        obj_targets = torch.zeros_like(obj_logit)
+        fg_boxes, fg_targets, fg_cls_logits, fg_cls_targets = [], [], [], []
+        for i in range(n):
+            gt_boxes, gt_cls = targets[i]
+            if gt_boxes.numel() == 0:
+                continue
+            a = simota_assign(boxes[i].detach(), obj_logit[i].detach(), cls_logit[i].detach(), centers, anchor_strides, gt_boxes, gt_cls)
+            if a.num_fg == 0:
+                continue
+            obj_targets[i, a.fg_mask] = 1.0
+            fg_boxes.append(boxes[i, a.fg_mask])
+            fg_targets.append(gt_boxes[a.gt_index])
+            fg_cls_logits.append(cls_logit[i, a.fg_mask])
+            fg_cls_targets.append(F.one_hot(gt_cls[a.gt_index].long(), self.num_classes).float() * a.iou[:, None])
+
+        num_fg = max(1.0, float(sum(len(b) for b in fg_boxes)))
+        loss_obj = F.binary_cross_entropy_with_logits(obj_logit, obj_targets, reduction="sum") / num_fg
+        if fg_boxes:
+            _, c = ciou(torch.cat(fg_boxes), torch.cat(fg_targets))
+            loss_box = (1.0 - c).sum() / num_fg
+            loss_cls = F.binary_cross_entropy_with_logits(torch.cat(fg_cls_logits), torch.cat(fg_cls_targets), reduction="sum") / num_fg
+        else:
+            loss_box = raw.sum() * 0.0
+            loss_cls = raw.sum() * 0.0
+        total = self.box_weight * loss_box + loss_obj + loss_cls
+        return LossItems(total, float(loss_box.detach()), float(loss_obj.detach()), float(loss_cls.detach()), num_fg)
