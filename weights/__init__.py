@@ -1,1 +1,27 @@
+"""The shipped weights: trained here, committed, described in weights/MODEL_CARD.md.
 
+`yolo-gs-synth`: yolo-gs on the built-in synthetic dish scenes (20 classes),
+the embedded default of the demo, the daemon and the tests.
+`yolo-gs-tableware`: yolo-gs on the tableware-real photos (8 classes).
+Each ships as a checkpoint (`.pt`, needs the training extra) and as exported
+ONNX files (`-fp32.onnx`, `-fp16.onnx`, `-int8.onnx`) that need only onnxruntime.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+WEIGHTS_DIR = Path(__file__).resolve().parent
+DEFAULT_MODEL = "yolo-gs-synth"
+PRECISIONS = ("fp32", "fp16", "int8")
+
+
+def shipped_model(name: str = DEFAULT_MODEL, precision: str = "int8") -> Path:
+    """Path of a shipped ONNX model (precision fp32|fp16|int8) or checkpoint (precision "pt")."""
+    if precision not in PRECISIONS + ("pt",):
+        raise ValueError(f"precision must be one of {', '.join(PRECISIONS + ('pt',))}, got {precision!r}")
+    path = WEIGHTS_DIR / (f"{name}.pt" if precision == "pt" else f"{name}-{precision}.onnx")
+    if not path.is_file():
+        available = sorted(p.name for p in WEIGHTS_DIR.iterdir() if p.suffix in (".onnx", ".pt"))
+        raise FileNotFoundError(f"no shipped model {path.name} in {WEIGHTS_DIR} (shipped: {', '.join(available) or 'none'})")
+    return path
