@@ -328,7 +328,8 @@ def _draw_dish(img: np.ndarray, zmap: np.ndarray, spec_map: np.ndarray, hole_map
     box = (x0, y0, x1, y1)
     crop = img[y0:y1, x0:x1]
     ch, cw = y1 - y0, x1 - x0
-    vv, uu = np.mgrid[y0:y1, x0:x1].astype(np.float32)
+    uu = np.arange(x0, x1, dtype=np.float32)[None, :]
+    vv = np.arange(y0, y1, dtype=np.float32)[:, None]
     c = d.c_img
     R_px = max(d.s * d.size / 2, 1.0)
     L = light["dir"]
@@ -336,10 +337,10 @@ def _draw_dish(img: np.ndarray, zmap: np.ndarray, spec_map: np.ndarray, hole_map
 
     # 1. drop shadow (and contact shadow)
     if light["shadow"] > 0:
-        sh = coverage([p + shadow_off for p in sil], box, 2)
+        sh = coverage([p + shadow_off for p in sil], box, 1)
         sig = 1.0 + 0.35 * height_px * light["tan_zenith"] + 0.02 * R_px
         sh = cv2.GaussianBlur(sh, (0, 0), sig)
-        contact = cv2.GaussianBlur(coverage(sil, box, 2), (0, 0), 1.5)
+        contact = cv2.GaussianBlur(coverage(sil, box, 1), (0, 0), 1.5)
         crop *= (1 - light["shadow"] * np.maximum(sh, 0.6 * contact))[..., None]
 
     glaze = hsv_jitter(spec.colours[rng.integers(len(spec.colours))], rng)
@@ -406,6 +407,18 @@ def _draw_dish(img: np.ndarray, zmap: np.ndarray, spec_map: np.ndarray, hole_map
             zc[cov_l >= 0.5] = z_rim + d.h * (1 - lev)
         if glass:
             hole_map[y0:y1, x0:x1] |= sel & (rng.random((ch, cw)) < 0.7)
+        elif not clean and not spec.contents and rng.random() < 0.3:  # leftovers: sauce smears, crumbs
+            food = np.zeros((ch, cw), np.uint8)
+            wr = max(2.0, 0.5 * spec.well_frac * R_px)
+            for _ in range(int(rng.integers(1, 4))):
+                pc = c + rng.uniform(-0.6, 0.6, 2) * wr
+                ax = (max(1, int(rng.uniform(0.1, 0.35) * wr)), max(1, int(rng.uniform(0.05, 0.2) * wr)))
+                cen = tuple(int(t) for t in _fix(pc[None], x0, y0, 1).reshape(2))
+                cv2.ellipse(food, cen, (ax[0] << SHIFT, ax[1] << SHIFT), float(rng.uniform(0, 180)), 0, 360, 255, -1,
+                            cv2.LINE_AA, SHIFT)
+            fa = cv2.GaussianBlur(food.astype(np.float32) / 255, (0, 0), 1.0) * cov_w
+            fc = hsv_jitter(((120, 60, 25), (150, 110, 50), (90, 40, 20), (200, 160, 90))[rng.integers(4)], rng)
+            blend(layer, fc, fa * float(rng.uniform(0.4, 0.85)))
     if pattern == "speckle" and not clean:
         spk = rng.random((ch, cw)) < 0.015
         layer[spk] *= 0.55
@@ -489,6 +502,21 @@ def _draw_dish(img: np.ndarray, zmap: np.ndarray, spec_map: np.ndarray, hole_map
     return full
 
 
+def _crumbs(img: np.ndarray, rng: np.random.Generator, n: int) -> None:
+    H, W = img.shape[:2]
+    m = np.zeros((H, W), np.uint8)
+    cols = ((235, 232, 220), (150, 100, 50), (90, 60, 30), (200, 170, 110))
+    col = hsv_jitter(cols[rng.integers(len(cols))], rng)
+    cx, cy = rng.uniform(0, W), rng.uniform(0, H)
+    spread = rng.uniform(15, 120)
+    for _ in range(n):
+        p = np.array([cx, cy]) + rng.normal(0, spread, 2)
+        ax = (max(1, int(rng.uniform(0.5, 2.5) * 16)), max(1, int(rng.uniform(0.5, 1.2) * 16)))
+        cv2.ellipse(m, (int(p[0] * 16), int(p[1] * 16)), ax, float(rng.uniform(0, 180)), 0, 360, 255, -1,
+                    cv2.LINE_AA, SHIFT)
+    blend(img, col, m.astype(np.float32) / 255 * 0.9)
+
+
 def render_scene(seed: Any = 0, imgsz: int = 416, *, n_objects: int | None = None,
                  objects: Sequence[str | dict] | None = None, table: str | None = None,
                  camera_height: float | None = None, clean: bool = False, p_border: float = 0.15) -> Scene:
@@ -507,6 +535,8 @@ def render_scene(seed: Any = 0, imgsz: int = 416, *, n_objects: int | None = Non
     if clean and table in (None, "plain"):  # a uniform dark green unlike every glaze, for pixel tests
         img = np.broadcast_to(np.array([0.12, 0.30, 0.16], np.float32), img.shape).copy()
     light = _light(rng, clean)
+    if not clean and rng.random() < 0.3:  # unlabelled clutter on the table: crumbs, rice grains
+        _crumbs(img, rng, int(rng.integers(3, 40)))
 
     if objects is None:
         n = int(rng.integers(1, MAX_OBJECTS + 1)) if n_objects is None else int(n_objects)
@@ -536,7 +566,10 @@ def render_scene(seed: Any = 0, imgsz: int = 416, *, n_objects: int | None = Non
 
     # global lighting, optics and sensor
     if not clean:
-        vv, uu = np.mgrid[0:H, 0:W].astype(np.float32)
+        # smooth gain field (brightness, light gradient, vignetting) computed on a coarse grid
+        gh, gw = max(H // 8, 2), max(W // 8, 2)
+        vv = np.linspace(0, H, gh, dtype=np.float32)[:, None]
+        uu = np.linspace(0, W, gw, dtype=np.float32)[None, :]
         bright = rng.uniform(0.6, 1.25)
         t = rng.uniform(-1, 1)
         tint = np.array([1 + 0.08 * t, 1.0, 1 - 0.10 * t], np.float32)
@@ -544,7 +577,8 @@ def render_scene(seed: Any = 0, imgsz: int = 416, *, n_objects: int | None = Non
         grad = 1 + rng.uniform(0, 0.25) * ((uu - W / 2) * math.cos(gdir) + (vv - H / 2) * math.sin(gdir)) / W
         r2 = ((uu - W / 2) ** 2 + (vv - H / 2) ** 2) / (0.5 * (W * W + H * H) / 2)
         vign = 1 - rng.uniform(0, 0.3) * r2
-        img *= (bright * grad * vign)[..., None] * tint
+        gain = cv2.resize((bright * grad * vign).astype(np.float32), (W, H), interpolation=cv2.INTER_LINEAR)
+        img *= gain[..., None] * tint
         if rng.random() < 0.5:
             img = cv2.GaussianBlur(img, (0, 0), rng.uniform(0.3, 1.1))
         elif rng.random() < 0.15:
@@ -555,20 +589,25 @@ def render_scene(seed: Any = 0, imgsz: int = 416, *, n_objects: int | None = Non
             ker = cv2.warpAffine(ker, M, (k, k))
             img = cv2.filter2D(img, -1, ker / max(ker.sum(), 1e-6))
         a, b = rng.uniform(0, 0.0008), rng.uniform(2e-5, 3e-4)
-        img = img + rng.standard_normal(img.shape).astype(np.float32) * np.sqrt(a * np.clip(img, 0, 1) + b)
-    out = np.clip(np.round(np.clip(img, 0, 1) * 255), 0, 255).astype(np.uint8)
+        np.maximum(img, 0, out=img)
+        sd = np.sqrt(img * np.float32(a) + np.float32(b))
+        img = img + rng.standard_normal(img.shape, dtype=np.float32) * sd
+    np.maximum(img, 0, out=img)
+    out = cv2.convertScaleAbs(img, alpha=255.0)  # round and saturate to uint8
     if not clean and rng.random() < 0.3:
         ok, enc = cv2.imencode(".jpg", out[..., ::-1], [cv2.IMWRITE_JPEG_QUALITY, int(rng.integers(55, 96))])
         out = np.ascontiguousarray(cv2.imdecode(enc, cv2.IMREAD_COLOR)[..., ::-1])
     depth = stereo_depth(zmap, cam.fx, rng, specular=spec_map, holes=hole_map, clean=clean)
 
     truths = []
+    remap = np.full(len(placed) + 1, -1, np.int16)  # instance ids -> index in `objects` (-1: table)
     for k, d in enumerate(placed):
         vis = idmap == k
         ys, xs = np.nonzero(vis)
         own = int((covs[k] >= 0.5).sum())
         if len(xs) == 0:
             continue
+        remap[k] = len(truths)
         allp = np.concatenate(d.silhouette)
         fully = bool(allp[:, 0].min() >= -0.5 and allp[:, 1].min() >= -0.5 and
                      allp[:, 0].max() <= W - 0.5 and allp[:, 1].max() <= H - 0.5)
@@ -588,4 +627,5 @@ def render_scene(seed: Any = 0, imgsz: int = 416, *, n_objects: int | None = Non
             height_m=round(d.base + d.h, 5), visible_px=int(len(xs)),
         ))
     meta = {"table": table_kind, "table_z_m": table_z, "n_placed": len(placed)}
+    idmap = remap[idmap]  # idmap == -1 indexes the last entry, which is -1
     return Scene(out, depth, cam, truths, table_z, meta, depth_true_m=zmap, instance_map=idmap)

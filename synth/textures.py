@@ -6,13 +6,15 @@ import cv2
 import numpy as np
 
 
-def smooth_noise(rng: np.random.Generator, h: int, w: int, cells: int, channels: int = 1) -> np.ndarray:
-    """Zero-mean, unit-ish std smooth noise: a cells x cells grid upsampled bicubically."""
-    cells = max(2, int(cells))
-    g = rng.standard_normal((cells + 3, cells + 3, channels)).astype(np.float32)
-    big = cv2.resize(g, (w + 2 * (w // cells), h + 2 * (h // cells)), interpolation=cv2.INTER_CUBIC)
-    oy, ox = h // cells, w // cells
-    out = big[oy:oy + h, ox:ox + w]
+def smooth_noise(rng: np.random.Generator, h: int, w: int, cells: int | tuple[int, int],
+                 channels: int = 1) -> np.ndarray:
+    """Zero-mean, unit-ish std smooth noise: a grid of cells (rows, cols) upsampled bicubically."""
+    cy, cx = (cells, cells) if np.isscalar(cells) else cells
+    cy, cx = max(2, int(cy)), max(2, int(cx))
+    g = rng.standard_normal((cy + 3, cx + 3, channels), dtype=np.float32)
+    py, px = max(h // cy, 1), max(w // cx, 1)
+    big = cv2.resize(g, (w + 3 * px, h + 3 * py), interpolation=cv2.INTER_CUBIC)
+    out = big[py:py + h, px:px + w]
     return out.reshape(h, w, channels) if channels > 1 else out.reshape(h, w)
 
 
@@ -44,20 +46,26 @@ def table_texture(rng: np.random.Generator, h: int, w: int, kind: str | None = N
         img *= (1 + 0.03 * smooth_noise(rng, h, w, 4))[..., None]
     elif kind == "wood":
         base = hsv_jitter(WOODS[rng.integers(len(WOODS))], rng, 5, 0.15, 0.15)
-        a = rng.uniform(0, np.pi)
-        along = xx * np.cos(a) + yy * np.sin(a)
-        across = -xx * np.sin(a) + yy * np.cos(a)
-        warp = 14 * smooth_noise(rng, h, w, 3) + 3 * smooth_noise(rng, h, w, 12)
-        period = rng.uniform(5, 14)
-        g = np.sin((across + warp + 0.02 * along) * 2 * np.pi / period)
-        fine = smooth_noise(rng, h, w, 60)
-        grain = 0.10 * g + 0.04 * fine + 0.05 * smooth_noise(rng, h, w, 5)
-        img = base[None, None, :] * (1 + grain[..., None]) ** np.float32(1.3)
-        # planks
-        if rng.random() < 0.6:
-            pw = rng.uniform(60, 160)
-            seam = (np.abs(((across + rng.uniform(0, pw)) % pw)) < 1.5)
-            img[seam] *= 0.55
+        S = int(np.ceil(np.hypot(h, w))) + 4
+        ys = np.arange(S, dtype=np.float32)[:, None]
+        warp = rng.uniform(8, 30) * smooth_noise(rng, S, S, 2) + rng.uniform(1, 5) * smooth_noise(rng, S, S, 6)
+        period = rng.uniform(7, 24)
+        ring = np.sin((ys + warp) * np.float32(2 * np.pi / period))
+        ring = np.sign(ring) * np.abs(ring) ** 0.5  # sharper late-wood lines
+        streak = smooth_noise(rng, S, S, (S // 3, 5))  # fine streaks along the grain
+        grain = 0.06 * ring + 0.06 * streak + 0.05 * smooth_noise(rng, S, S, 4)
+        if rng.random() < 0.7:  # planks: own tone each, dark seams
+            pw = rng.uniform(70, 170)
+            plank = np.floor((ys + rng.uniform(0, pw)) / pw)
+            tone = 0.08 * np.sin(plank * 12.9898 + rng.uniform(0, 6)).astype(np.float32)
+            seam = (((ys + rng.uniform(0, pw)) % pw) < 1.6).astype(np.float32)
+            grain = grain + tone - 0.35 * seam
+        M = cv2.getRotationMatrix2D((S / 2, S / 2), float(rng.uniform(0, 180)), 1.0)
+        grain = cv2.warpAffine(grain.astype(np.float32), M, (S, S), flags=cv2.INTER_LINEAR,
+                               borderMode=cv2.BORDER_REFLECT)
+        oy, ox = (S - h) // 2, (S - w) // 2
+        grain = grain[oy:oy + h, ox:ox + w]
+        img = base[None, None, :] * (1 + grain[..., None])
     elif kind in ("cloth", "gingham"):
         base = hsv_jitter(CLOTHS[rng.integers(len(CLOTHS))], rng, 6, 0.2, 0.15)
         a = rng.uniform(-0.3, 0.3)

@@ -60,7 +60,9 @@ def test_candidates_lie_on_the_drawn_outline(name, yaw):
         iu, iv = int(round(u)), int(round(v))
         win = m[iv - 1:iv + 2, iu - 1:iu + 2]
         assert win.any() and not win.all(), (u, v)
-    assert o.grasp_uv[1] == min(c[1] for c in o.grasp_candidates_uv)
+    vmin = min(c[1] for c in o.grasp_candidates_uv)
+    tied = [c for c in o.grasp_candidates_uv if c[1] <= vmin + 1.0]  # CONTRACTS: ties within 1 px -> smaller u
+    assert o.grasp_uv == min(tied)
 
 
 def test_polygon_grasp_is_the_pixel_centroid():
