@@ -22,6 +22,8 @@ CameraIntrinsics(fx, fy, cx, cy, width, height, depth_scale=0.001)
 transform_from_xz_rotations(rx_deg, rz_deg, t) -> 4x4 camera-to-robot matrix
     (p_robot = Rz(rz) Rx(rx) p_camera + t).
 depth_at(depth, u, v, depth_scale=0.001, params=None) -> (metres | None, note)
+    Robust median at a pixel. top_surface_depth(depth, region, ...) -> the nearest
+    surface (a dish top) in a region: what extract_grasp uses by default.
 plan_picks(detections, grasps, gripper=GripperSpec(), drop_point_uv=None, ...) -> PickPlan
     Which dishes the gripper can reach without touching a neighbour, in
     pick order, simulating removal.
@@ -35,7 +37,7 @@ from edgegrasp.grasp.camera import (
     rotation_z,
     transform_from_xz_rotations,
 )
-from edgegrasp.grasp.depth import depth_at, depth_to_metres
+from edgegrasp.grasp.depth import depth_at, depth_to_metres, top_surface_depth
 from edgegrasp.grasp.extract import (
     CUT_OFF_REASON,
     GraspGeometry,
@@ -66,5 +68,6 @@ __all__ = [
     "plan_picks",
     "rotation_x",
     "rotation_z",
+    "top_surface_depth",
     "transform_from_xz_rotations",
 ]

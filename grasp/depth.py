@@ -62,3 +62,53 @@ def depth_at(
     tol = max(p.depth_outlier_mad_k * 1.4826 * mad, p.depth_outlier_min_m)
     inl = win[np.abs(win - med) <= tol]
     return float(np.median(inl)) if inl.size else med, None
+
+
+def top_surface_depth(
+    depth: np.ndarray | None,
+    region: np.ndarray,
+    origin: tuple[int, int] = (0, 0),
+    depth_scale: float = 0.001,
+    params: GraspParams | None = None,
+) -> tuple[float | None, str | None]:
+    """Depth in metres of the nearest surface (the dish's top) in a region of the depth frame.
+
+    region: a boolean mask whose [0, 0] is depth pixel `origin` (x, y), or an
+    int (x0, y0, x1, y1) window. The estimate is robust to holes, to the
+    farther surfaces that share the region (the table beside a rim, the well
+    floor inside it) and to a few too-near outliers: anchor = the
+    `depth_near_percentile` percentile of the valid depths, then the median
+    of the depths within `depth_near_tol_m` of the anchor.
+    """
+    p = params or GraspParams()
+    if depth is None:
+        return None, None
+    d = np.asarray(depth)
+    if d.ndim == 3 and d.shape[2] == 1:
+        d = d[:, :, 0]
+    if d.ndim != 2:
+        return None, f"depth: frame has shape {d.shape}, expected HxW"
+    H, W = d.shape
+    reg = np.asarray(region)
+    if reg.dtype == bool:
+        x0, y0 = int(origin[0]), int(origin[1])
+        x1, y1 = x0 + reg.shape[1], y0 + reg.shape[0]
+        cx0, cy0, cx1, cy1 = max(x0, 0), max(y0, 0), min(x1, W), min(y1, H)
+        if cx1 <= cx0 or cy1 <= cy0:
+            return None, "depth: grasp region outside the depth frame"
+        sel = reg[cy0 - y0 : cy1 - y0, cx0 - x0 : cx1 - x0]
+        vals = d[cy0:cy1, cx0:cx1][sel]
+    else:
+        x0, y0, x1, y1 = (int(v) for v in reg.reshape(4))
+        cx0, cy0, cx1, cy1 = max(x0, 0), max(y0, 0), min(x1, W), min(y1, H)
+        if cx1 <= cx0 or cy1 <= cy0:
+            return None, "depth: grasp point outside the depth frame"
+        vals = d[cy0:cy1, cx0:cx1].ravel()
+    m = depth_to_metres(vals, depth_scale)
+    m = m[np.isfinite(m)]
+    if m.size < max(1, p.depth_min_valid):
+        return None, "depth: no valid depth at the grasp point (holes)"
+    k = int(np.clip(round(p.depth_near_percentile / 100.0 * (m.size - 1)), 0, m.size - 1))
+    anchor = float(np.partition(m, k)[k])
+    near = m[np.abs(m - anchor) <= p.depth_near_tol_m]
+    return (float(np.median(near)) if near.size else anchor), None

@@ -21,7 +21,7 @@ import numpy as np
 
 from edgegrasp.grasp import shapes as _shapes
 from edgegrasp.grasp.camera import CameraIntrinsics, as_transform, camera_to_robot
-from edgegrasp.grasp.depth import depth_at
+from edgegrasp.grasp.depth import depth_at, top_surface_depth
 from edgegrasp.grasp.params import GraspParams
 from edgegrasp.results import Detections, Grasp, ShapeType
 
@@ -44,16 +44,13 @@ class GraspGeometry:
     rim: bool
 
 
-def _to_gray_u8(crop: np.ndarray) -> np.ndarray:
-    """Any supported crop (gray, BGR/RGB, BGRA, 8/16-bit or float) -> contiguous uint8 gray."""
+def _to_u8(crop: np.ndarray) -> np.ndarray:
+    """Any supported crop (gray, BGR/RGB, BGRA, 8/16-bit or float) -> contiguous uint8, HxW or HxWx3."""
     if crop.ndim == 3:
         if crop.shape[2] == 1:
             crop = crop[:, :, 0]
         elif crop.shape[2] in (3, 4):
-            if crop.dtype not in (np.uint8, np.uint16, np.float32):
-                crop = crop.astype(np.float32)
-            code = cv2.COLOR_BGR2GRAY if crop.shape[2] == 3 else cv2.COLOR_BGRA2GRAY
-            crop = cv2.cvtColor(np.ascontiguousarray(crop), code)
+            crop = crop[:, :, :3]
         else:
             raise ValueError(f"image has {crop.shape[2]} channels")
     if crop.dtype == np.uint8:
@@ -64,6 +61,11 @@ def _to_gray_u8(crop: np.ndarray) -> np.ndarray:
     if hi - lo < 1e-12:
         return np.zeros(f.shape, np.uint8)
     return np.clip((f - lo) * (255.0 / (hi - lo)) + 0.5, 0, 255).astype(np.uint8)
+
+
+def _to_gray_u8(crop: np.ndarray) -> np.ndarray:
+    c = _to_u8(crop)
+    return cv2.cvtColor(c, cv2.COLOR_BGR2GRAY) if c.ndim == 3 else c
 
 
 def _join(*notes: str | None) -> str | None:
@@ -105,9 +107,31 @@ def extract_grasp_geometry(
         margin = max(p.crop_margin_min_px, p.crop_margin_frac * min(bx2 - bx1, by2 - by1))
         cx0, cy0 = int(max(0, np.floor(bx1 - margin))), int(max(0, np.floor(by1 - margin)))
         cx1, cy1 = int(min(W, np.ceil(bx2 + margin) + 1)), int(min(H, np.ceil(by2 + margin) + 1))
-        gray = _to_gray_u8(img[cy0:cy1, cx0:cx1])
-        crop = _shapes.Crop(gray=gray, box=np.array([bx1 - cx0, by1 - cy0, bx2 - cx0, by2 - cy0]), params=p)
+        col = _to_u8(img[cy0:cy1, cx0:cx1])
+        half = 0.5 if p.box_pixel_edges else 0.0
+        crop_box = np.array([bx1 - cx0, by1 - cy0, bx2 - cx0, by2 - cy0]) - half
+        pp = np.array((camera.cx, camera.cy) if camera is not None else ((W - 1) / 2.0, (H - 1) / 2.0))
+        pp = pp - (cx0, cy0)
+        # Work at reduced resolution on big boxes (speed); coordinates map by pixel centres.
+        scale = np.ones(2)
+        big = max(bx2 - bx1, by2 - by1)
+        if p.work_px > 0 and big > p.work_px:
+            h0, w0 = col.shape[:2]
+            nw, nh = max(1, int(round(w0 * p.work_px / big))), max(1, int(round(h0 * p.work_px / big)))
+            col = cv2.resize(col, (nw, nh), interpolation=cv2.INTER_AREA)
+            scale = np.array([nw / w0, nh / h0])
+            crop_box = (crop_box + 0.5) * np.tile(scale, 2) - 0.5
+            pp = (pp + 0.5) * scale - 0.5
+        gray = cv2.cvtColor(col, cv2.COLOR_BGR2GRAY) if col.ndim == 3 else col
+        crop = _shapes.Crop(gray=gray, box=crop_box, params=p, pp=pp, color=col if col.ndim == 3 else None)
         fit = _shapes.FITTERS[shape.value](crop)
+        if np.any(scale != 1):
+            back = lambda q: (np.asarray(q, np.float64) + 0.5) / scale - 0.5  # noqa: E731
+            inv = 1.0 / float(np.sqrt(scale[0] * scale[1]))
+            fit.point, fit.center = back(fit.point), back(fit.center)
+            fit.outline = None if fit.outline is None else back(fit.outline)
+            fit.extent_closing *= inv
+            fit.extent_across *= inv
     except _shapes.NoGrasp as e:
         return Grasp.failed(shape, str(e)), None
     except (cv2.error, ValueError, FloatingPointError, np.linalg.LinAlgError, ZeroDivisionError) as e:
@@ -119,7 +143,10 @@ def extract_grasp_geometry(
     center = (float(fit.center[0] + cx0), float(fit.center[1] + cy0))
     geom = GraspGeometry(center, float(fit.extent_closing), float(fit.extent_across), fit.rim)
 
-    depth_m, cam_xyz, rob_xyz, depth_note = _depth_and_frames(depth, u, v, center, fit.rim, camera, cam_to_robot, p)
+    outline = None if fit.outline is None else fit.outline + (cx0, cy0)
+    depth_m, cam_xyz, rob_xyz, depth_note = _depth_and_frames(
+        depth, u, v, center, fit.rim, outline, camera, cam_to_robot, p
+    )
     g = Grasp(
         shape=shape, ok=True, u=u, v=v, yaw_deg=float(fit.yaw_deg), depth_m=depth_m,
         camera_xyz=cam_xyz, robot_xyz=rob_xyz, reason=_join(fit.note, depth_note),
@@ -127,20 +154,37 @@ def extract_grasp_geometry(
     return g, geom
 
 
-def _depth_and_frames(depth, u, v, center, rim, camera, cam_to_robot, p: GraspParams):
+def _grasp_depth(depth, u, v, center, rim, outline, scale, p: GraspParams):
+    """The grasp height per `params.depth_mode` (see GraspParams.depth_mode)."""
+    if p.depth_mode == "median":
+        return depth_at(depth, u, v, scale, p)
+    if rim or outline is None or len(outline) < 3:
+        du, dv = u, v
+        if rim and p.rim_depth_inset_px > 0:
+            vec = np.array([center[0] - u, center[1] - v])
+            n = float(np.hypot(*vec))
+            if n > 1e-6:
+                step = min(p.rim_depth_inset_px, 0.5 * n)
+                du, dv = u + vec[0] / n * step, v + vec[1] / n * step
+        r = max(0, int(p.rim_depth_window_px) // 2)
+        iu, iv = int(round(du)), int(round(dv))
+        return top_surface_depth(depth, np.array([iu - r, iv - r, iu + r + 1, iv + r + 1]), depth_scale=scale, params=p)
+    lo = np.floor(outline.min(axis=0)).astype(int)
+    hi = np.ceil(outline.max(axis=0)).astype(int) + 1
+    mask = np.zeros((hi[1] - lo[1], hi[0] - lo[0]), np.uint8)
+    cv2.fillPoly(mask, [np.round((outline - lo) * 4).astype(np.int32).reshape(-1, 1, 2)], 1, cv2.LINE_8, 2)
+    if min(mask.shape) > 6:  # keep off the outline itself (mixed and dropped-out depth)
+        mask = cv2.erode(mask, np.ones((3, 3), np.uint8))
+    return top_surface_depth(depth, mask.astype(bool), (int(lo[0]), int(lo[1])), scale, p)
+
+
+def _depth_and_frames(depth, u, v, center, rim, outline, camera, cam_to_robot, p: GraspParams):
     if depth is None:
         return None, None, None, None
-    du, dv = u, v
-    if rim and p.rim_depth_inset_px > 0:
-        vec = np.array([center[0] - u, center[1] - v])
-        n = float(np.hypot(*vec))
-        if n > 1e-6:
-            step = min(p.rim_depth_inset_px, 0.5 * n)
-            du, dv = u + vec[0] / n * step, v + vec[1] / n * step
     scale = camera.depth_scale if camera is not None else 0.001
     try:
-        z, note = depth_at(depth, du, dv, scale, p)
-    except (ValueError, TypeError) as e:
+        z, note = _grasp_depth(depth, u, v, center, rim, outline, scale, p)
+    except (ValueError, TypeError, cv2.error) as e:
         return None, None, None, f"depth: {e}"
     if z is None:
         return None, None, None, note

@@ -22,12 +22,35 @@ class GraspParams:
     """Lower bound of that margin in pixels."""
     reject_cut_off: bool = True
     """Fail a dish whose box touches the image border: the robot must not grasp a dish it cannot see whole."""
-    border_margin_px: float = 2.0
-    """A box edge within this many pixels of the image border counts as touching it."""
-    min_box_px: float = 8.0
+    border_margin_px: float = 1.0
+    """A box touches the border when x1 <= m, y1 <= m, x2 >= W - 1 - m or y2 >= H - 1 - m (m = this);
+    with pixel-edge boxes (x2 = last column + 1) m = 1 flags a dish whose pixels reach the outermost two
+    columns / rows."""
+    min_box_px: float = 6.0
     """Boxes with a side shorter than this fail ("box too small")."""
+    box_pixel_edges: bool = True
+    """Boxes are pixel-edge boxes (x1 = first column, x2 = last column + 1: COCO, YOLO, the synthetic
+    truth and the detector), so the dish's extent in CONTRACTS centre coordinates is [x1 - 0.5, x2 - 0.5].
+    False: boxes already are in centre coordinates."""
+
+    # ---- scoring of candidate outlines -----------------------------------
+    support_px: float = 1.5
+    """An outline sample point is supported when a Canny edge pixel lies within this distance."""
+    box_weight: float = 2.5
+    """Weight of the box misfit (in box sides) against the edge support (a share, 0..1)."""
+    wall_allow_frac: float = 0.15
+    """On the box sides facing the principal point a deep dish's outer wall may widen the box by up
+    to this fraction of the box centre's distance from the principal point."""
+    min_score: float = 0.2
+    """The best candidate must score at least this, else the grasp fails."""
+
+    work_px: int = 96
+    """Crops whose box is longer than this are downscaled to it before fitting (speed; the errors
+    scale back up by the same factor, so keep it well above the accuracy you need; 0 = never)."""
 
     # ---- edges -----------------------------------------------------------
+    color_edges: bool = True
+    """Canny on the colour crop (strongest channel per pixel) rather than on its gray levels."""
     canny_auto: bool = True
     """Derive Canny thresholds from the crop's Otsu threshold (high = otsu * canny_auto_high, low = high * canny_low_ratio)."""
     canny_auto_high: float = 0.5
@@ -38,6 +61,8 @@ class GraspParams:
     canny_low_ratio: float = 0.5
     canny_min_high: float = 30.0
     """Floor of the automatic high threshold: below it, texture noise would pass."""
+    canny_max_high: float = 200.0
+    """Ceiling of the automatic high threshold (a very bright neighbour in the crop must not hide the dish)."""
     blur_sigma: float = 1.2
     """Sigma of the Gaussian blur applied before thresholding / after Canny for Hough circles."""
 
@@ -47,11 +72,14 @@ class GraspParams:
     """HoughCircles' internal Canny high threshold (it runs on the blurred Canny map, so edges are strong)."""
     circle_param2: float = 12.0
     """HoughCircles' accumulator threshold (lower finds more, weaker circles)."""
-    circle_r_min_frac: float = 0.35
-    circle_r_max_frac: float = 0.62
-    """Plausible radius range (fraction of the box's shorter side; a whole dish has r ~ 0.5)."""
-    circle_center_tol_frac: float = 0.2
-    """Reject circles whose centre lies farther than this from the box centre."""
+    circle_r_min_frac: float = 0.3
+    """Smallest plausible radius (fraction of the box's shorter side; a whole flat dish has r ~ 0.5)."""
+    circle_r_max_frac: float = 0.56
+    """Largest plausible radius (fraction of the box's longer side)."""
+    circle_max_candidates: int = 6
+    """Hough circles (strongest first) used as candidate centres."""
+    circle_peak_support: float = 0.25
+    """A concentric radius is a candidate when this share of its circumference has edge pixels."""
     circle_refine_band_px: float = 3.0
     """Least-squares refinement uses the Canny pixels within this distance of the Hough circle."""
     circle_refine_iters: int = 2
@@ -68,7 +96,11 @@ class GraspParams:
     square_corner_reach_frac: float = 0.25
     """An intersection must lie within this distance of both segments (fraction of the box's shorter side)."""
     square_refine: bool = True
-    """Refine each side of the rectangle by a line fit to the Canny pixels near it."""
+    """Also try each candidate with its sides moved to the outermost parallel straight edge (line fits)."""
+    square_snap_frac: float = 0.3
+    """How far (fraction of the other side's length) a side may move when snapped."""
+    square_snap_support: float = 0.4
+    """A parallel edge must cover this share of the side's middle 70 % to be snapped to."""
     square_refine_band_px: float = 3.0
     irregular_min_line_px: float = 4.0
     """Minimum segment length for irregular outlines (short: curves break into short segments)."""
@@ -83,12 +115,14 @@ class GraspParams:
     """Morphological closing kernel joining the Canny outline before the largest contour is taken."""
     ellipse_refine_band_px: float = 3.0
     """Refit the ellipse to the Canny pixels within this distance of the first fit."""
-    ellipse_axis: str = "major"
-    """Which axis ends are grasp candidates: "major" (the paper's intent), "minor" or "any"."""
+    ellipse_axis: str = "any"
+    """Which axis ends are grasp candidates: "any" (all four, as CONTRACTS and the synthetic truth
+    define them), "major" or "minor"."""
 
     # ---- shared fallbacks -----------------------------------------------
     use_fallbacks: bool = True
-    """When the paper's primary path finds nothing, fall back to the contour of an Otsu mask (noted in `reason`)."""
+    """Score alternative candidates beside the paper's (Otsu outline, edge chains...); when one wins,
+    `reason` notes it. False: the paper's candidate only."""
     min_fill_frac: float = 0.15
     """A contour covering less than this fraction of the box is not the dish."""
 
@@ -100,9 +134,20 @@ class GraspParams:
     depth_outlier_mad_k: float = 3.0
     """Pixels farther than k * 1.4826 * MAD (at least depth_outlier_min_m) from the median are ignored."""
     depth_outlier_min_m: float = 0.004
-    rim_depth_inset_px: float = 3.0
-    """For rim grasps (circle, square, ellipse) the depth window is moved this far towards the dish
-    centre so that it lies on the rim rather than straddling rim and table."""
+    depth_mode: str = "surface"
+    """How `extract_grasp` measures the grasp height. "surface" (default): the depth of the dish's top
+    where the jaws close: for rim grasps the nearest surface in a window at the grasp point (the rim
+    top, not the table beside it or the well inside it), for centre grasps (polygon, irregular) the
+    nearest surface over the dish's outline (its rim plane; the centre pixel may be a well floor or,
+    for chopsticks, the table). "median": `depth_at`'s robust median at the grasp pixel."""
+    depth_near_percentile: float = 10.0
+    """"surface" mode: anchor percentile of the valid depths (low = near; not 0, to skip stray near pixels)."""
+    depth_near_tol_m: float = 0.004
+    """"surface" mode: depths within this of the anchor form the top surface (their median is the result)."""
+    rim_depth_window_px: int = 9
+    """"surface" mode, rim grasps: side of the window."""
+    rim_depth_inset_px: float = 2.0
+    """Rim grasps: the depth window's centre is moved this far from the grasp point towards the dish centre."""
 
     def replace(self, **changes: Any) -> "GraspParams":
         return replace(self, **changes)

@@ -1,17 +1,33 @@
 """Per-shape grasp geometry (the paper's Algorithm 1), on one crop.
 
 Each `fit_<shape>(crop)` returns a `ShapeFit` in crop pixels or raises
-`NoGrasp(reason)`. The paper's method is the primary path of each; where it
-finds nothing the documented fallback is a contour of an Otsu mask of the
-crop (`params.use_fallbacks`), and the fit's `note` says so.
+`NoGrasp(reason)`.
 
-| shape | primary path | grasp point | yaw (closing axis) |
-|---|---|---|---|
-| circle | Canny -> Gaussian -> HoughCircles (radius and centre gated by the box), then a least-squares circle fit to the Canny pixels near the Hough circle | rim point above the centre (xc, yc - r) | radial: -90 |
-| square | Canny -> HoughLinesP -> intersections of pairs crossing at 90 +- 5 deg -> minAreaRect, sides refined by line fits to nearby Canny pixels | midpoint of an edge (CONTRACTS rule) | the edge normal |
-| polygon | Gaussian -> Otsu -> opening -> largest contour -> minAreaRect | the rectangle's centre | the rectangle's shorter side |
-| ellipse | Canny -> closing -> largest contour -> fitEllipse, refit to the Canny pixels near the first fit | an axis end (CONTRACTS rule) | radial (centre -> point) |
-| irregular | Canny -> HoughLinesP (short segments) -> convex hull of the end points | area centroid of the hull | the hull's minor principal axis |
+How each shape is found
+-----------------------
+The paper's method gives the first candidate outline of each shape; a few
+alternative candidates (listed per shape) are built from the same crop, and
+every candidate is scored by one criterion:
+
+    score = edge support - box_weight * box misfit / box side
+
+*edge support*: the share of points sampled along the candidate outline that
+lie within `support_px` of a Canny edge pixel; *box misfit*: how far the
+candidate's extent disagrees with the detection box (the box is the dish's
+visible extent, so a whole dish is tangent to all four sides; only on the
+sides facing the principal point may a deep dish's outer wall, seen in
+perspective, widen the box by up to `wall_allow_frac` of the box centre's
+distance from the principal point). The best candidate is then refined on
+the Canny pixels near it (least-squares circle, ellipse refit, line fits per
+square side). When a non-paper candidate wins, `ShapeFit.note` says which.
+
+| shape | paper's candidate | alternatives | grasp point | yaw (closing axis) |
+|---|---|---|---|---|
+| circle | Canny -> Gaussian -> HoughCircles | concentric radii from each Hough centre's radial edge profile; circle fitted to the Otsu outline | rim point above the centre (xc, yc - r) | radial: -90 |
+| square | Canny -> HoughLinesP -> intersections of pairs crossing at 90 +- 5 deg -> minAreaRect | minAreaRect of the Otsu outline; each side then moved to the outermost straight edge parallel to it | midpoint of an edge (CONTRACTS rule) | the edge normal |
+| polygon | Gaussian -> Otsu -> opening -> largest contour -> minAreaRect | contour of the closed Canny outline | the rectangle's centre | the rectangle's shorter side |
+| ellipse | Canny -> closing -> largest contour -> fitEllipse | ellipses fitted to single long edge chains and to the Otsu outline | an axis end (CONTRACTS rule) | radial (centre -> point) |
+| irregular | Canny -> HoughLinesP (short segments) -> convex hull of the end points | hull of the Otsu mask / of the closed Canny outline | area centroid of the hull | the hull's minor principal axis |
 
 CONTRACTS rule for several equally valid points: the smallest v; ties
 within 1 px go to the smaller u.
@@ -42,7 +58,8 @@ class ShapeFit:
     extent along the closing axis and across it (pixels), for pick planning.
     rim: True when the gripper grips the rim at `point` (circle, square,
     ellipse), False when it straddles the whole dish (polygon, irregular).
-    note: set when a fallback was used.
+    note: set when a non-paper candidate or a fallback won.
+    outline: the dish outline (centre grasps), the region whose top gives the depth.
     """
 
     point: np.ndarray
@@ -52,19 +69,26 @@ class ShapeFit:
     extent_across: float
     rim: bool
     note: str | None = None
+    outline: np.ndarray | None = None
 
 
 @dataclass
 class Crop:
-    """A grayscale crop around one detection box, with cached edge maps."""
+    """A grayscale crop around one detection box, with cached edge maps.
+
+    box: the dish's extent x1, y1, x2, y2 in crop pixels (CONTRACTS centre
+    coordinates). pp: the camera's principal point in crop pixels.
+    """
 
     gray: np.ndarray  # uint8 HxW
-    box: np.ndarray  # (4,) x1, y1, x2, y2 in crop pixels
+    box: np.ndarray
     params: GraspParams = field(default_factory=GraspParams)
+    pp: np.ndarray | None = None
+    color: np.ndarray | None = None  # uint8 HxWx3, same pixels as gray (for colour edges)
 
     @property
     def side(self) -> float:
-        return float(min(self.box[2] - self.box[0], self.box[3] - self.box[1]))
+        return float(max(1.0, min(self.box[2] - self.box[0], self.box[3] - self.box[1])))
 
     @property
     def box_center(self) -> np.ndarray:
@@ -76,12 +100,35 @@ class Crop:
         return cv2.GaussianBlur(self.gray, (0, 0), s) if s > 0 else self.gray
 
     @cached_property
+    def box_mask(self) -> np.ndarray:
+        """255 inside the box (grown by 1 px), 0 outside."""
+        m = np.zeros(self.gray.shape, np.uint8)
+        b = self.box
+        x0, y0 = int(max(0, np.floor(b[0] - 1))), int(max(0, np.floor(b[1] - 1)))
+        x1, y1 = int(np.ceil(b[2] + 1)) + 1, int(np.ceil(b[3] + 1)) + 1
+        m[y0:y1, x0:x1] = 255
+        return m
+
+    @cached_property
+    def otsu_raw(self) -> tuple[float, np.ndarray]:
+        return cv2.threshold(self.blurred, 0, 255, cv2.THRESH_BINARY + cv2.THRESH_OTSU)
+
+    @cached_property
     def otsu(self) -> tuple[float, np.ndarray]:
-        """Otsu threshold and the foreground mask (255 = dish), polarity chosen from the crop border."""
-        t, m = cv2.threshold(self.blurred, 0, 255, cv2.THRESH_BINARY + cv2.THRESH_OTSU)
-        border = np.concatenate([m[0], m[-1], m[:, 0], m[:, -1]])
-        if border.size and np.mean(border > 0) > 0.5:
+        """Otsu threshold and the foreground mask (255 = dish) inside the box.
+
+        Polarity: the class that covers less of the crop's margin outside the
+        box is the dish. The mask is cut to the box (the dish lies inside it).
+        """
+        t, m = self.otsu_raw
+        outside = self.box_mask == 0
+        ring = m[outside] if np.any(outside) else np.concatenate([m[0], m[-1], m[:, 0], m[:, -1]])
+        if ring.size and np.mean(ring > 0) > 0.5:
             m = cv2.bitwise_not(m)
+        m = cv2.bitwise_and(m, self.box_mask)
+        p = self.params.polygon_open_px
+        if p > 1:
+            m = cv2.morphologyEx(m, cv2.MORPH_OPEN, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (p, p)))
         return float(t), m
 
     @cached_property
@@ -89,23 +136,92 @@ class Crop:
         p = self.params
         if not p.canny_auto:
             return p.canny_low, p.canny_high
-        t, m = self.otsu
-        fg = self.blurred[m > 0]
-        bg = self.blurred[m == 0]
-        contrast = abs(float(fg.mean()) - float(bg.mean())) if fg.size and bg.size else 0.0
+        # The two Otsu classes' contrast sets the scale of the dish's outline gradient.
+        t = self.otsu_raw[0]
+        hist = np.bincount(self.blurred.ravel(), minlength=256).astype(np.float64)
+        lv = np.arange(256.0)
+        k = int(t) + 1
+        n_lo, n_hi = hist[:k].sum(), hist[k:].sum()
+        contrast = (hist[k:] @ lv[k:]) / n_hi - (hist[:k] @ lv[:k]) / n_lo if n_lo > 0 and n_hi > 0 else 0.0
         # A step of height C gives a Sobel-3 gradient of about 4 C: keep edges above a fraction of it.
-        high = max(p.canny_min_high, p.canny_auto_high * 4.0 * contrast)
+        high = float(np.clip(p.canny_auto_high * 4.0 * contrast, p.canny_min_high, p.canny_max_high))
         return high * p.canny_low_ratio, high
 
     @cached_property
     def edges(self) -> np.ndarray:
         lo, hi = self.canny_thresholds
+        p = self.params
+        if p.color_edges and self.color is not None:
+            # OpenCV's Canny on a colour image takes the strongest channel's gradient at each pixel:
+            # a red bowl on brown wood has colour contrast that its gray levels lack.
+            src = cv2.GaussianBlur(self.color, (0, 0), p.blur_sigma) if p.blur_sigma > 0 else self.color
+            return cv2.Canny(src, lo, hi, L2gradient=True)
         return cv2.Canny(self.blurred, lo, hi, L2gradient=True)
 
     @cached_property
     def edge_points(self) -> np.ndarray:
         ys, xs = np.nonzero(self.edges)
         return np.stack([xs, ys], axis=1).astype(np.float64)
+
+    @cached_property
+    def edge_dist(self) -> np.ndarray:
+        """Distance (px) from every pixel to the nearest Canny edge pixel."""
+        return cv2.distanceTransform(cv2.bitwise_not(self.edges), cv2.DIST_L2, 3)
+
+    @cached_property
+    def wall_allow(self) -> np.ndarray:
+        """Allowed gap (px) between a rim outline and each box side (left, top, right, bottom)."""
+        allow = np.zeros(4)
+        if self.pp is None:
+            return allow
+        k = self.params.wall_allow_frac
+        dx, dy = self.box_center - self.pp
+        # A deep dish's wall shows on the side facing the principal point.
+        if dx > 0:
+            allow[0] = k * dx
+        else:
+            allow[2] = -k * dx
+        if dy > 0:
+            allow[1] = k * dy
+        else:
+            allow[3] = -k * dy
+        return allow
+
+    # ---------------------------------------------------------- scoring
+
+    @cached_property
+    def _support_map(self) -> np.ndarray:
+        """1 where an edge pixel lies within `support_px`, padded by one 0 pixel all round."""
+        m = (self.edge_dist <= self.params.support_px).astype(np.float32)
+        return cv2.copyMakeBorder(m, 1, 1, 1, 1, cv2.BORDER_CONSTANT, value=0)
+
+    def support(self, pts: np.ndarray) -> "float | np.ndarray":
+        """Share of outline sample points within `support_px` of an edge pixel.
+
+        pts: (K, 2) -> float, or (M, K, 2) -> (M,) for M outlines at once.
+        """
+        if pts.shape[-2] == 0:
+            return 0.0
+        sm = self._support_map
+        h, w = sm.shape
+        ix = np.clip(np.rint(pts[..., 0]).astype(np.int64) + 1, 0, w - 1)  # off-crop -> the 0 border
+        iy = np.clip(np.rint(pts[..., 1]).astype(np.int64) + 1, 0, h - 1)
+        return sm[iy, ix].mean(axis=-1)
+
+    def misfit(self, lo: np.ndarray, hi: np.ndarray, overhang_ok: float = 0.0) -> "float | np.ndarray":
+        """Box misfit (px) of a candidate extent lo = (xmin, ymin), hi = (xmax, ymax) ((2,) or (M, 2))."""
+        b = self.box
+        lo, hi = np.asarray(lo, np.float64), np.asarray(hi, np.float64)
+        gaps = np.stack([lo[..., 0] - b[0], lo[..., 1] - b[1], b[2] - hi[..., 0], b[3] - hi[..., 1]], axis=-1)
+        over = np.maximum(0.0, -gaps - overhang_ok)
+        short = np.maximum(0.0, gaps - self.wall_allow)
+        return (over + short).sum(axis=-1)
+
+    def score(self, pts: np.ndarray, lo=None, hi=None, overhang_ok: float = 0.0) -> "float | np.ndarray":
+        """support - box_weight * misfit / side, for (K, 2) points or (M, K, 2) batches."""
+        if lo is None:
+            lo, hi = pts.min(axis=-2), pts.max(axis=-2)
+        return self.support(pts) - self.params.box_weight * self.misfit(lo, hi, overhang_ok) / self.side
 
 
 # ---------------------------------------------------------------- helpers
@@ -128,7 +244,8 @@ def fit_circle_lsq(points: np.ndarray) -> tuple[float, float, float] | None:
     """Algebraic (Kasa) least-squares circle through (K, 2) points."""
     if len(points) < 3:
         return None
-    x, y = points[:, 0], points[:, 1]
+    m = points.mean(axis=0)
+    x, y = points[:, 0] - m[0], points[:, 1] - m[1]
     A = np.stack([x, y, np.ones_like(x)], axis=1)
     b = x * x + y * y
     sol, *_ = np.linalg.lstsq(A, b, rcond=None)
@@ -136,28 +253,36 @@ def fit_circle_lsq(points: np.ndarray) -> tuple[float, float, float] | None:
     r2 = sol[2] + xc * xc + yc * yc
     if not np.isfinite(r2) or r2 <= 0:
         return None
-    return float(xc), float(yc), float(np.sqrt(r2))
+    return float(xc + m[0]), float(yc + m[1]), float(np.sqrt(r2))
 
 
-def largest_contour(binary: np.ndarray) -> np.ndarray | None:
-    contours = cvc.find_contours(binary)
-    if not contours:
-        return None
-    return max(contours, key=cv2.contourArea)
+def _contours(binary: np.ndarray, min_area: float) -> list[np.ndarray]:
+    return [c for c in cvc.find_contours(binary) if len(c) >= 5 and cv2.contourArea(c) >= min_area]
 
 
-def mask_contour(crop: Crop) -> np.ndarray:
-    """Largest external contour of the crop's Otsu foreground (after an opening); NoGrasp if implausible."""
-    p = crop.params
-    _, m = crop.otsu
-    if p.polygon_open_px > 1:
-        k = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (p.polygon_open_px, p.polygon_open_px))
-        m = cv2.morphologyEx(m, cv2.MORPH_OPEN, k)
-    c = largest_contour(m)
-    box_area = (crop.box[2] - crop.box[0]) * (crop.box[3] - crop.box[1])
-    if c is None or len(c) < 5 or cv2.contourArea(c) < p.min_fill_frac * box_area:
-        raise NoGrasp("no dish outline found in the box")
-    return c.reshape(-1, 2).astype(np.float64)
+def _largest(contours: list[np.ndarray]) -> np.ndarray | None:
+    return max(contours, key=cv2.contourArea) if contours else None
+
+
+def _box_area(crop: Crop) -> float:
+    return float((crop.box[2] - crop.box[0]) * (crop.box[3] - crop.box[1]))
+
+
+def otsu_contour(crop: Crop) -> np.ndarray | None:
+    """Largest external contour of the crop's Otsu foreground, (K, 2) float, or None."""
+    c = _largest(_contours(crop.otsu[1], crop.params.min_fill_frac * _box_area(crop)))
+    return None if c is None else c.reshape(-1, 2).astype(np.float64)
+
+
+def closed_edge_contour(crop: Crop) -> np.ndarray | None:
+    """Largest external contour of the Canny map after a closing (the paper's ellipse path), or None."""
+    k = crop.params.ellipse_close_px
+    edges = crop.edges
+    if k > 1:
+        edges = cv2.morphologyEx(edges, cv2.MORPH_CLOSE, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (k, k)))
+    edges = cv2.bitwise_and(edges, crop.box_mask)
+    c = _largest(_contours(edges, crop.params.min_fill_frac * _box_area(crop)))
+    return None if c is None else c.reshape(-1, 2).astype(np.float64)
 
 
 def _extents(points: np.ndarray, yaw_deg: float) -> tuple[float, float]:
@@ -168,74 +293,115 @@ def _extents(points: np.ndarray, yaw_deg: float) -> tuple[float, float]:
     return float(a.max() - a.min()), float(b.max() - b.min())
 
 
-def _check_plausible_rect(crop: Crop, rect: "cvc.Rect | np.ndarray") -> bool:
-    """The axis-aligned extent of a rectangle (or of outline points) should roughly match the detection box."""
-    pts = rect.corners if isinstance(rect, cvc.Rect) else np.asarray(rect).reshape(-1, 2)
-    lo, hi = pts.min(axis=0), pts.max(axis=0)
-    bw, bh = crop.box[2] - crop.box[0], crop.box[3] - crop.box[1]
-    tol = 0.2 * crop.side + 3.0
-    return bool(
-        abs((hi[0] - lo[0]) - bw) <= tol
-        and abs((hi[1] - lo[1]) - bh) <= tol
-        and np.all(np.abs((lo + hi) / 2 - crop.box_center) <= tol)
-    )
+def _polyline_samples(poly: np.ndarray, n: int = 96) -> np.ndarray:
+    """n points evenly spaced along a closed polygon."""
+    p = np.asarray(poly, np.float64).reshape(-1, 2)
+    seg = np.roll(p, -1, axis=0) - p
+    L = np.hypot(seg[:, 0], seg[:, 1])
+    total = L.sum()
+    if total <= 0:
+        return p
+    s = np.linspace(0, total, n, endpoint=False)
+    cum = np.concatenate([[0], np.cumsum(L)])
+    i = np.clip(np.searchsorted(cum, s, side="right") - 1, 0, len(p) - 1)
+    t = (s - cum[i]) / np.maximum(L[i], 1e-12)
+    return p[i] + seg[i] * t[:, None]
 
 
 # ---------------------------------------------------------------- circle
 
 
-def fit_circle(crop: Crop) -> ShapeFit:
-    p = crop.params
-    side, bc = crop.side, crop.box_center
-    rmin, rmax = p.circle_r_min_frac * side, p.circle_r_max_frac * side
-    best: tuple[float, float, float] | None = None
-    note = None
-    eb = cv2.GaussianBlur(crop.edges, (0, 0), max(p.blur_sigma, 0.8))
-    circles = cvc.hough_circles(
-        eb, cv2.HOUGH_GRADIENT, p.circle_dp, max(side, 1.0), p.circle_param1, p.circle_param2,
-        int(np.floor(rmin)), int(np.ceil(rmax)),
-    )  # fmt: skip
-    if len(circles):
-        d_c = np.hypot(circles[:, 0] - bc[0], circles[:, 1] - bc[1])
-        ok = (d_c <= p.circle_center_tol_frac * side) & (circles[:, 2] >= rmin) & (circles[:, 2] <= rmax)
-        if np.any(ok):
-            cand = circles[ok]
-            # Prefer the circle that fills the box (the outer rim): centre offset + radius misfit.
-            score = np.hypot(cand[:, 0] - bc[0], cand[:, 1] - bc[1]) + np.abs(cand[:, 2] - side / 2.0)
-            best = tuple(float(x) for x in cand[int(np.argmin(score))])
-    if best is not None:
-        best = _refine_circle(crop, best)
-    elif p.use_fallbacks:
-        c = mask_contour(crop)
-        fit = fit_circle_lsq(c)
-        if fit is None:
-            raise NoGrasp("no circle found")
-        best, note = fit, "fallback: circle fitted to the Otsu outline"
-    else:
-        raise NoGrasp("no circle found")
-    xc, yc, r = best
-    if np.hypot(xc - bc[0], yc - bc[1]) > p.circle_center_tol_frac * side or not (rmin <= r <= rmax):
-        raise NoGrasp("no plausible circle in the box")
-    return ShapeFit(
-        point=np.array([xc, yc - r]), yaw_deg=-90.0, center=np.array([xc, yc]),
-        extent_closing=2 * r, extent_across=2 * r, rim=True, note=note,
-    )  # fmt: skip
+_UNIT72 = np.stack([np.cos(np.linspace(0, 2 * np.pi, 72, endpoint=False)), np.sin(np.linspace(0, 2 * np.pi, 72, endpoint=False))], 1)
+
+
+def _circle_scores(crop: Crop, circles: np.ndarray) -> np.ndarray:
+    """Scores of (M, 3) circles xc, yc, r."""
+    c = np.asarray(circles, np.float64).reshape(-1, 3)
+    pts = c[:, None, :2] + c[:, None, 2:3] * _UNIT72[None]
+    return crop.score(pts, c[:, :2] - c[:, 2:3], c[:, :2] + c[:, 2:3])
+
+
+def _circle_score(crop: Crop, c: tuple[float, float, float]) -> float:
+    return float(_circle_scores(crop, np.array([c]))[0])
+
+
+def _radial_peaks(crop: Crop, xc: float, yc: float, rmin: float, rmax: float) -> list[float]:
+    """Radii of concentric circles about (xc, yc) with strong edge support (radial edge profile peaks)."""
+    pts = crop.edge_points
+    if len(pts) == 0 or rmax <= rmin:
+        return []
+    d = np.hypot(pts[:, 0] - xc, pts[:, 1] - yc)
+    d = d[(d >= rmin) & (d < rmax)]
+    if d.size == 0:
+        return []
+    r0 = int(np.floor(rmin))
+    hist = np.bincount((d - r0).astype(np.int64), minlength=int(np.ceil(rmax)) - r0 + 1).astype(np.float64)
+    sm = np.convolve(hist, [1, 1, 1], mode="same")
+    radii = r0 + np.arange(len(hist)) + 0.5
+    frac = sm / (2 * np.pi * np.maximum(radii, 1.0))
+    out = []
+    for i in range(1, len(sm) - 1):
+        if frac[i] >= crop.params.circle_peak_support and sm[i] >= sm[i - 1] and sm[i] > sm[i + 1]:
+            w = hist[max(0, i - 1) : i + 2]
+            rr = radii[max(0, i - 1) : i + 2]
+            out.append(float((w * rr).sum() / max(w.sum(), 1e-9)))
+    return out
 
 
 def _refine_circle(crop: Crop, circ: tuple[float, float, float]) -> tuple[float, float, float]:
     p = crop.params
     pts = crop.edge_points
     xc, yc, r = circ
-    for _ in range(max(0, p.circle_refine_iters)):
+    band = p.circle_refine_band_px
+    for it in range(max(0, p.circle_refine_iters)):
         d = np.abs(np.hypot(pts[:, 0] - xc, pts[:, 1] - yc) - r)
-        sel = pts[d <= p.circle_refine_band_px]
+        sel = pts[d <= (band if it == 0 else max(1.5, band * 0.6))]
         if len(sel) < max(12, 0.5 * r):  # too little of the rim to trust a fit
             break
         fit = fit_circle_lsq(sel)
-        if fit is None or np.hypot(fit[0] - xc, fit[1] - yc) > 2 * p.circle_refine_band_px or abs(fit[2] - r) > 2 * p.circle_refine_band_px:
+        if fit is None or np.hypot(fit[0] - xc, fit[1] - yc) > 2 * band or abs(fit[2] - r) > 2 * band:
             break
         xc, yc, r = fit
     return xc, yc, r
+
+
+def fit_circle(crop: Crop) -> ShapeFit:
+    p = crop.params
+    bw, bh = crop.box[2] - crop.box[0], crop.box[3] - crop.box[1]
+    side, big = crop.side, max(bw, bh)
+    rmin, rmax = p.circle_r_min_frac * side, p.circle_r_max_frac * big
+    eb = cv2.GaussianBlur(crop.edges, (0, 0), max(p.blur_sigma, 0.8))
+    circles = cvc.hough_circles(
+        eb, cv2.HOUGH_GRADIENT, p.circle_dp, max(2.0, 0.1 * side), p.circle_param1, p.circle_param2,
+        int(np.floor(rmin)), int(np.ceil(rmax)),
+    )[: p.circle_max_candidates]  # fmt: skip
+    cands: list[tuple[tuple[float, float, float], str | None]] = []
+    for xc, yc, r in circles:
+        if not (crop.box[0] - 2 <= xc <= crop.box[2] + 2 and crop.box[1] - 2 <= yc <= crop.box[3] + 2):
+            continue
+        cands.append(((float(xc), float(yc), float(r)), None))
+        for rr in _radial_peaks(crop, xc, yc, rmin, rmax):
+            if abs(rr - r) > 1.0:
+                cands.append(((float(xc), float(yc), rr), None))
+    if p.use_fallbacks:
+        c = otsu_contour(crop)
+        if c is not None and (fit := fit_circle_lsq(c)) is not None:
+            cands.append((fit, "circle fitted to the Otsu outline"))
+    if not cands:
+        raise NoGrasp("no circle found")
+    scores = _circle_scores(crop, np.array([c for c, _ in cands]))
+    k = int(np.argmax(scores))
+    best, note = cands[k]
+    ref = _refine_circle(crop, best)
+    if _circle_score(crop, ref) >= scores[k] - 0.05:
+        best = ref
+    xc, yc, r = best
+    if _circle_score(crop, best) < p.min_score or not (rmin * 0.8 <= r <= rmax * 1.1):
+        raise NoGrasp("no plausible circle in the box")
+    return ShapeFit(
+        point=np.array([xc, yc - r]), yaw_deg=-90.0, center=np.array([xc, yc]),
+        extent_closing=2 * r, extent_across=2 * r, rim=True, note=note,
+    )  # fmt: skip
 
 
 # ---------------------------------------------------------------- square
@@ -276,28 +442,61 @@ def _intersect_lines(p1: np.ndarray, d1: np.ndarray, p2: np.ndarray, d2: np.ndar
     return p1 + s * d1
 
 
-def _refine_rect(crop: Crop, rect: cvc.Rect) -> cvc.Rect:
-    """Refit each side of the rectangle to the Canny pixels within a band of it (away from the corners)."""
+def _rect_samples(rect: cvc.Rect, per_side: int = 20, skip: float = 0.15) -> np.ndarray:
+    """Points along the four sides, leaving out `skip` of each side at the (maybe rounded) corners."""
+    c = rect.corners
+    t = np.linspace(skip, 1 - skip, per_side)
+    return np.concatenate([c[k] + (c[(k + 1) % 4] - c[k]) * t[:, None] for k in range(4)])
+
+
+def _rect_score(crop: Crop, rect: cvc.Rect) -> float:
+    lo, hi = rect.corners.min(axis=0), rect.corners.max(axis=0)
+    corner_tol = 0.08 * max(rect.side_lengths)  # rounded corners stop short of the sharp corners
+    return crop.score(_rect_samples(rect), lo, hi, overhang_ok=corner_tol)
+
+
+def _snap_sides(crop: Crop, rect: cvc.Rect) -> cvc.Rect:
+    """Move each side to the outermost straight edge parallel to it (inside the box), refit by line fits."""
     p = crop.params
     pts = crop.edge_points
     c = rect.corners
+    center = c.mean(axis=0)
+    b = crop.box
     lines = []
+    lens = rect.side_lengths
     for k in range(4):
-        a, b = c[k], c[(k + 1) % 4]
-        e = b - a
+        a, e = c[k], c[(k + 1) % 4] - c[k]
         L = float(np.hypot(*e))
         if L < 4:
             return rect
         e = e / L
-        n = np.array([-e[1], e[0]])
+        nrm = np.array([-e[1], e[0]])
+        if np.dot(nrm, a - center) < 0:
+            nrm = -nrm
+        other = lens[(k + 1) % 2]
         rel = pts - a
-        along, off = rel @ e, rel @ n
-        sel = (np.abs(off) <= p.square_refine_band_px) & (along >= 0.15 * L) & (along <= 0.85 * L)
-        if np.count_nonzero(sel) >= max(8, 0.2 * L):
-            vx, vy, x0, y0 = cv2.fitLine(pts[sel].astype(np.float32), cv2.DIST_HUBER, 0, 0.01, 0.01).ravel()
-            lines.append((np.array([x0, y0], np.float64), np.array([vx, vy], np.float64)))
-        else:
-            lines.append((a, e))
+        along, off = rel @ e, rel @ nrm
+        reach = p.square_snap_frac * other
+        sel = (along >= 0.15 * L) & (along <= 0.85 * L) & (off >= -reach) & (off <= reach)
+        # keep edge pixels inside the box (+2 px)
+        sel &= (pts[:, 0] >= b[0] - 2) & (pts[:, 0] <= b[2] + 2) & (pts[:, 1] >= b[1] - 2) & (pts[:, 1] <= b[3] + 2)
+        chosen = None
+        if np.count_nonzero(sel) >= 8:
+            o = off[sel]
+            lo = int(np.floor(o.min()))
+            hist = np.bincount((o - lo).astype(np.int64)).astype(np.float64)
+            sm = np.convolve(hist, [1, 1, 1], mode="same")
+            need = p.square_snap_support * 0.7 * L
+            peaks = [i for i in range(len(sm)) if sm[i] >= need and (i == 0 or sm[i] >= sm[i - 1]) and (i == len(sm) - 1 or sm[i] >= sm[i + 1])]
+            if peaks:
+                t0 = lo + peaks[-1] + 0.5  # the outermost strong parallel edge
+                near = sel & (np.abs(off - t0) <= p.square_refine_band_px)
+                if np.count_nonzero(near) >= 8:
+                    vx, vy, x0, y0 = cv2.fitLine(pts[near].astype(np.float32), cv2.DIST_HUBER, 0, 0.01, 0.01).ravel()
+                    d = np.array([vx, vy], np.float64)
+                    if abs(np.dot(d, e)) >= np.cos(np.radians(8)):
+                        chosen = (np.array([x0, y0], np.float64), d)
+        lines.append(chosen if chosen is not None else (a, e))
     corners = []
     for k in range(4):
         q = _intersect_lines(*lines[k - 1], *lines[k])
@@ -305,42 +504,56 @@ def _refine_rect(crop: Crop, rect: cvc.Rect) -> cvc.Rect:
             return rect
         corners.append(q)
     corners = np.array(corners)
-    # Reject a refinement that moved a corner far (a band that caught another edge).
-    if np.max(np.hypot(*(corners - c).T)) > 3 * p.square_refine_band_px:
+    new = cvc.Rect(center=corners.mean(axis=0), corners=corners)
+    if min(new.side_lengths) < 0.3 * crop.side:
         return rect
-    return cvc.Rect(center=corners.mean(axis=0), corners=corners)
+    return new
 
 
-def fit_square(crop: Crop) -> ShapeFit:
+def _hough_rect(crop: Crop) -> cvc.Rect | None:
     p = crop.params
     side = crop.side
-    note = None
     lines = cvc.hough_lines_p(
         crop.edges, p.hough_rho, np.radians(p.hough_theta_deg), p.hough_threshold,
         max(4.0, p.hough_min_line_frac * side), p.hough_max_gap_px,
     )  # fmt: skip
-    rect = None
-    if len(lines) >= 2:
-        if len(lines) > 80:  # keep the longest: O(n^2) pairs
-            lens = np.hypot(lines[:, 2] - lines[:, 0], lines[:, 3] - lines[:, 1])
-            lines = lines[np.argsort(-lens)[:80]]
-        pts = _segment_intersections(lines, p.square_angle_tol_deg, p.square_corner_reach_frac * side)
-        h, w = crop.gray.shape
-        inside = (pts[:, 0] >= -2) & (pts[:, 0] <= w + 1) & (pts[:, 1] >= -2) & (pts[:, 1] <= h + 1)
-        pts = pts[inside]
-        if len(pts) >= 3:
-            r = cvc.min_area_rect(pts)
-            if min(r.side_lengths) >= 0.3 * side and _check_plausible_rect(crop, r):
-                rect = r
-    if rect is None:
-        if not p.use_fallbacks:
-            raise NoGrasp("no square corners found")
-        rect = cvc.min_area_rect(mask_contour(crop))
-        note = "fallback: minAreaRect of the Otsu outline"
-        if not _check_plausible_rect(crop, rect):
-            raise NoGrasp("no square outline found in the box")
-    if p.square_refine:
-        rect = _refine_rect(crop, rect)
+    if len(lines) < 2:
+        return None
+    if len(lines) > 80:  # keep the longest: O(n^2) pairs
+        lens = np.hypot(lines[:, 2] - lines[:, 0], lines[:, 3] - lines[:, 1])
+        lines = lines[np.argsort(-lens)[:80]]
+    pts = _segment_intersections(lines, p.square_angle_tol_deg, p.square_corner_reach_frac * side)
+    b = crop.box
+    tol = 0.1 * side + 2
+    inside = (pts[:, 0] >= b[0] - tol) & (pts[:, 0] <= b[2] + tol) & (pts[:, 1] >= b[1] - tol) & (pts[:, 1] <= b[3] + tol)
+    pts = pts[inside]
+    if len(pts) < 3:
+        return None
+    r = cvc.min_area_rect(pts)
+    return r if min(r.side_lengths) >= 0.3 * side else None
+
+
+def fit_square(crop: Crop) -> ShapeFit:
+    p = crop.params
+    cands: list[tuple[cvc.Rect, str | None]] = []
+    r = _hough_rect(crop)
+    if r is not None:
+        cands.append((r, None))
+    if p.use_fallbacks:
+        c = otsu_contour(crop)
+        if c is not None:
+            cands.append((cvc.min_area_rect(c), "rectangle of the Otsu outline"))
+    if not cands:
+        raise NoGrasp("no square outline found in the box")
+    best, best_s, note = None, -np.inf, None
+    for rect, nt in cands:
+        for rr in (rect, _snap_sides(crop, rect)) if p.square_refine else (rect,):
+            s = _rect_score(crop, rr)
+            if s > best_s:
+                best, best_s, note = rr, s, nt
+    if best_s < p.min_score:
+        raise NoGrasp("no square outline found in the box")
+    rect = best
     mids = rect.edge_midpoints()
     k = choose_candidate(mids)
     yaw = direction_deg(mids[k] - rect.center)
@@ -353,14 +566,31 @@ def fit_square(crop: Crop) -> ShapeFit:
 # ---------------------------------------------------------------- polygon
 
 
+def _contour_score(crop: Crop, c: np.ndarray) -> float:
+    return crop.score(_polyline_samples(c, 96), c.min(axis=0), c.max(axis=0))
+
+
 def fit_polygon(crop: Crop) -> ShapeFit:
-    c = mask_contour(crop)
-    if not _check_plausible_rect(crop, c):
+    p = crop.params
+    cands: list[tuple[np.ndarray, str | None]] = []
+    c = otsu_contour(crop)
+    if c is not None:
+        cands.append((c, None))
+    if p.use_fallbacks:
+        c2 = closed_edge_contour(crop)
+        if c2 is not None:
+            cands.append((c2, "closed Canny outline"))
+    if not cands:
+        raise NoGrasp("no dish outline found in the box")
+    scores = [_contour_score(crop, c) for c, _ in cands]
+    k = int(np.argmax(scores))
+    if scores[k] < p.min_score:
         raise NoGrasp("polygon outline does not match the box")
+    c, note = cands[k]
     rect = cvc.min_area_rect(c)
     yaw = rect.short_side_direction_deg()
     l0, l1 = rect.side_lengths
-    return ShapeFit(rect.center.copy(), yaw, rect.center.copy(), min(l0, l1), max(l0, l1), rim=False)
+    return ShapeFit(rect.center.copy(), yaw, rect.center.copy(), min(l0, l1), max(l0, l1), rim=False, note=note, outline=c)
 
 
 # ---------------------------------------------------------------- ellipse
@@ -376,36 +606,71 @@ def _ellipse_band(pts: np.ndarray, e: cvc.Ellipse, band: float) -> np.ndarray:
     return pts[dist <= band]
 
 
+def _ellipse_pts(e: cvc.Ellipse, n: int = 72) -> np.ndarray:
+    t = np.linspace(0, 2 * np.pi, n, endpoint=False)
+    th = np.radians(e.major_deg)
+    x, y = e.a * np.cos(t), e.b * np.sin(t)
+    return np.stack([e.center[0] + x * np.cos(th) - y * np.sin(th), e.center[1] + x * np.sin(th) + y * np.cos(th)], 1)
+
+
+def _ellipse_extent(e: cvc.Ellipse) -> tuple[np.ndarray, np.ndarray]:
+    th = np.radians(e.major_deg)
+    hx = np.sqrt((e.a * np.cos(th)) ** 2 + (e.b * np.sin(th)) ** 2)
+    hy = np.sqrt((e.a * np.sin(th)) ** 2 + (e.b * np.cos(th)) ** 2)
+    return e.center - (hx, hy), e.center + (hx, hy)
+
+
+def _ellipse_ok(crop: Crop, e: cvc.Ellipse) -> bool:
+    big = max(crop.box[2] - crop.box[0], crop.box[3] - crop.box[1])
+    return bool(np.isfinite(e.a) and np.isfinite(e.b) and np.all(np.isfinite(e.center)) and 0.1 * crop.side < e.b <= e.a < 0.75 * big)
+
+
+def _ellipse_score(crop: Crop, e: cvc.Ellipse) -> float:
+    lo, hi = _ellipse_extent(e)
+    return crop.score(_ellipse_pts(e), lo, hi)
+
+
+def _edge_chains(crop: Crop, min_len: int) -> list[np.ndarray]:
+    chains = cvc.find_contours(cv2.bitwise_and(crop.edges, crop.box_mask), cv2.RETR_LIST, cv2.CHAIN_APPROX_NONE)
+    # A 1-px chain's contour runs along both sides: halve the point count for its length.
+    return [c.reshape(-1, 2).astype(np.float64) for c in chains if len(c) >= 2 * min_len]
+
+
 def fit_ellipse(crop: Crop) -> ShapeFit:
     p = crop.params
-    note = None
-    e = None
-    edges = crop.edges
-    if p.ellipse_close_px > 1:
-        k = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (p.ellipse_close_px, p.ellipse_close_px))
-        edges = cv2.morphologyEx(edges, cv2.MORPH_CLOSE, k)
-    c = largest_contour(edges)
-    box_area = (crop.box[2] - crop.box[0]) * (crop.box[3] - crop.box[1])
-    if c is not None and len(c) >= 5 and cv2.contourArea(c) >= p.min_fill_frac * box_area:
-        e = cvc.fit_ellipse(c.reshape(-1, 2))
-    elif p.use_fallbacks:
-        e = cvc.fit_ellipse(mask_contour(crop))
-        note = "fallback: ellipse fitted to the Otsu outline"
-    else:
-        raise NoGrasp("no closed outline found")
-    if not (np.isfinite(e.a) and np.isfinite(e.b) and e.b > 0.15 * crop.side and e.a < 0.8 * max(crop.box[2] - crop.box[0], crop.box[3] - crop.box[1])):
+    cands: list[tuple[cvc.Ellipse, str | None]] = []
+    c = closed_edge_contour(crop)
+    if c is not None:
+        cands.append((cvc.fit_ellipse(c), None))
+    if p.use_fallbacks:
+        per = np.pi * (crop.box[2] - crop.box[0] + crop.box[3] - crop.box[1]) / 2
+        chains = sorted(_edge_chains(crop, int(0.2 * per)), key=len, reverse=True)[:6]
+        for ch in chains:
+            cands.append((cvc.fit_ellipse(ch), "ellipse fitted to an edge chain"))
+        oc = otsu_contour(crop)
+        if oc is not None:
+            cands.append((cvc.fit_ellipse(oc), "ellipse fitted to the Otsu outline"))
+    cands = [(e, n) for e, n in cands if _ellipse_ok(crop, e)]
+    if not cands:
         raise NoGrasp("no plausible ellipse in the box")
-    # Refine: refit to the raw Canny pixels near the first fit (the closed contour sits ~1 px outside).
-    for _ in range(2):
-        sel = _ellipse_band(crop.edge_points, e, p.ellipse_refine_band_px)
+    scores = [_ellipse_score(crop, e) for e, _ in cands]
+    k = int(np.argmax(scores))
+    e, note = cands[k]
+    s = scores[k]
+    # Refine: refit to the raw Canny pixels near the fit (a closed contour sits ~1 px outside the edge).
+    for it in range(2):
+        sel = _ellipse_band(crop.edge_points, e, p.ellipse_refine_band_px if it == 0 else max(1.5, 0.6 * p.ellipse_refine_band_px))
         if len(sel) < max(20, 0.5 * (e.a + e.b)):
             break
         e2 = cvc.fit_ellipse(sel)
-        if not (np.isfinite(e2.a) and np.isfinite(e2.b)) or np.hypot(*(e2.center - e.center)) > 3 * p.ellipse_refine_band_px or abs(e2.a - e.a) > 3 * p.ellipse_refine_band_px or abs(e2.b - e.b) > 3 * p.ellipse_refine_band_px:
+        if not _ellipse_ok(crop, e2):
             break
-        e = e2
-    if abs(np.hypot(*(e.center - crop.box_center))) > 0.25 * crop.side + 3:
-        raise NoGrasp("ellipse centre far from the box centre")
+        s2 = _ellipse_score(crop, e2)
+        if s2 < s - 0.05:
+            break
+        e, s = e2, s2
+    if s < p.min_score:
+        raise NoGrasp("no plausible ellipse in the box")
     ends = e.axis_ends()
     if p.ellipse_axis == "major":
         cand = ends[:2]
@@ -434,34 +699,53 @@ def _hull_centroid_axes(hull: np.ndarray) -> tuple[np.ndarray, float]:
     return np.array([cx, cy]), cvc.fold_deg(major + 90.0)
 
 
+def _hull(pts: np.ndarray) -> np.ndarray | None:
+    if len(pts) < 3:
+        return None
+    h = cv2.convexHull(pts.astype(np.float32)).reshape(-1, 2).astype(np.float64)
+    return h if len(h) >= 3 else None
+
+
+def _mask_hull(crop: Crop, mask: np.ndarray) -> np.ndarray | None:
+    """Hull of all sizeable components of a mask (several parts, e.g. a pair of chopsticks)."""
+    cs = _contours(mask, 0.02 * _box_area(crop))
+    return _hull(np.concatenate([c.reshape(-1, 2) for c in cs]).astype(np.float64)) if cs else None
+
+
 def fit_irregular(crop: Crop) -> ShapeFit:
     p = crop.params
-    note = None
     lines = cvc.hough_lines_p(
         crop.edges, p.hough_rho, np.radians(p.hough_theta_deg), p.irregular_threshold,
         p.irregular_min_line_px, p.hough_max_gap_px,
     )  # fmt: skip
     pts = lines.reshape(-1, 2).astype(np.float64)
-    # Keep end points inside the detection box (plus a little): the crop margin is background.
     b = crop.box
-    tol = 2.0
-    if len(pts):
-        inb = (pts[:, 0] >= b[0] - tol) & (pts[:, 0] <= b[2] + tol) & (pts[:, 1] >= b[1] - tol) & (pts[:, 1] <= b[3] + tol)
-        pts = pts[inb]
-    hull = None
-    box_area = (b[2] - b[0]) * (b[3] - b[1])
-    if len(pts) >= 3:
-        h = cv2.convexHull(pts.astype(np.float32)).reshape(-1, 2).astype(np.float64)
-        if len(h) >= 3 and cv2.contourArea(h.astype(np.float32)) >= p.min_fill_frac * box_area:
-            hull = h
-    if hull is None:
-        if not p.use_fallbacks:
-            raise NoGrasp("no outline segments found")
-        hull = cv2.convexHull(mask_contour(crop).astype(np.float32)).reshape(-1, 2).astype(np.float64)
-        note = "fallback: hull of the Otsu outline"
+    if len(pts):  # end points inside the detection box (plus a little): the crop margin is background
+        tol = 1.5
+        pts = pts[(pts[:, 0] >= b[0] - tol) & (pts[:, 0] <= b[2] + tol) & (pts[:, 1] >= b[1] - tol) & (pts[:, 1] <= b[3] + tol)]
+    cands: list[tuple[np.ndarray, str | None]] = []
+    min_area = p.min_fill_frac * 0.25 * _box_area(crop)
+    h = _hull(pts)
+    if h is not None and cv2.contourArea(h.astype(np.float32)) >= min_area:
+        cands.append((h, None))
+    if p.use_fallbacks:
+        for mask, note in ((crop.otsu[1], "hull of the Otsu mask"),):
+            h2 = _mask_hull(crop, mask)
+            if h2 is not None and cv2.contourArea(h2.astype(np.float32)) >= min_area:
+                cands.append((h2, note))
+        c = closed_edge_contour(crop)
+        if c is not None:
+            h3 = _hull(c)
+            if h3 is not None:
+                cands.append((h3, "hull of the closed Canny outline"))
+    if not cands:
+        raise NoGrasp("no outline found in the box")
+    scores = [_contour_score(crop, h) for h, _ in cands]
+    k = int(np.argmax(scores))
+    hull, note = cands[k]
     center, yaw = _hull_centroid_axes(hull)
     ec, ea = _extents(hull, yaw)
-    return ShapeFit(center, yaw, center.copy(), ec, ea, rim=False, note=note)
+    return ShapeFit(center, yaw, center.copy(), ec, ea, rim=False, note=note, outline=hull)
 
 
 FITTERS = {

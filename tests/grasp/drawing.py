@@ -87,9 +87,9 @@ def noise(img, rng, sigma=4.0):
 
 
 def bbox(pts) -> list[float]:
-    """Tight visible box x1, y1, x2, y2 (x2/y2 = the extreme coordinates)."""
+    """Tight box in the pixel-edge convention (as detectors and the synthetic truth give them): extent + 0.5."""
     lo, hi = np.min(pts, 0), np.max(pts, 0)
-    return [float(lo[0]), float(lo[1]), float(hi[0]), float(hi[1])]
+    return [float(lo[0]) + 0.5, float(lo[1]) + 0.5, float(hi[0]) + 0.5, float(hi[1]) + 0.5]
 
 
 def hull_centroid(pts):

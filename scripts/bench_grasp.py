@@ -1,0 +1,249 @@
+#!/usr/bin/env python
+"""Benchmark grasp extraction on synthetic scenes with exact ground truth.
+
+For every dish that is fully visible (inside the image and not occluded by
+more than --max-occluded), per shape type:
+
+  px_med / px_p95  grasp-point error: distance to the nearest of grasp_candidates_uv (px)
+  mm_med / mm_p95  3-D error of camera_xyz (from the scene's noisy depth) against grasp_xyz (mm)
+  yaw_med          yaw error modulo yaw_symmetry_deg (deg; square and polygon only, where the
+                   yaw is a property of the outline, not of the chosen point)
+  ok               share of dishes with an ok grasp (and with depth: share with 3-D)
+  ms_med           extraction time per detection (median wall-clock ms; includes depth)
+  cpu_ms_med       the same in process CPU time (less sensitive to other load on the machine)
+
+Also reported: how many dishes cut by the image border are rejected ("cut off").
+
+Boxes come from the scene's ground-truth visible boxes, optionally jittered by
+up to --jitter px per coordinate to mimic a detector, or from a detector with
+--model MODEL.onnx (detections matched to the truth by IoU >= 0.5; unmatched
+truth counts as a miss of the detector, not of grasp extraction, and is left out).
+
+    .venv/bin/python scripts/bench_grasp.py --scenes 300 --jitter 2
+    .venv/bin/python scripts/bench_grasp.py --scenes 300 --json results.json
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from collections import defaultdict
+
+import numpy as np
+
+from edgegrasp.grasp import CUT_OFF_REASON, CameraIntrinsics, GraspParams, extract_grasp
+from edgegrasp.results import ShapeType
+
+TARGETS = {"px_med": 2.0, "px_p95": 6.0, "mm_med": 4.0, "yaw_med": 3.0, "ms_med": 1.0}
+
+
+def _render(seed: int, imgsz: int, cache: str | None = None):
+    """render_scene(seed), optionally cached as a pickle in `cache` (rendering dominates tuning runs)."""
+    path = None
+    if cache:
+        import os
+        import pickle
+
+        os.makedirs(cache, exist_ok=True)
+        path = os.path.join(cache, f"scene_{imgsz}_{seed}.pkl")
+        if os.path.exists(path):
+            with open(path, "rb") as fh:
+                return pickle.load(fh)
+    try:
+        from edgegrasp.synth import render_scene
+    except ImportError as e:  # pragma: no cover - the synth package is written in parallel
+        sys.exit(f"edgegrasp.synth.render_scene is not available yet: {e}")
+    sc = render_scene(seed, imgsz=imgsz)
+    if path:
+        import pickle
+
+        with open(path, "wb") as fh:
+            pickle.dump(sc, fh)
+    return sc
+
+
+def _iou(a: np.ndarray, b: np.ndarray) -> float:
+    w = max(0.0, min(a[2], b[2]) - max(a[0], b[0]))
+    h = max(0.0, min(a[3], b[3]) - max(a[1], b[1]))
+    inter = w * h
+    union = (a[2] - a[0]) * (a[3] - a[1]) + (b[2] - b[0]) * (b[3] - b[1]) - inter
+    return inter / union if union > 0 else 0.0
+
+
+class ModelBoxes:
+    """Hook for detector boxes: --model MODEL.onnx runs edgegrasp.runtime's Detector (imported lazily)."""
+
+    def __init__(self, path: str) -> None:
+        try:
+            from edgegrasp.runtime.detector import Detector
+        except ImportError as e:
+            sys.exit(f"--model needs edgegrasp.runtime.detector: {e}")
+        self.det = Detector(path)
+
+    def boxes_for(self, image_rgb: np.ndarray, truth_boxes: list[np.ndarray]) -> list[np.ndarray | None]:
+        """One detector box per truth box (greedy IoU >= 0.5 matching), None where missed."""
+        dets = self.det.detect(image_rgb, color="rgb")
+        used: set[int] = set()
+        out: list[np.ndarray | None] = []
+        for tb in truth_boxes:
+            best, bi = 0.5, None
+            for k in range(len(dets)):
+                if k in used:
+                    continue
+                v = _iou(tb, dets.xyxy[k])
+                if v >= best:
+                    best, bi = v, k
+            if bi is None:
+                out.append(None)
+            else:
+                used.add(bi)
+                out.append(dets.xyxy[bi].astype(np.float64))
+        return out
+
+
+def _yaw_err(a: float, b: float, sym: float) -> float:
+    d = (a - b + sym / 2.0) % sym - sym / 2.0
+    return abs(d)
+
+
+def run(args: argparse.Namespace) -> dict:
+    params = GraspParams.from_dict(json.loads(args.params)) if args.params else GraspParams()
+    rng = np.random.default_rng(args.seed + 12345)
+    model = ModelBoxes(args.model) if args.model else None
+    stats: dict[str, dict[str, list]] = defaultdict(lambda: defaultdict(list))
+    cut = {"n": 0, "rejected": 0}
+    failures: list[dict] = []
+    for s in range(args.seed, args.seed + args.scenes):
+        sc = _render(s, args.imgsz, args.cache)
+        cam = CameraIntrinsics.from_dict(sc.camera.to_dict())
+        objs = sc.objects
+        tboxes = [np.asarray(o.bbox, np.float64) for o in objs]
+        boxes = model.boxes_for(sc.image, tboxes) if model else [b.copy() for b in tboxes]
+        for oi, (o, box) in enumerate(zip(objs, boxes)):
+            if box is None:
+                continue
+            if model is None and args.jitter > 0:
+                box = box + rng.uniform(-args.jitter, args.jitter, 4)
+            if args.shapes and o.shape not in args.shapes.split(","):
+                continue
+            if not o.fully_visible:
+                cut["n"] += 1
+                g = extract_grasp(sc.image, box, o.shape, depth=sc.depth_mm, camera=cam, params=params)
+                cut["rejected"] += int((not g.ok) and g.reason == CUT_OFF_REASON)
+                continue
+            if o.occluded_fraction > args.max_occluded:
+                continue
+            t0, c0 = time.perf_counter(), time.process_time()
+            g = extract_grasp(sc.image, box, o.shape, depth=sc.depth_mm, camera=cam, params=params)
+            dt, dc = (time.perf_counter() - t0) * 1000.0, (time.process_time() - c0) * 1000.0
+            st = stats[o.shape]
+            st["ms"].append(dt)
+            st["cpu_ms"].append(dc)
+            st["ok"].append(g.ok)
+            if not g.ok:
+                failures.append({"scene": s, "obj": oi, "name": o.name, "reason": g.reason})
+                continue
+            cands = np.asarray(o.grasp_candidates_uv, np.float64).reshape(-1, 2)
+            e = float(np.min(np.hypot(cands[:, 0] - g.u, cands[:, 1] - g.v)))
+            st["px"].append(e)
+            if e > args.show_over:
+                failures.append({"scene": s, "obj": oi, "name": o.name, "px": round(e, 2), "note": g.reason})
+            st["has3d"].append(g.camera_xyz is not None)
+            if g.camera_xyz is not None:
+                st["mm"].append(1000.0 * float(np.linalg.norm(np.subtract(g.camera_xyz, o.grasp_xyz))))
+            if o.shape in ("square", "polygon"):
+                st["yaw"].append(_yaw_err(g.yaw_deg, o.yaw_deg, o.yaw_symmetry_deg))
+
+    def q(v: list, p: float) -> float | None:
+        return round(float(np.percentile(v, p)), 3) if len(v) else None
+
+    rows = {}
+    allst: dict[str, list] = defaultdict(list)
+    for shape in [t.value for t in ShapeType]:
+        st = stats.get(shape)
+        if not st:
+            continue
+        for k, v in st.items():
+            allst[k].extend(v)
+        rows[shape] = _row(st, q)
+    rows["all"] = _row(allst, q)
+    return {
+        "config": {
+            "scenes": args.scenes, "seed": args.seed, "imgsz": args.imgsz, "jitter": args.jitter,
+            "model": args.model, "max_occluded": args.max_occluded,
+        },
+        "targets": TARGETS,
+        "rows": rows,
+        "cut_off": {"n": cut["n"], "rejected": cut["rejected"]},
+        "failures": failures[: args.max_failures],
+    }
+
+
+def _row(st: dict, q) -> dict:
+    n = len(st["ok"])
+    return {
+        "n": n,
+        "ok": round(float(np.mean(st["ok"])), 4) if n else None,
+        "ok_3d": round(float(np.mean(st["has3d"])), 4) if st["has3d"] else None,
+        "px_med": q(st["px"], 50),
+        "px_p95": q(st["px"], 95),
+        "mm_med": q(st["mm"], 50),
+        "mm_p95": q(st["mm"], 95),
+        "yaw_med": q(st["yaw"], 50),
+        "yaw_p95": q(st["yaw"], 95),
+        "ms_med": q(st["ms"], 50),
+        "cpu_ms_med": q(st["cpu_ms"], 50),
+    }
+
+
+def print_table(res: dict) -> None:
+    cols = ["n", "ok", "ok_3d", "px_med", "px_p95", "mm_med", "mm_p95", "yaw_med", "yaw_p95", "ms_med", "cpu_ms_med"]
+    print(f"{'shape':<10}" + "".join(f"{c:>11}" if c == "cpu_ms_med" else f"{c:>9}" for c in cols))
+    for shape, r in res["rows"].items():
+        cells = []
+        for c in cols:
+            v = r[c]
+            cells.append(f"{'-':>9}" if v is None else (f"{v:>9d}" if isinstance(v, int) else f"{v:>9.3g}"))
+        print(f"{shape:<10}" + "".join(cells))
+    t = res["targets"]
+    print("targets: " + ", ".join(f"{k} <= {v}" for k, v in t.items()))
+    c = res["cut_off"]
+    print(f"cut by the border: {c['rejected']}/{c['n']} rejected as '{CUT_OFF_REASON}'")
+    cfg = res["config"]
+    print(f"boxes: {'model ' + cfg['model'] if cfg['model'] else 'truth, jitter +-%g px' % cfg['jitter']}; scenes {cfg['scenes']} from seed {cfg['seed']}")
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--scenes", type=int, default=200)
+    ap.add_argument("--seed", type=int, default=1000)
+    ap.add_argument("--imgsz", type=int, default=416)
+    ap.add_argument("--jitter", type=float, default=0.0, help="uniform box jitter per coordinate, px")
+    ap.add_argument("--model", default=None, help="ONNX detector for the boxes instead of the truth")
+    ap.add_argument("--max-occluded", type=float, default=0.0, help="largest occluded_fraction counted as visible")
+    ap.add_argument("--params", default=None, help="GraspParams overrides as JSON")
+    ap.add_argument("--cache", default=None, help="cache rendered scenes in this folder (for repeated tuning runs)")
+    ap.add_argument("--shapes", default=None, help="comma-separated shape types to evaluate (default all)")
+    ap.add_argument("--json", default=None, help="write the results here ('-' for stdout)")
+    ap.add_argument("--show-over", type=float, default=6.0, help="list grasps with a larger px error")
+    ap.add_argument("--max-failures", type=int, default=40)
+    ap.add_argument("--failures", action="store_true", help="print the failures list")
+    args = ap.parse_args(argv)
+    res = run(args)
+    if args.json == "-":
+        print(json.dumps(res, indent=2))
+        return 0
+    print_table(res)
+    if args.failures:
+        for f in res["failures"]:
+            print("  ", f)
+    if args.json:
+        with open(args.json, "w") as fh:
+            json.dump(res, fh, indent=2)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
