@@ -55,6 +55,10 @@ def yolo_rows(objects: list, width: int, height: int) -> str:
     return "\n".join(rows) + ("\n" if rows else "")
 
 
+def _init_worker() -> None:
+    cv2.setNumThreads(1)  # one process per core: OpenCV's own threads only fight each other
+
+
 def _job(args: tuple) -> dict:
     out, split, i, seed, imgsz = args
     scene = render_scene(scene_seed(seed, split, i), imgsz)
@@ -108,11 +112,12 @@ def data_yaml_text(splits: dict[str, int]) -> str:
 
 
 def generate_dataset(out: str | os.PathLike, n_train: int, n_val: int, seed: int = 0, imgsz: int = 416,
-                     workers: int = 2, n_test: int = 0, progress: bool | Callable[[str, int, int], Any] = False,
+                     workers: int = 2, n_test: int = 0, progress: Callable[[str, int, int], Any] | None = None,
                      summary: dict | None = None) -> Path:
     """Render and write a dataset; returns the path of its data.yaml (written last).
 
-    progress: True for a rich progress bar on stderr, or a callback (split, done, total).
+    progress: optional callback (split, done, total), called once with done = 0 per split and after
+    every scene (the CLI draws a rich progress bar with it).
     summary: if a dict is given it is filled with counts and timings.
     """
     out = Path(out)
@@ -121,21 +126,18 @@ def generate_dataset(out: str | os.PathLike, n_train: int, n_val: int, seed: int
     splits = {s: n for s, n in (("train", n_train), ("val", n_val), ("test", n_test)) if n > 0 or s != "test"}
     cam = Camera.from_fov(imgsz)
     t0 = time.perf_counter()
-    bar = None
-    if progress is True:
-        from rich.console import Console
-        from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
-        bar = Progress(TextColumn("synth {task.description}"), BarColumn(), MofNCompleteColumn(),
-                       TimeRemainingColumn(), console=Console(stderr=True))
-        bar.start()
     cls_count: Counter = Counter()
     n_obj = n_full = 0
-    pool = get_context("spawn").Pool(workers) if workers > 1 else None
+    pool = get_context("spawn").Pool(workers, initializer=_init_worker) if workers > 1 else None
+    cv_threads = cv2.getNumThreads()
+    if pool is None:
+        cv2.setNumThreads(1)
     try:
         for split, n in splits.items():
             root = out / split
             _clean_split(root)
-            task = bar.add_task(split, total=n) if bar else None
+            if progress:
+                progress(split, 0, n)
             jobs = [(str(out), split, i, seed, imgsz) for i in range(n)]
             it = pool.imap(_job, jobs, chunksize=4) if pool else map(_job, jobs)
             records = []
@@ -145,17 +147,14 @@ def generate_dataset(out: str | os.PathLike, n_train: int, n_val: int, seed: int
                     cls_count[o[0]] += 1
                     n_obj += 1
                     n_full += bool(o[2])
-                if bar:
-                    bar.advance(task)
-                elif callable(progress):
+                if progress:
                     progress(split, len(records), n)
             _write(root / "annotations.json", json.dumps(_coco(records, imgsz)).encode())
     finally:
+        cv2.setNumThreads(cv_threads)
         if pool:
             pool.close()
             pool.join()
-        if bar:
-            bar.stop()
     atomic_write_text(out / "camera.json", json.dumps(cam.to_dict(), indent=2) + "\n")
     atomic_write_text(out / "data.yaml", data_yaml_text(splits))
     secs = time.perf_counter() - t0

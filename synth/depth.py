@@ -43,25 +43,26 @@ def stereo_depth(z_true: np.ndarray, fx: float, rng: np.random.Generator, *, spe
     if clean:
         return np.clip(np.round(z_true * 1000.0), 0, 65535).astype(np.uint16)
     sigma = depth_sigma_m(z_true).astype(np.float32)
-    noise = (0.82 * rng.standard_normal((h, w)).astype(np.float32) + 0.57 * smooth_noise(rng, h, w, 10)) * sigma
+    noise = (0.82 * rng.standard_normal((h, w), dtype=np.float32) + 0.57 * smooth_noise(rng, h, w, 10)) * sigma
     z = z_true.astype(np.float32) + noise
     invalid = np.zeros((h, w), bool)
     # occlusion band left of raised edges
     disp = (fx * BASELINE_M / np.maximum(z_true, 1e-3)).astype(np.float32)
-    for k in range(1, MAX_SHIFT_PX + 1):
+    kmax = int(min(MAX_SHIFT_PX, np.floor(float(disp.max() - disp.min()))))
+    for k in range(1, kmax + 1):
         invalid[:, :-k] |= (disp[:, k:] - disp[:, :-k]) >= k
     # depth-edge dropouts
     gy = np.abs(np.diff(z_true, axis=0, prepend=z_true[:1]))
     gx = np.abs(np.diff(z_true, axis=1, prepend=z_true[:, :1]))
     edges = np.maximum(gx, gy) > EDGE_STEP_M
     edges = cv2.dilate(edges.astype(np.uint8), np.ones((2, 2), np.uint8)).astype(bool)
-    invalid |= edges & (rng.random((h, w)) < 0.4)
+    invalid |= edges & (rng.random((h, w), dtype=np.float32) < 0.4)
     if specular is not None:
         invalid |= specular > 0.35
     if holes is not None:
         invalid |= holes
     # sparse dropouts and a few blobs
-    invalid |= rng.random((h, w)) < rng.uniform(0.0005, 0.004)
+    invalid |= rng.random((h, w), dtype=np.float32) < rng.uniform(0.0005, 0.004)
     blob = np.zeros((h, w), np.uint8)
     for _ in range(int(rng.integers(0, 5))):
         cv2.circle(blob, (int(rng.integers(w)), int(rng.integers(h))), int(rng.integers(1, 4)), 1, -1)

@@ -88,9 +88,13 @@ def _fix(pts: np.ndarray, ox: float, oy: float, scale: int) -> np.ndarray:
 
 
 def coverage(polys: Sequence[np.ndarray], box: tuple[int, int, int, int], ss: int = SS) -> np.ndarray:
-    """Fraction (0..1) of each pixel of crop box (x0, y0, x1, y1) covered by the union of polys."""
+    """Fraction (0..1) of each pixel of crop box (x0, y0, x1, y1) covered by the union of polys.
+
+    ss x ss samples per pixel (3 x 3 on crops over 160 px: the edge is still placed within 0.2 px)."""
     x0, y0, x1, y1 = box
     w, h = x1 - x0, y1 - y0
+    if ss > 3 and w * h > 160 * 160:
+        ss = 3
     hi = np.zeros((h * ss, w * ss), np.uint8)
     for p in polys:  # one call per polygon: fillPoly would XOR overlapping polygons
         cv2.fillPoly(hi, [_fix(p, x0, y0, ss)], 255, cv2.LINE_8, SHIFT)
@@ -111,9 +115,9 @@ def stroke(shape: tuple[int, int], polys: Sequence[np.ndarray], box_origin: tupl
 
 def blend(dst: np.ndarray, colour: np.ndarray, alpha: np.ndarray) -> None:
     """dst = dst * (1 - a) + colour * a, in place. colour: [3] or [h, w, 3]."""
-    a = alpha[..., None]
-    dst *= 1 - a
-    dst += colour * a
+    t = colour - dst
+    t *= alpha[..., None]
+    dst += t
 
 
 def poly_area(p: np.ndarray) -> float:
@@ -310,8 +314,9 @@ PATTERN_COLOURS = ((40, 70, 150), (185, 145, 60), (160, 40, 40), (30, 30, 30), (
 
 
 def _draw_dish(img: np.ndarray, zmap: np.ndarray, spec_map: np.ndarray, hole_map: np.ndarray, d: _Dish,
-               light: dict, table_z: float, rng: np.random.Generator, clean: bool) -> np.ndarray:
-    """Composite one dish onto img / zmap; returns its full-image coverage (float32) for the id map."""
+               light: dict, table_z: float, rng: np.random.Generator, clean: bool
+               ) -> tuple[np.ndarray, tuple[int, int, int, int]]:
+    """Composite one dish onto img / zmap; returns its coverage (float32) on its crop box, and the box."""
     H, W = zmap.shape
     spec = d.spec
     sil = d.silhouette
@@ -322,9 +327,8 @@ def _draw_dish(img: np.ndarray, zmap: np.ndarray, spec_map: np.ndarray, hole_map
     x0, y0 = (np.floor(allp.min(0)) - pad).astype(int)
     x1, y1 = (np.ceil(allp.max(0)) + pad + 1).astype(int)
     x0, y0, x1, y1 = max(x0, 0), max(y0, 0), min(x1, W), min(y1, H)
-    full = np.zeros((H, W), np.float32)
     if x1 <= x0 or y1 <= y0:
-        return full
+        return np.zeros((0, 0), np.float32), (0, 0, 0, 0)
     box = (x0, y0, x1, y1)
     crop = img[y0:y1, x0:x1]
     ch, cw = y1 - y0, x1 - x0
@@ -498,8 +502,7 @@ def _draw_dish(img: np.ndarray, zmap: np.ndarray, spec_map: np.ndarray, hole_map
         crop += hl[..., None] * np.float32(0.9)
         spec_c[:] = np.maximum(spec_c, hl * cov_sil)
 
-    full[y0:y1, x0:x1] = cov_sil
-    return full
+    return cov_sil, box
 
 
 def _crumbs(img: np.ndarray, rng: np.random.Generator, n: int) -> None:
@@ -560,9 +563,9 @@ def render_scene(seed: Any = 0, imgsz: int = 416, *, n_objects: int | None = Non
     idmap = np.full((H, W), -1, np.int16)
     covs = []
     for k, d in enumerate(placed):
-        cov = _draw_dish(img, zmap, spec_map, hole_map, d, light, table_z, rng, clean)
-        idmap[cov >= 0.5] = k
-        covs.append(cov)
+        cov, (x0, y0, x1, y1) = _draw_dish(img, zmap, spec_map, hole_map, d, light, table_z, rng, clean)
+        idmap[y0:y1, x0:x1][cov >= 0.5] = k
+        covs.append((cov, (x0, y0, x1, y1)))
 
     # global lighting, optics and sensor
     if not clean:
@@ -602,9 +605,10 @@ def render_scene(seed: Any = 0, imgsz: int = 416, *, n_objects: int | None = Non
     truths = []
     remap = np.full(len(placed) + 1, -1, np.int16)  # instance ids -> index in `objects` (-1: table)
     for k, d in enumerate(placed):
-        vis = idmap == k
-        ys, xs = np.nonzero(vis)
-        own = int((covs[k] >= 0.5).sum())
+        cov, (x0, y0, x1, y1) = covs[k]
+        ys, xs = np.nonzero(idmap[y0:y1, x0:x1] == k)
+        xs, ys = xs + x0, ys + y0
+        own = int((cov >= 0.5).sum())
         if len(xs) == 0:
             continue
         remap[k] = len(truths)

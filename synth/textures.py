@@ -87,5 +87,5 @@ def table_texture(rng: np.random.Generator, h: int, w: int, kind: str | None = N
         base = hsv_jitter(PLAINS[rng.integers(len(PLAINS))], rng, 10, 0.2, 0.2)
         spk = rng.standard_normal((h, w)).astype(np.float32)
         spk = cv2.GaussianBlur(spk, (0, 0), 0.8)
-        img = base[None, None, :] * (1 + 0.10 * spk[..., None] + 0.06 * smooth_noise(rng, h, w, 8)[..., None])
+        img = base[None, None, :] * (1 + 0.08 * spk[..., None] + 0.03 * smooth_noise(rng, h, w, 8)[..., None])
     return np.clip(img, 0, 1).astype(np.float32), kind

@@ -31,11 +31,24 @@ def synth(
     if out.exists() and not out.is_dir():
         raise fail(f"{out} exists and is not a folder")
 
+    from rich.console import Console
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
+
     from edgegrasp.synth.dataset import generate_dataset
 
+    bar = Progress(TextColumn("synth {task.description}"), BarColumn(), MofNCompleteColumn(),
+                   TimeRemainingColumn(), console=Console(stderr=True))
+    tasks: dict = {}
+
+    def progress(split: str, done: int, total: int) -> None:
+        if split not in tasks:
+            tasks[split] = bar.add_task(split, total=total)
+        bar.update(tasks[split], completed=done)
+
     summary: dict = {}
-    data_yaml = generate_dataset(out, images, val, seed=seed, imgsz=imgsz, workers=workers, n_test=test,
-                                 progress=True, summary=summary)
+    with bar:
+        data_yaml = generate_dataset(out, images, val, seed=seed, imgsz=imgsz, workers=workers, n_test=test,
+                                     progress=progress, summary=summary)
     if as_json:
         typer.echo(json.dumps(summary, indent=2))
     else:

@@ -134,3 +134,25 @@ def test_grasp_xyz_reprojects_to_grasp_uv():
             x1, y1, x2, y2 = o.bbox
             assert 0 <= x1 < x2 <= cam.width and 0 <= y1 < y2 <= cam.height
             assert 0 <= o.occluded_fraction < 0.6
+
+
+@pytest.mark.parametrize("name", list(__import__("edgegrasp.synth.catalogue", fromlist=["NAMES"]).NAMES))
+def test_every_class_bbox_matches_pixels_and_outline(name):
+    s, o = one(name, uv=(207.5, 207.5), yaw_deg=30.0)  # at the principal point the wall hides under the rim
+    ys, xs = np.nonzero(dish_mask(s))
+    assert np.abs(np.array([xs.min(), ys.min(), xs.max() + 1, ys.max() + 1]) - o.bbox).max() <= 1
+    ol = np.array(o.outline)
+    # outline (pixel-centre convention) vs pixel-edge bbox: within a pixel
+    assert np.abs(np.r_[ol.min(0) + 0.5, ol.max(0) + 0.5] - o.bbox).max() <= 1.0
+    assert o.shape == s.objects[0].shape and o.fully_visible
+
+
+def test_occlusion_band_holes_left_of_tall_dish():
+    s, o = one("soup-bowl", uv=(207.5, 207.5), clean=False, seed=2)
+    d = s.depth_mm
+    r = o.center_uv[1] - o.grasp_uv[1]
+    cu, cv = o.center_uv
+    rows = slice(int(cv - 0.3 * r), int(cv + 0.3 * r))
+    left = d[rows, int(cu - r) - 4:int(cu - r) - 1]  # just left of the rim: seen by one imager only
+    right = d[rows, int(cu + r) + 2:int(cu + r) + 5]
+    assert (left == 0).mean() > 0.5 > (right == 0).mean()
