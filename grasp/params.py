@@ -36,6 +36,8 @@ class GraspParams:
     # ---- scoring of candidate outlines -----------------------------------
     support_px: float = 1.5
     """An outline sample point is supported when a Canny edge pixel lies within this distance."""
+    support_angle_deg: float = 25.0
+    """...and the image gradient there must run within this angle of the outline's normal."""
     box_weight: float = 2.5
     """Weight of the box misfit (in box sides) against the edge support (a share, 0..1)."""
     wall_allow_frac: float = 0.15
@@ -105,6 +107,12 @@ class GraspParams:
     irregular_min_line_px: float = 4.0
     """Minimum segment length for irregular outlines (short: curves break into short segments)."""
     irregular_threshold: int = 6
+    irregular_area_weight: float = 0.3
+    """Irregular hulls: score penalty per box area of hull (background only ever adds area)."""
+
+    color_ratio: float = 3.0
+    """Colour mask: a colour belongs to the dish when its share inside the box is this many times its
+    share in the margin outside the box."""
 
     # ---- polygon ---------------------------------------------------------
     polygon_open_px: int = 3

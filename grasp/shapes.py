@@ -132,6 +132,32 @@ class Crop:
         return float(t), m
 
     @cached_property
+    def color_mask(self) -> np.ndarray:
+        """255 where a pixel's colour is much more common inside the box than in the margin around it.
+
+        Colour histograms (8 levels per channel of the blurred crop) of the box and of the crop margin
+        outside it; a colour is the dish's when its share inside exceeds `color_ratio` times its share
+        outside. Robust to textured tables (their colours fill the margin too); blind to dish colours
+        that the table shares.
+        """
+        src = self.color if self.color is not None else self.gray[..., None]
+        src = cv2.GaussianBlur(src, (0, 0), 1.0).reshape(src.shape)
+        q = (src >> 5).astype(np.int32)
+        idx = q[..., 0] if q.shape[-1] == 1 else q[..., 0] * 64 + q[..., 1] * 8 + q[..., 2]
+        inside = self.box_mask > 0
+        n_in, n_out = int(inside.sum()), int((~inside).sum())
+        if n_in == 0 or n_out < 8:
+            return np.zeros(self.gray.shape, np.uint8)
+        h_in = np.bincount(idx[inside], minlength=512) / n_in
+        h_out = np.bincount(idx[~inside], minlength=512) / n_out
+        fg = (h_in > self.params.color_ratio * h_out + 0.002).astype(np.uint8) * 255
+        m = fg[idx] & self.box_mask
+        p = self.params.polygon_open_px
+        if p > 1:
+            m = cv2.morphologyEx(m, cv2.MORPH_OPEN, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (p, p)))
+        return m
+
+    @cached_property
     def canny_thresholds(self) -> tuple[float, float]:
         p = self.params
         if not p.canny_auto:
@@ -164,6 +190,11 @@ class Crop:
         return np.stack([xs, ys], axis=1).astype(np.float64)
 
     @cached_property
+    def gradients(self) -> tuple[np.ndarray, np.ndarray]:
+        """Sobel gradients (float32) of the blurred gray crop."""
+        return cv2.Sobel(self.blurred, cv2.CV_32F, 1, 0, ksize=3), cv2.Sobel(self.blurred, cv2.CV_32F, 0, 1, ksize=3)
+
+    @cached_property
     def edge_dist(self) -> np.ndarray:
         """Distance (px) from every pixel to the nearest Canny edge pixel."""
         return cv2.distanceTransform(cv2.bitwise_not(self.edges), cv2.DIST_L2, 3)
@@ -190,23 +221,41 @@ class Crop:
     # ---------------------------------------------------------- scoring
 
     @cached_property
-    def _support_map(self) -> np.ndarray:
-        """1 where an edge pixel lies within `support_px`, padded by one 0 pixel all round."""
-        m = (self.edge_dist <= self.params.support_px).astype(np.float32)
-        return cv2.copyMakeBorder(m, 1, 1, 1, 1, cv2.BORDER_CONSTANT, value=0)
+    def _support_maps(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Padded (one 0 pixel all round) maps: near an edge (0/1), and the unit gradient direction."""
+        near = (self.edge_dist <= self.params.support_px).astype(np.float32)
+        src = self.color if (self.params.color_edges and self.color is not None) else self.gray
+        if self.params.blur_sigma > 0:
+            src = cv2.GaussianBlur(src, (0, 0), self.params.blur_sigma)
+        gx = cv2.Sobel(src, cv2.CV_32F, 1, 0, ksize=3)
+        gy = cv2.Sobel(src, cv2.CV_32F, 0, 1, ksize=3)
+        if gx.ndim == 3:  # the strongest channel's gradient, as Canny does on colour
+            k = np.argmax(gx * gx + gy * gy, axis=2)[..., None]
+            gx, gy = np.take_along_axis(gx, k, 2)[..., 0], np.take_along_axis(gy, k, 2)[..., 0]
+        mag = np.sqrt(gx * gx + gy * gy) + 1e-6
+        pad = lambda a: cv2.copyMakeBorder(a, 1, 1, 1, 1, cv2.BORDER_CONSTANT, value=0)  # noqa: E731
+        return pad(near), pad(gx / mag), pad(gy / mag)
 
-    def support(self, pts: np.ndarray) -> "float | np.ndarray":
+    def support(self, pts: np.ndarray, normals: np.ndarray | None = None) -> "float | np.ndarray":
         """Share of outline sample points within `support_px` of an edge pixel.
 
-        pts: (K, 2) -> float, or (M, K, 2) -> (M,) for M outlines at once.
+        pts: (K, 2) -> float, or (M, K, 2) -> (M,) for M outlines at once. normals: the outline's
+        unit normals at the points (broadcastable to pts); with them a point counts only where the
+        image gradient there runs along the normal (within `support_angle_deg`), so texture edges
+        that merely cross the outline do not support it.
         """
         if pts.shape[-2] == 0:
             return 0.0
-        sm = self._support_map
-        h, w = sm.shape
+        near, ux, uy = self._support_maps
+        h, w = near.shape
         ix = np.clip(np.rint(pts[..., 0]).astype(np.int64) + 1, 0, w - 1)  # off-crop -> the 0 border
         iy = np.clip(np.rint(pts[..., 1]).astype(np.int64) + 1, 0, h - 1)
-        return sm[iy, ix].mean(axis=-1)
+        ok = near[iy, ix]
+        if normals is not None:
+            n = np.broadcast_to(normals, pts.shape)
+            cosang = np.abs(ux[iy, ix] * n[..., 0] + uy[iy, ix] * n[..., 1])
+            ok = ok * (cosang >= np.cos(np.radians(self.params.support_angle_deg)))
+        return ok.mean(axis=-1)
 
     def misfit(self, lo: np.ndarray, hi: np.ndarray, overhang_ok: float = 0.0) -> "float | np.ndarray":
         """Box misfit (px) of a candidate extent lo = (xmin, ymin), hi = (xmax, ymax) ((2,) or (M, 2))."""
@@ -217,11 +266,11 @@ class Crop:
         short = np.maximum(0.0, gaps - self.wall_allow)
         return (over + short).sum(axis=-1)
 
-    def score(self, pts: np.ndarray, lo=None, hi=None, overhang_ok: float = 0.0) -> "float | np.ndarray":
+    def score(self, pts: np.ndarray, lo=None, hi=None, overhang_ok: float = 0.0, normals=None) -> "float | np.ndarray":
         """support - box_weight * misfit / side, for (K, 2) points or (M, K, 2) batches."""
         if lo is None:
             lo, hi = pts.min(axis=-2), pts.max(axis=-2)
-        return self.support(pts) - self.params.box_weight * self.misfit(lo, hi, overhang_ok) / self.side
+        return self.support(pts, normals) - self.params.box_weight * self.misfit(lo, hi, overhang_ok) / self.side
 
 
 # ---------------------------------------------------------------- helpers
@@ -274,6 +323,22 @@ def otsu_contour(crop: Crop) -> np.ndarray | None:
     return None if c is None else c.reshape(-1, 2).astype(np.float64)
 
 
+def color_contour(crop: Crop) -> np.ndarray | None:
+    """Largest external contour of the crop's colour mask, (K, 2) float, or None."""
+    c = _largest(_contours(crop.color_mask, crop.params.min_fill_frac * _box_area(crop)))
+    return None if c is None else c.reshape(-1, 2).astype(np.float64)
+
+
+def mask_contours(crop: Crop) -> list[tuple[np.ndarray, str]]:
+    """The alternative outlines from masks: Otsu and colour."""
+    out = []
+    for fn, name in ((otsu_contour, "Otsu"), (color_contour, "colour")):
+        c = fn(crop)
+        if c is not None:
+            out.append((c, name))
+    return out
+
+
 def closed_edge_contour(crop: Crop) -> np.ndarray | None:
     """Largest external contour of the Canny map after a closing (the paper's ellipse path), or None."""
     k = crop.params.ellipse_close_px
@@ -293,19 +358,25 @@ def _extents(points: np.ndarray, yaw_deg: float) -> tuple[float, float]:
     return float(a.max() - a.min()), float(b.max() - b.min())
 
 
-def _polyline_samples(poly: np.ndarray, n: int = 96) -> np.ndarray:
-    """n points evenly spaced along a closed polygon."""
+def _polyline_samples(poly: np.ndarray, n: int = 96, smooth: int = 2) -> tuple[np.ndarray, np.ndarray]:
+    """n points evenly spaced along a closed polygon, and unit normals there.
+
+    Normals come from the chord over +- `smooth` samples (pixel contours zig-zag).
+    """
     p = np.asarray(poly, np.float64).reshape(-1, 2)
     seg = np.roll(p, -1, axis=0) - p
     L = np.hypot(seg[:, 0], seg[:, 1])
     total = L.sum()
     if total <= 0:
-        return p
+        return p, np.zeros_like(p)
     s = np.linspace(0, total, n, endpoint=False)
     cum = np.concatenate([[0], np.cumsum(L)])
     i = np.clip(np.searchsorted(cum, s, side="right") - 1, 0, len(p) - 1)
     t = (s - cum[i]) / np.maximum(L[i], 1e-12)
-    return p[i] + seg[i] * t[:, None]
+    q = p[i] + seg[i] * t[:, None]
+    d = np.roll(q, -smooth, axis=0) - np.roll(q, smooth, axis=0)
+    nrm = np.stack([-d[:, 1], d[:, 0]], axis=1) / np.maximum(np.hypot(d[:, 0], d[:, 1]), 1e-9)[:, None]
+    return q, nrm
 
 
 # ---------------------------------------------------------------- circle
@@ -318,7 +389,7 @@ def _circle_scores(crop: Crop, circles: np.ndarray) -> np.ndarray:
     """Scores of (M, 3) circles xc, yc, r."""
     c = np.asarray(circles, np.float64).reshape(-1, 3)
     pts = c[:, None, :2] + c[:, None, 2:3] * _UNIT72[None]
-    return crop.score(pts, c[:, :2] - c[:, 2:3], c[:, :2] + c[:, 2:3])
+    return crop.score(pts, c[:, :2] - c[:, 2:3], c[:, :2] + c[:, 2:3], normals=_UNIT72[None])
 
 
 def _circle_score(crop: Crop, c: tuple[float, float, float]) -> float:
@@ -384,9 +455,11 @@ def fit_circle(crop: Crop) -> ShapeFit:
             if abs(rr - r) > 1.0:
                 cands.append(((float(xc), float(yc), rr), None))
     if p.use_fallbacks:
-        c = otsu_contour(crop)
-        if c is not None and (fit := fit_circle_lsq(c)) is not None:
-            cands.append((fit, "circle fitted to the Otsu outline"))
+        for c, name in mask_contours(crop):
+            if (fit := fit_circle_lsq(c)) is not None:
+                cands.append((fit, f"circle fitted to the {name} outline"))
+        bc = crop.box_center
+        cands.append(((float(bc[0]), float(bc[1]), (bw + bh) / 4.0), "circle inscribed in the box"))
     if not cands:
         raise NoGrasp("no circle found")
     scores = _circle_scores(crop, np.array([c for c, _ in cands]))
@@ -450,9 +523,7 @@ def _rect_samples(rect: cvc.Rect, per_side: int = 20, skip: float = 0.15) -> np.
 
 
 def _rect_score(crop: Crop, rect: cvc.Rect) -> float:
-    lo, hi = rect.corners.min(axis=0), rect.corners.max(axis=0)
-    corner_tol = 0.08 * max(rect.side_lengths)  # rounded corners stop short of the sharp corners
-    return crop.score(_rect_samples(rect), lo, hi, overhang_ok=corner_tol)
+    return float(_rect_scores(crop, [rect])[0])
 
 
 def _snap_sides(crop: Crop, rect: cvc.Rect) -> cvc.Rect:
@@ -510,18 +581,24 @@ def _snap_sides(crop: Crop, rect: cvc.Rect) -> cvc.Rect:
     return new
 
 
-def _hough_rect(crop: Crop) -> cvc.Rect | None:
+def _square_lines(crop: Crop) -> np.ndarray:
     p = crop.params
-    side = crop.side
     lines = cvc.hough_lines_p(
         crop.edges, p.hough_rho, np.radians(p.hough_theta_deg), p.hough_threshold,
-        max(4.0, p.hough_min_line_frac * side), p.hough_max_gap_px,
+        max(4.0, p.hough_min_line_frac * crop.side), p.hough_max_gap_px,
     )  # fmt: skip
-    if len(lines) < 2:
-        return None
     if len(lines) > 80:  # keep the longest: O(n^2) pairs
         lens = np.hypot(lines[:, 2] - lines[:, 0], lines[:, 3] - lines[:, 1])
         lines = lines[np.argsort(-lens)[:80]]
+    return lines
+
+
+def _hough_rect(crop: Crop, lines: np.ndarray) -> cvc.Rect | None:
+    """The paper's square: minAreaRect of the intersections of line pairs crossing at 90 +- tol."""
+    p = crop.params
+    side = crop.side
+    if len(lines) < 2:
+        return None
     pts = _segment_intersections(lines, p.square_angle_tol_deg, p.square_corner_reach_frac * side)
     b = crop.box
     tol = 0.1 * side + 2
@@ -533,22 +610,135 @@ def _hough_rect(crop: Crop) -> cvc.Rect | None:
     return r if min(r.side_lengths) >= 0.3 * side else None
 
 
+def _dominant_orientations(lines: np.ndarray, k: int = 2) -> list[float]:
+    """Up to k dominant line directions modulo 90 deg (length-weighted histogram peaks), degrees."""
+    if len(lines) == 0:
+        return []
+    d = lines[:, 2:] - lines[:, :2]
+    L = np.hypot(d[:, 0], d[:, 1])
+    ang = np.degrees(np.arctan2(d[:, 1], d[:, 0])) % 90.0
+    hist = np.bincount(np.floor(ang).astype(np.int64) % 90, weights=L * L, minlength=90)
+    sm = hist + 0.5 * (np.roll(hist, 1) + np.roll(hist, -1))
+    out = []
+    for _ in range(k):
+        i = int(np.argmax(sm))
+        if sm[i] <= 0:
+            break
+        sel = np.abs(((ang - (i + 0.5) + 45) % 90) - 45) <= 2.0
+        if np.any(sel):  # length-weighted mean of the nearby directions (circular mod 90)
+            z = np.sum(L[sel] ** 2 * np.exp(1j * np.radians(ang[sel] * 4)))
+            out.append(float(np.degrees(np.angle(z)) / 4) % 90.0)
+        for j in range(-4, 5):
+            sm[(i + j) % 90] = 0
+    return out
+
+
+def _offset_peaks(t: np.ndarray, min_count: float, n_each: int = 2) -> tuple[list[float], list[float]]:
+    """Lowest and highest peaks (up to n_each each) of a 1-px histogram of offsets."""
+    if t.size == 0:
+        return [], []
+    lo = np.floor(t.min())
+    hist = np.bincount((t - lo).astype(np.int64)).astype(np.float64)
+    sm = np.convolve(hist, [1, 1, 1], mode="same")
+    need = max(min_count, 0.3 * sm.max())
+    peaks = [i for i in range(len(sm)) if sm[i] >= need and (i == 0 or sm[i] >= sm[i - 1]) and (i == len(sm) - 1 or sm[i] > sm[i + 1])]
+    vals = [lo + i + 0.5 for i in peaks]
+    return vals[:n_each], vals[::-1][:n_each]
+
+
+def _oriented_rects(crop: Crop, theta_deg: float) -> list[cvc.Rect]:
+    """Rectangles at orientation theta whose sides lie on the outer straight edges of that orientation."""
+    pts = crop.edge_points
+    if len(pts) < 8:
+        return []
+    gx, gy = crop.gradients
+    ix, iy = pts[:, 0].astype(np.int64), pts[:, 1].astype(np.int64)
+    gang = np.degrees(np.arctan2(gy[iy, ix], gx[iy, ix]))
+    b = crop.box
+    inb = (pts[:, 0] >= b[0] - 2) & (pts[:, 0] <= b[2] + 2) & (pts[:, 1] >= b[1] - 2) & (pts[:, 1] <= b[3] + 2)
+    t = np.radians(theta_deg)
+    n1 = np.array([np.cos(t), np.sin(t)])
+    n2 = np.array([-np.sin(t), np.cos(t)])
+    fam = []
+    for k, n in enumerate((n1, n2)):
+        a = theta_deg + 90.0 * k
+        sel = inb & (np.abs(((gang - a + 90.0) % 180.0) - 90.0) <= 12.0)
+        fam.append(_offset_peaks(pts[sel] @ n, max(6.0, 0.15 * crop.side)))
+    rects = []
+    for lo1 in fam[0][0]:
+        for hi1 in fam[0][1]:
+            for lo2 in fam[1][0]:
+                for hi2 in fam[1][1]:
+                    if hi1 - lo1 < 0.3 * crop.side or hi2 - lo2 < 0.3 * crop.side:
+                        continue
+                    corners = np.array([lo1 * n1 + lo2 * n2, hi1 * n1 + lo2 * n2, hi1 * n1 + hi2 * n2, lo1 * n1 + hi2 * n2])
+                    rects.append(cvc.Rect(center=corners.mean(axis=0), corners=corners))
+    return rects
+
+
+def _rect_scores(crop: Crop, rects: list[cvc.Rect]) -> np.ndarray:
+    if not rects:
+        return np.zeros(0)
+    c = np.stack([r.corners for r in rects])  # (M, 4, 2)
+    t = np.linspace(0.15, 0.85, 20)
+    nxt = np.roll(c, -1, axis=1)
+    samples = (c[:, :, None, :] + (nxt - c)[:, :, None, :] * t[None, None, :, None]).reshape(len(rects), -1, 2)
+    e = nxt - c
+    lens = np.hypot(e[..., 0], e[..., 1])  # (M, 4)
+    nrm = np.stack([-e[..., 1], e[..., 0]], axis=-1) / np.maximum(lens, 1e-9)[..., None]
+    nrm = np.repeat(nrm, len(t), axis=1)  # (M, 4 * 20, 2)
+    # rounded corners stop short of the sharp corners: allow the rectangle to overhang the box a little
+    return crop.score(samples, c.min(axis=1), c.max(axis=1), overhang_ok=0.08 * lens.max(axis=1)[:, None], normals=nrm)
+
+
+def _inscribed_rect(crop: Crop, theta_deg: float) -> cvc.Rect | None:
+    """The rectangle at orientation theta, centred in the box, whose corners touch the box sides.
+
+    With W = a|cos| + b|sin|, H = a|sin| + b|cos| (a, b: side lengths); near 45 deg, where that is
+    singular, a square (a = b) is assumed.
+    """
+    b = crop.box
+    W, H = b[2] - b[0], b[3] - b[1]
+    c, s_ = abs(np.cos(np.radians(theta_deg))), abs(np.sin(np.radians(theta_deg)))
+    det = c * c - s_ * s_
+    if abs(det) > 0.35:
+        a_, b_ = (c * W - s_ * H) / det, (c * H - s_ * W) / det
+    else:
+        a_ = b_ = (W + H) / (2 * (c + s_))
+    if a_ < 0.3 * crop.side or b_ < 0.3 * crop.side:
+        return None
+    t = np.radians(theta_deg)
+    e1, e2 = np.array([np.cos(t), np.sin(t)]), np.array([-np.sin(t), np.cos(t)])
+    ctr = crop.box_center
+    corners = np.array([ctr + sx * a_ / 2 * e1 + sy * b_ / 2 * e2 for sx, sy in ((-1, -1), (1, -1), (1, 1), (-1, 1))])
+    return cvc.Rect(center=ctr.copy(), corners=corners)
+
+
 def fit_square(crop: Crop) -> ShapeFit:
     p = crop.params
     cands: list[tuple[cvc.Rect, str | None]] = []
-    r = _hough_rect(crop)
+    lines = _square_lines(crop)
+    r = _hough_rect(crop, lines)
     if r is not None:
         cands.append((r, None))
     if p.use_fallbacks:
-        c = otsu_contour(crop)
-        if c is not None:
-            cands.append((cvc.min_area_rect(c), "rectangle of the Otsu outline"))
+        for c, name in mask_contours(crop):
+            cands.append((cvc.min_area_rect(c), f"rectangle of the {name} outline"))
+        for th in _dominant_orientations(lines):
+            for rr in _oriented_rects(crop, th):
+                cands.append((rr, "rectangle on the outer straight edges"))
+            ri = _inscribed_rect(crop, th)
+            if ri is not None:
+                cands.append((ri, "rectangle inscribed in the box"))
     if not cands:
         raise NoGrasp("no square outline found in the box")
+    scores = _rect_scores(crop, [c for c, _ in cands])
+    order = np.argsort(-scores)[:3]
     best, best_s, note = None, -np.inf, None
-    for rect, nt in cands:
-        for rr in (rect, _snap_sides(crop, rect)) if p.square_refine else (rect,):
-            s = _rect_score(crop, rr)
+    for i in order:
+        rect, nt = cands[i]
+        for rr, s in ((rect, scores[i]),) + (((sn := _snap_sides(crop, rect)), None),) if p.square_refine else ((rect, scores[i]),):
+            s = _rect_scores(crop, [rr])[0] if s is None else s
             if s > best_s:
                 best, best_s, note = rr, s, nt
     if best_s < p.min_score:
@@ -567,7 +757,8 @@ def fit_square(crop: Crop) -> ShapeFit:
 
 
 def _contour_score(crop: Crop, c: np.ndarray) -> float:
-    return crop.score(_polyline_samples(c, 96), c.min(axis=0), c.max(axis=0))
+    q, nrm = _polyline_samples(c, 96)
+    return float(crop.score(q, c.min(axis=0), c.max(axis=0), normals=nrm))
 
 
 def fit_polygon(crop: Crop) -> ShapeFit:
@@ -580,6 +771,9 @@ def fit_polygon(crop: Crop) -> ShapeFit:
         c2 = closed_edge_contour(crop)
         if c2 is not None:
             cands.append((c2, "closed Canny outline"))
+        c3 = color_contour(crop)
+        if c3 is not None:
+            cands.append((c3, "colour outline"))
     if not cands:
         raise NoGrasp("no dish outline found in the box")
     scores = [_contour_score(crop, c) for c, _ in cands]
@@ -606,11 +800,17 @@ def _ellipse_band(pts: np.ndarray, e: cvc.Ellipse, band: float) -> np.ndarray:
     return pts[dist <= band]
 
 
-def _ellipse_pts(e: cvc.Ellipse, n: int = 72) -> np.ndarray:
+def _ellipse_pts(e: cvc.Ellipse, n: int = 72) -> tuple[np.ndarray, np.ndarray]:
+    """n points on the ellipse and the unit normals there."""
     t = np.linspace(0, 2 * np.pi, n, endpoint=False)
     th = np.radians(e.major_deg)
+    c, s_ = np.cos(th), np.sin(th)
     x, y = e.a * np.cos(t), e.b * np.sin(t)
-    return np.stack([e.center[0] + x * np.cos(th) - y * np.sin(th), e.center[1] + x * np.sin(th) + y * np.cos(th)], 1)
+    nx, ny = np.cos(t) / max(e.a, 1e-9), np.sin(t) / max(e.b, 1e-9)
+    nn = np.hypot(nx, ny)
+    pts = np.stack([e.center[0] + x * c - y * s_, e.center[1] + x * s_ + y * c], 1)
+    nrm = np.stack([(nx * c - ny * s_) / nn, (nx * s_ + ny * c) / nn], 1)
+    return pts, nrm
 
 
 def _ellipse_extent(e: cvc.Ellipse) -> tuple[np.ndarray, np.ndarray]:
@@ -627,7 +827,52 @@ def _ellipse_ok(crop: Crop, e: cvc.Ellipse) -> bool:
 
 def _ellipse_score(crop: Crop, e: cvc.Ellipse) -> float:
     lo, hi = _ellipse_extent(e)
-    return crop.score(_ellipse_pts(e), lo, hi)
+    pts, nrm = _ellipse_pts(e)
+    return float(crop.score(pts, lo, hi, normals=nrm))
+
+
+def _ellipse_scaled(crop: Crop, e: cvc.Ellipse) -> list[cvc.Ellipse]:
+    """Scaled copies of e (same centre, axes ratio, orientation) through concentric edge peaks."""
+    pts = crop.edge_points
+    if len(pts) == 0:
+        return []
+    t = np.radians(e.major_deg)
+    rel = pts - e.center
+    x = rel @ np.array([np.cos(t), np.sin(t)])
+    y = rel @ np.array([-np.sin(t), np.cos(t)])
+    k = np.sqrt((x / e.a) ** 2 + (y / e.b) ** 2)
+    step = 1.0 / e.a  # about 1 px at the major axis
+    kmin, kmax = 0.7, 1.4
+    sel = (k >= kmin) & (k < kmax)
+    if not np.any(sel):
+        return []
+    hist = np.bincount(((k[sel] - kmin) / step).astype(np.int64), minlength=int((kmax - kmin) / step) + 1).astype(np.float64)
+    sm = np.convolve(hist, [1, 1, 1], mode="same")
+    ks = kmin + (np.arange(len(hist)) + 0.5) * step
+    per = np.pi * (e.a + e.b) * ks  # circumference at that scale, about
+    frac = sm / np.maximum(per, 1.0)
+    out = []
+    for i in range(1, len(sm) - 1):
+        if frac[i] >= crop.params.circle_peak_support and sm[i] >= sm[i - 1] and sm[i] > sm[i + 1] and abs(ks[i] - 1) > 0.02:
+            out.append(cvc.Ellipse(center=e.center.copy(), a=e.a * ks[i], b=e.b * ks[i], major_deg=e.major_deg))
+    return out
+
+
+def _inscribed_ellipse(crop: Crop, major_deg: float) -> cvc.Ellipse | None:
+    """The ellipse with the given orientation, centred in the box and tangent to its four sides."""
+    b = crop.box
+    hw, hh = (b[2] - b[0]) / 2.0, (b[3] - b[1]) / 2.0
+    c2, s2 = np.cos(np.radians(major_deg)) ** 2, np.sin(np.radians(major_deg)) ** 2
+    det = c2 - s2
+    if abs(det) < 0.2:
+        return None
+    a2, b2 = (c2 * hw * hw - s2 * hh * hh) / det, (c2 * hh * hh - s2 * hw * hw) / det
+    if a2 <= 0 or b2 <= 0:
+        return None
+    a_, b_ = np.sqrt(a2), np.sqrt(b2)
+    if b_ > a_:
+        a_, b_, major_deg = b_, a_, major_deg + 90.0
+    return cvc.Ellipse(center=crop.box_center.copy(), a=float(a_), b=float(b_), major_deg=cvc.fold_deg(major_deg))
 
 
 def _edge_chains(crop: Crop, min_len: int) -> list[np.ndarray]:
@@ -647,13 +892,23 @@ def fit_ellipse(crop: Crop) -> ShapeFit:
         chains = sorted(_edge_chains(crop, int(0.2 * per)), key=len, reverse=True)[:6]
         for ch in chains:
             cands.append((cvc.fit_ellipse(ch), "ellipse fitted to an edge chain"))
-        oc = otsu_contour(crop)
-        if oc is not None:
-            cands.append((cvc.fit_ellipse(oc), "ellipse fitted to the Otsu outline"))
+        for oc, name in mask_contours(crop):
+            cands.append((cvc.fit_ellipse(oc), f"ellipse fitted to the {name} outline"))
     cands = [(e, n) for e, n in cands if _ellipse_ok(crop, e)]
     if not cands:
         raise NoGrasp("no plausible ellipse in the box")
     scores = [_ellipse_score(crop, e) for e, _ in cands]
+    if p.use_fallbacks:
+        # Concentric copies of the best candidate at the outer edges (a rim outside a well / sauce),
+        # and the ellipse of its orientation inscribed in the box.
+        e0 = cands[int(np.argmax(scores))][0]
+        extra = [(e, "outer concentric ellipse") for e in _ellipse_scaled(crop, e0)]
+        ei = _inscribed_ellipse(crop, e0.major_deg)
+        if ei is not None:
+            extra.append((ei, "ellipse inscribed in the box"))
+        extra = [(e, n) for e, n in extra if _ellipse_ok(crop, e)]
+        cands += extra
+        scores += [_ellipse_score(crop, e) for e, _ in extra]
     k = int(np.argmax(scores))
     e, note = cands[k]
     s = scores[k]
@@ -729,7 +984,7 @@ def fit_irregular(crop: Crop) -> ShapeFit:
     if h is not None and cv2.contourArea(h.astype(np.float32)) >= min_area:
         cands.append((h, None))
     if p.use_fallbacks:
-        for mask, note in ((crop.otsu[1], "hull of the Otsu mask"),):
+        for mask, note in ((crop.otsu[1], "hull of the Otsu mask"), (crop.color_mask, "hull of the colour mask")):
             h2 = _mask_hull(crop, mask)
             if h2 is not None and cv2.contourArea(h2.astype(np.float32)) >= min_area:
                 cands.append((h2, note))
@@ -740,7 +995,10 @@ def fit_irregular(crop: Crop) -> ShapeFit:
                 cands.append((h3, "hull of the closed Canny outline"))
     if not cands:
         raise NoGrasp("no outline found in the box")
-    scores = [_contour_score(crop, h) for h, _ in cands]
+    # Background edges or pixels only ever add area to a hull: among equally supported hulls
+    # that fit the box, prefer the smaller.
+    ba = _box_area(crop)
+    scores = [_contour_score(crop, h) - p.irregular_area_weight * cv2.contourArea(h.astype(np.float32)) / ba for h, _ in cands]
     k = int(np.argmax(scores))
     hull, note = cands[k]
     center, yaw = _hull_centroid_axes(hull)
