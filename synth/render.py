@@ -280,12 +280,12 @@ def _place_all(dishes: list[_Dish], requests: list[dict], cam: Camera, table_z: 
             n_in = int(m.sum())
             full = sum(poly_area(p) for p in d.parts) if d.wall is None else poly_area(d.wall)
             if "uv" not in req:
-                if n_in < 60 or n_in < 0.35 * full:
+                if n_in < 120 or n_in < 0.35 * full:
                     continue
                 ok = True
                 for j, pj in enumerate(placed):
                     vis_after = int(((idmap == j) & ~m).sum())
-                    if vis_after < 0.45 * own[j] or vis_after < 40:
+                    if vis_after < 0.45 * own[j] or vis_after < 80:
                         ok = False
                         break
                 if not ok:
