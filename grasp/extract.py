@@ -149,7 +149,7 @@ def extract_grasp_geometry(
     )
     g = Grasp(
         shape=shape, ok=True, u=u, v=v, yaw_deg=float(fit.yaw_deg), depth_m=depth_m,
-        camera_xyz=cam_xyz, robot_xyz=rob_xyz, reason=_join(fit.note, depth_note),
+        camera_xyz=cam_xyz, robot_xyz=rob_xyz, reason=_join(fit.note if p.note_method else None, depth_note),
     )  # fmt: skip
     return g, geom
 

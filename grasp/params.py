@@ -43,6 +43,10 @@ class GraspParams:
     wall_allow_frac: float = 0.15
     """On the box sides facing the principal point a deep dish's outer wall may widen the box by up
     to this fraction of the box centre's distance from the principal point."""
+    prefer_paper_margin: float = 0.03
+    """The paper's candidate wins when it scores within this of the best one."""
+    note_method: bool = False
+    """Put which candidate won into an ok grasp's `reason` when it is not the paper's (for debugging)."""
     min_score: float = 0.2
     """The best candidate must score at least this, else the grasp fails."""
 

@@ -100,6 +100,18 @@ class Crop:
         return cv2.GaussianBlur(self.gray, (0, 0), s) if s > 0 else self.gray
 
     @cached_property
+    def blurred_color(self) -> np.ndarray | None:
+        if self.color is None:
+            return None
+        s = self.params.blur_sigma
+        return cv2.GaussianBlur(self.color, (0, 0), s) if s > 0 else self.color
+
+    @property
+    def edge_source(self) -> np.ndarray:
+        """What Canny and the support gradients run on: the blurred colour crop, or the blurred gray."""
+        return self.blurred_color if (self.params.color_edges and self.color is not None) else self.blurred
+
+    @cached_property
     def box_mask(self) -> np.ndarray:
         """255 inside the box (grown by 1 px), 0 outside."""
         m = np.zeros(self.gray.shape, np.uint8)
@@ -140,8 +152,7 @@ class Crop:
         outside. Robust to textured tables (their colours fill the margin too); blind to dish colours
         that the table shares.
         """
-        src = self.color if self.color is not None else self.gray[..., None]
-        src = cv2.GaussianBlur(src, (0, 0), 1.0).reshape(src.shape)
+        src = self.blurred_color if self.color is not None else self.blurred[..., None]
         q = (src >> 5).astype(np.int32)
         idx = q[..., 0] if q.shape[-1] == 1 else q[..., 0] * 64 + q[..., 1] * 8 + q[..., 2]
         inside = self.box_mask > 0
@@ -176,13 +187,9 @@ class Crop:
     @cached_property
     def edges(self) -> np.ndarray:
         lo, hi = self.canny_thresholds
-        p = self.params
-        if p.color_edges and self.color is not None:
-            # OpenCV's Canny on a colour image takes the strongest channel's gradient at each pixel:
-            # a red bowl on brown wood has colour contrast that its gray levels lack.
-            src = cv2.GaussianBlur(self.color, (0, 0), p.blur_sigma) if p.blur_sigma > 0 else self.color
-            return cv2.Canny(src, lo, hi, L2gradient=True)
-        return cv2.Canny(self.blurred, lo, hi, L2gradient=True)
+        # On a colour crop OpenCV's Canny takes the strongest channel's gradient at each pixel:
+        # a red bowl on brown wood has colour contrast that its gray levels lack.
+        return cv2.Canny(self.edge_source, lo, hi, L2gradient=True)
 
     @cached_property
     def edge_points(self) -> np.ndarray:
@@ -222,19 +229,14 @@ class Crop:
 
     @cached_property
     def _support_maps(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Padded (one 0 pixel all round) maps: near an edge (0/1), and the unit gradient direction."""
+        """Padded (one 0 pixel all round) maps: near an edge (0/1), and the Sobel gradients
+        (HxW or HxWx3, float32) of the edge source."""
         near = (self.edge_dist <= self.params.support_px).astype(np.float32)
-        src = self.color if (self.params.color_edges and self.color is not None) else self.gray
-        if self.params.blur_sigma > 0:
-            src = cv2.GaussianBlur(src, (0, 0), self.params.blur_sigma)
-        gx = cv2.Sobel(src, cv2.CV_32F, 1, 0, ksize=3)
-        gy = cv2.Sobel(src, cv2.CV_32F, 0, 1, ksize=3)
-        if gx.ndim == 3:  # the strongest channel's gradient, as Canny does on colour
-            k = np.argmax(gx * gx + gy * gy, axis=2)[..., None]
-            gx, gy = np.take_along_axis(gx, k, 2)[..., 0], np.take_along_axis(gy, k, 2)[..., 0]
-        mag = np.sqrt(gx * gx + gy * gy) + 1e-6
+        src = self.edge_source
         pad = lambda a: cv2.copyMakeBorder(a, 1, 1, 1, 1, cv2.BORDER_CONSTANT, value=0)  # noqa: E731
-        return pad(near), pad(gx / mag), pad(gy / mag)
+        gx = pad(cv2.Sobel(src, cv2.CV_32F, 1, 0, ksize=3))
+        gy = pad(cv2.Sobel(src, cv2.CV_32F, 0, 1, ksize=3))
+        return pad(near), gx, gy
 
     def support(self, pts: np.ndarray, normals: np.ndarray | None = None) -> "float | np.ndarray":
         """Share of outline sample points within `support_px` of an edge pixel.
@@ -246,15 +248,20 @@ class Crop:
         """
         if pts.shape[-2] == 0:
             return 0.0
-        near, ux, uy = self._support_maps
+        near, gxm, gym = self._support_maps
         h, w = near.shape
         ix = np.clip(np.rint(pts[..., 0]).astype(np.int64) + 1, 0, w - 1)  # off-crop -> the 0 border
         iy = np.clip(np.rint(pts[..., 1]).astype(np.int64) + 1, 0, h - 1)
         ok = near[iy, ix]
         if normals is not None:
+            gx, gy = gxm[iy, ix], gym[iy, ix]
+            if gx.ndim > ok.ndim:  # colour: the strongest channel's gradient, as Canny does
+                k = np.argmax(gx * gx + gy * gy, axis=-1)[..., None]
+                gx, gy = np.take_along_axis(gx, k, -1)[..., 0], np.take_along_axis(gy, k, -1)[..., 0]
             n = np.broadcast_to(normals, pts.shape)
-            cosang = np.abs(ux[iy, ix] * n[..., 0] + uy[iy, ix] * n[..., 1])
-            ok = ok * (cosang >= np.cos(np.radians(self.params.support_angle_deg)))
+            dot = np.abs(gx * n[..., 0] + gy * n[..., 1])
+            c = np.cos(np.radians(self.params.support_angle_deg))
+            ok = ok * (dot * dot >= c * c * (gx * gx + gy * gy) + 1e-6)
         return ok.mean(axis=-1)
 
     def misfit(self, lo: np.ndarray, hi: np.ndarray, overhang_ok: float = 0.0) -> "float | np.ndarray":
@@ -282,6 +289,18 @@ def choose_candidate(points: np.ndarray, tie_px: float = 1.0) -> int:
     vmin = pts[:, 1].min()
     near = np.nonzero(pts[:, 1] <= vmin + tie_px)[0]
     return int(near[np.argmin(pts[near, 0])])
+
+
+def pick_best(scores, notes, margin: float) -> int:
+    """Index of the best candidate; the paper's candidates (note None) win within `margin` of it."""
+    scores = np.asarray(scores, np.float64)
+    k = int(np.argmax(scores))
+    paper = [i for i, n in enumerate(notes) if n is None]
+    if paper:
+        j = max(paper, key=lambda i: scores[i])
+        if scores[j] >= scores[k] - margin:
+            return j
+    return k
 
 
 def direction_deg(vec: np.ndarray) -> float:
@@ -441,7 +460,7 @@ def fit_circle(crop: Crop) -> ShapeFit:
     bw, bh = crop.box[2] - crop.box[0], crop.box[3] - crop.box[1]
     side, big = crop.side, max(bw, bh)
     rmin, rmax = p.circle_r_min_frac * side, p.circle_r_max_frac * big
-    eb = cv2.GaussianBlur(crop.edges, (0, 0), max(p.blur_sigma, 0.8))
+    eb = cv2.GaussianBlur(crop.edges, (0, 0), max(p.blur_sigma, 0.8))  # the paper's Gaussian after Canny
     circles = cvc.hough_circles(
         eb, cv2.HOUGH_GRADIENT, p.circle_dp, max(2.0, 0.1 * side), p.circle_param1, p.circle_param2,
         int(np.floor(rmin)), int(np.ceil(rmax)),
@@ -463,7 +482,7 @@ def fit_circle(crop: Crop) -> ShapeFit:
     if not cands:
         raise NoGrasp("no circle found")
     scores = _circle_scores(crop, np.array([c for c, _ in cands]))
-    k = int(np.argmax(scores))
+    k = pick_best(scores, [n for _, n in cands], p.prefer_paper_margin)
     best, note = cands[k]
     ref = _refine_circle(crop, best)
     if _circle_score(crop, ref) >= scores[k] - 0.05:
@@ -733,14 +752,18 @@ def fit_square(crop: Crop) -> ShapeFit:
     if not cands:
         raise NoGrasp("no square outline found in the box")
     scores = _rect_scores(crop, [c for c, _ in cands])
-    order = np.argsort(-scores)[:3]
-    best, best_s, note = None, -np.inf, None
+    order = list(np.argsort(-scores)[:3])
+    if cands[0][1] is None and 0 not in order:
+        order.append(0)  # the paper's candidate is always refined and compared
+    tried: list[tuple[cvc.Rect, float, str | None]] = []
     for i in order:
         rect, nt = cands[i]
-        for rr, s in ((rect, scores[i]),) + (((sn := _snap_sides(crop, rect)), None),) if p.square_refine else ((rect, scores[i]),):
-            s = _rect_scores(crop, [rr])[0] if s is None else s
-            if s > best_s:
-                best, best_s, note = rr, s, nt
+        tried.append((rect, float(scores[i]), nt))
+        if p.square_refine:
+            sn = _snap_sides(crop, rect)
+            tried.append((sn, float(_rect_scores(crop, [sn])[0]), nt))
+    k = pick_best([t[1] for t in tried], [t[2] for t in tried], p.prefer_paper_margin)
+    best, best_s, note = tried[k]
     if best_s < p.min_score:
         raise NoGrasp("no square outline found in the box")
     rect = best
@@ -777,7 +800,7 @@ def fit_polygon(crop: Crop) -> ShapeFit:
     if not cands:
         raise NoGrasp("no dish outline found in the box")
     scores = [_contour_score(crop, c) for c, _ in cands]
-    k = int(np.argmax(scores))
+    k = pick_best(scores, [n for _, n in cands], p.prefer_paper_margin)
     if scores[k] < p.min_score:
         raise NoGrasp("polygon outline does not match the box")
     c, note = cands[k]
@@ -909,7 +932,7 @@ def fit_ellipse(crop: Crop) -> ShapeFit:
         extra = [(e, n) for e, n in extra if _ellipse_ok(crop, e)]
         cands += extra
         scores += [_ellipse_score(crop, e) for e, _ in extra]
-    k = int(np.argmax(scores))
+    k = pick_best(scores, [n for _, n in cands], p.prefer_paper_margin)
     e, note = cands[k]
     s = scores[k]
     # Refine: refit to the raw Canny pixels near the fit (a closed contour sits ~1 px outside the edge).
@@ -999,7 +1022,7 @@ def fit_irregular(crop: Crop) -> ShapeFit:
     # that fit the box, prefer the smaller.
     ba = _box_area(crop)
     scores = [_contour_score(crop, h) - p.irregular_area_weight * cv2.contourArea(h.astype(np.float32)) / ba for h, _ in cands]
-    k = int(np.argmax(scores))
+    k = pick_best(scores, [n for _, n in cands], p.prefer_paper_margin)
     hull, note = cands[k]
     center, yaw = _hull_centroid_axes(hull)
     ec, ea = _extents(hull, yaw)
