@@ -36,6 +36,8 @@ class GraspParams:
     # ---- scoring of candidate outlines -----------------------------------
     support_px: float = 1.5
     """An outline sample point is supported when a Canny edge pixel lies within this distance."""
+    support_canny_scale: float = 0.35
+    """Candidates are scored on a Canny map with the thresholds scaled by this (weaker edges count)."""
     support_angle_deg: float = 25.0
     """...and the image gradient there must run within this angle of the outline's normal."""
     box_weight: float = 2.5

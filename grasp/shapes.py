@@ -202,9 +202,19 @@ class Crop:
         return cv2.Sobel(self.blurred, cv2.CV_32F, 1, 0, ksize=3), cv2.Sobel(self.blurred, cv2.CV_32F, 0, 1, ksize=3)
 
     @cached_property
+    def support_edges(self) -> np.ndarray:
+        """Canny at `support_canny_scale` times the thresholds: the edge map candidates are scored on
+        (weak outline edges count; texture edges that do not run along an outline do not, see support)."""
+        k = self.params.support_canny_scale
+        if k == 1.0:
+            return self.edges
+        lo, hi = self.canny_thresholds
+        return cv2.Canny(self.edge_source, lo * k, hi * k, L2gradient=True)
+
+    @cached_property
     def edge_dist(self) -> np.ndarray:
-        """Distance (px) from every pixel to the nearest Canny edge pixel."""
-        return cv2.distanceTransform(cv2.bitwise_not(self.edges), cv2.DIST_L2, 3)
+        """Distance (px) from every pixel to the nearest support edge pixel."""
+        return cv2.distanceTransform(cv2.bitwise_not(self.support_edges), cv2.DIST_L2, 3)
 
     @cached_property
     def wall_allow(self) -> np.ndarray:
