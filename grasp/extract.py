@@ -7,8 +7,46 @@ programming errors (an unknown shape name) raise.
 
 Meaning of `ok` and `reason`: `ok` is about the 2-D grasp. A grasp found in
 pixels stays ok when depth is missing or unusable; `reason` then carries a
-note ("depth: ..."), as it does when a documented fallback found the grasp
-("fallback: ..."). Several notes are joined with "; ".
+note ("depth: ..."; "no camera intrinsics: ..." when depth came without a
+camera). With `GraspParams.note_method` it also says which non-paper
+candidate won. Several notes are joined with "; ". A missing depth frame
+(None) is not an issue: depth fields stay None, reason None.
+
+Steps: validate the box (pixel-edge convention, `box_pixel_edges`), refuse a
+box touching the image border ("cut off by the image border",
+`reject_cut_off`, `border_margin_px`), crop with a margin, downscale big
+crops to `work_px`, fit the shape (`edgegrasp.grasp.shapes`), map back to
+full-image pixels, then depth (`params.depth_mode`: the top surface of the
+dish where the jaws close), camera XYZ (`CameraIntrinsics.deproject`) and
+robot XYZ (`cam_to_robot`).
+
+Tuning (GraspParams defaults), on `scripts/bench_grasp.py` over synthetic
+scenes (seeds 1000-1299, 416 px, ~810 whole dishes, truth boxes; px = p95 of
+the distance to the nearest valid grasp point, all shapes):
+
+- The paper's candidates alone (Hough / Otsu / closed-contour paths, gray
+  Canny with thresholds from the Otsu contrast): many wrong outlines on
+  textured tables and next to neighbours: p95 ~20 px, ok 0.88.
+- Scoring candidates (edge support minus box misfit) and adding mask
+  candidates: p95 13.9; Canny on the colour crop (strongest channel):
+  p95 10.7, ok 0.96 (red bowls on brown wood have colour contrast only).
+- Support counted only where the image gradient runs along the outline's
+  normal (`support_angle_deg` 25): square p95 11.8 -> 4.5.
+- Outer-concentric and box-inscribed candidates (rims outside wells and
+  sauce; outlines with an invisible side): ellipse p95 7.9 -> 1.9.
+- Support on a weaker Canny map (`support_canny_scale` 1.0 / 0.5 / 0.35):
+  p95 6.7 / 6.5 / 5.7 on 150 scenes; 0.35 kept.
+- `canny_auto_high` 0.2 / 0.3 / 0.5: p95 15.6 / 16.1 / 14.3 at the time;
+  0.5 kept. `work_px` 0 / 96 / 80 / 64: 96 keeps the accuracy of full
+  resolution within noise and is 10-25 % faster than 0.
+- Irregular: a long-parallel-edge hull (chopsticks) and `irregular_area_weight`
+  0.3 -> 0.6: irregular p95 15.9 -> 12.2 (the hardest class: thin sticks lying
+  across other dishes, fish tails in shadow).
+- `border_margin_px` 2: with boxes jittered +-2 px every cut dish is still
+  refused (1 px let 34 of 248 through).
+- Tried and dropped: a harmonic (n-fold Fourier) polygon yaw (median yaw error
+  0.5 -> 1.1 deg on real outlines), a thresholded-gradient support map instead
+  of the second Canny (no faster, p95 worse).
 """
 
 from __future__ import annotations

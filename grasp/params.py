@@ -2,9 +2,11 @@
 
 Lengths marked `_frac` are fractions of the detection box's shorter side, so
 the same parameters work for small and large dishes; `_px` are pixels.
-Defaults were tuned on the synthetic scenes of `edgegrasp.synth` (see the
-tuning note in `edgegrasp.grasp.extract`) and on the drawn images of
-tests/grasp/.
+Defaults were tuned on the synthetic scenes of `edgegrasp.synth` with
+scripts/bench_grasp.py (the tuning record is in the docstring of
+`edgegrasp.grasp.extract`) and checked on the drawn images of tests/grasp/.
+Override with `GraspParams(...)`, `.replace(**changes)` or
+`GraspParams.from_dict(json)` (the bench's --params).
 """
 
 from __future__ import annotations
@@ -22,10 +24,12 @@ class GraspParams:
     """Lower bound of that margin in pixels."""
     reject_cut_off: bool = True
     """Fail a dish whose box touches the image border: the robot must not grasp a dish it cannot see whole."""
-    border_margin_px: float = 1.0
-    """A box touches the border when x1 <= m, y1 <= m, x2 >= W - 1 - m or y2 >= H - 1 - m (m = this);
-    with pixel-edge boxes (x2 = last column + 1) m = 1 flags a dish whose pixels reach the outermost two
-    columns / rows."""
+    border_margin_px: float = 2.0
+    """A box touches the border when x1 <= m, y1 <= m, x2 >= W - 1 - m or y2 >= H - 1 - m (m = this).
+    With pixel-edge boxes (x2 = last column + 1) m = 2 flags a dish whose pixels reach the outermost
+    three columns / rows: enough that a detector box a couple of pixels short of the border still
+    counts (synthetic scenes, boxes jittered +-2 px: all 248 cut dishes refused, 9 of 817 whole
+    dishes touching the border refused too)."""
     min_box_px: float = 6.0
     """Boxes with a side shorter than this fail ("box too small")."""
     box_pixel_edges: bool = True
@@ -35,9 +39,12 @@ class GraspParams:
 
     # ---- scoring of candidate outlines -----------------------------------
     support_px: float = 1.5
-    """An outline sample point is supported when a Canny edge pixel lies within this distance."""
+    """An outline sample point is supported when a Canny edge pixel lies within this many pixels
+    (a (2 floor(support_px) + 1)-pixel square: 1.5 -> the 3 x 3 neighbourhood)..."""
     support_canny_scale: float = 0.35
     """Candidates are scored on a Canny map with the thresholds scaled by this (weaker edges count)."""
+    support_color_gradient: bool = False
+    """Orientation check on the colour gradient (strongest channel) rather than the gray one (slower)."""
     support_angle_deg: float = 25.0
     """...and the image gradient there must run within this angle of the outline's normal."""
     box_weight: float = 2.5
@@ -45,6 +52,8 @@ class GraspParams:
     wall_allow_frac: float = 0.15
     """On the box sides facing the principal point a deep dish's outer wall may widen the box by up
     to this fraction of the box centre's distance from the principal point."""
+    early_accept_score: float = 0.9
+    """When the paper's candidate scores at least this, the alternatives are not built (speed)."""
     prefer_paper_margin: float = 0.03
     """The paper's candidate wins when it scores within this of the best one."""
     note_method: bool = False
@@ -113,7 +122,9 @@ class GraspParams:
     irregular_min_line_px: float = 4.0
     """Minimum segment length for irregular outlines (short: curves break into short segments)."""
     irregular_threshold: int = 6
-    irregular_area_weight: float = 0.3
+    irregular_long_frac: float = 0.5
+    """Long-edge hull candidate: straight edges at least this fraction of the box diagonal."""
+    irregular_area_weight: float = 0.6
     """Irregular hulls: score penalty per box area of hull (background only ever adds area)."""
 
     color_ratio: float = 3.0

@@ -12,22 +12,29 @@ every candidate is scored by one criterion:
     score = edge support - box_weight * box misfit / box side
 
 *edge support*: the share of points sampled along the candidate outline that
-lie within `support_px` of a Canny edge pixel; *box misfit*: how far the
+lie within `support_px` of an edge pixel of a weaker Canny map
+(`support_canny_scale`) and where the image gradient runs along the
+outline's normal (`support_angle_deg`: texture crossing the outline does not
+count); *box misfit*: how far the
 candidate's extent disagrees with the detection box (the box is the dish's
 visible extent, so a whole dish is tangent to all four sides; only on the
 sides facing the principal point may a deep dish's outer wall, seen in
 perspective, widen the box by up to `wall_allow_frac` of the box centre's
 distance from the principal point). The best candidate is then refined on
 the Canny pixels near it (least-squares circle, ellipse refit, line fits per
-square side). When a non-paper candidate wins, `ShapeFit.note` says which.
+square side). The paper's candidate wins ties (`prefer_paper_margin`); when it
+scores `early_accept_score` the alternatives are not built. When a non-paper
+candidate wins, `ShapeFit.note` says which. The *colour mask* marks colours
+much more common inside the box than in the crop margin around it
+(`color_ratio`), which textured tables fill too.
 
 | shape | paper's candidate | alternatives | grasp point | yaw (closing axis) |
 |---|---|---|---|---|
-| circle | Canny -> Gaussian -> HoughCircles | concentric radii from each Hough centre's radial edge profile; circle fitted to the Otsu outline | rim point above the centre (xc, yc - r) | radial: -90 |
-| square | Canny -> HoughLinesP -> intersections of pairs crossing at 90 +- 5 deg -> minAreaRect | minAreaRect of the Otsu outline; each side then moved to the outermost straight edge parallel to it | midpoint of an edge (CONTRACTS rule) | the edge normal |
-| polygon | Gaussian -> Otsu -> opening -> largest contour -> minAreaRect | contour of the closed Canny outline | the rectangle's centre | the rectangle's shorter side |
-| ellipse | Canny -> closing -> largest contour -> fitEllipse | ellipses fitted to single long edge chains and to the Otsu outline | an axis end (CONTRACTS rule) | radial (centre -> point) |
-| irregular | Canny -> HoughLinesP (short segments) -> convex hull of the end points | hull of the Otsu mask / of the closed Canny outline | area centroid of the hull | the hull's minor principal axis |
+| circle | Canny -> Gaussian -> HoughCircles (+ the concentric radii of each Hough centre's radial edge profile) | circle fitted to the Otsu / colour outline; circle inscribed in the box | rim point above the centre (xc, yc - r) | radial: -90 |
+| square | Canny -> HoughLinesP -> intersections of pairs crossing at 90 +- 5 deg -> minAreaRect | minAreaRect of the Otsu / colour outline; rectangles on the outer straight edges of each dominant line direction; the rectangle of that direction inscribed in the box; the best three also with each side snapped to the outermost parallel edge (line fits) | midpoint of an edge (CONTRACTS rule) | the edge normal |
+| polygon | Gaussian -> Otsu -> opening -> largest contour -> minAreaRect | contour of the closed Canny outline; of the colour mask | the rectangle's centre | the rectangle's shorter side |
+| ellipse | Canny -> closing -> largest contour -> fitEllipse | ellipses fitted to long edge chains and to the Otsu / colour outline; concentric copies through outer edge peaks; the ellipse inscribed in the box | an axis end (CONTRACTS rule) | radial (centre -> point) |
+| irregular | Canny -> HoughLinesP (short segments) -> convex hull of the end points | hull of the long parallel edges (sticks); hull of the Otsu / colour mask / closed Canny outline; smaller hulls preferred (`irregular_area_weight`) | area centroid of the hull | the hull's minor principal axis |
 
 CONTRACTS rule for several equally valid points: the smallest v; ties
 within 1 px go to the smaller u.
@@ -96,6 +103,8 @@ class Crop:
 
     @cached_property
     def blurred(self) -> np.ndarray:
+        if self.color is not None:  # blur and gray conversion commute: reuse the blurred colour crop
+            return cv2.cvtColor(self.blurred_color, cv2.COLOR_BGR2GRAY)
         s = self.params.blur_sigma
         return cv2.GaussianBlur(self.gray, (0, 0), s) if s > 0 else self.gray
 
@@ -258,20 +267,16 @@ class Crop:
         """
         if pts.shape[-2] == 0:
             return 0.0
-        near, gxm, gym = self._support_maps
+        near, ux, uy = self._support_maps
         h, w = near.shape
         ix = np.clip(np.rint(pts[..., 0]).astype(np.int64) + 1, 0, w - 1)  # off-crop -> the 0 border
         iy = np.clip(np.rint(pts[..., 1]).astype(np.int64) + 1, 0, h - 1)
-        ok = near[iy, ix]
+        flat = iy * w + ix
+        ok = near.ravel()[flat]
         if normals is not None:
-            gx, gy = gxm[iy, ix], gym[iy, ix]
-            if gx.ndim > ok.ndim:  # colour: the strongest channel's gradient, as Canny does
-                k = np.argmax(gx * gx + gy * gy, axis=-1)[..., None]
-                gx, gy = np.take_along_axis(gx, k, -1)[..., 0], np.take_along_axis(gy, k, -1)[..., 0]
             n = np.broadcast_to(normals, pts.shape)
-            dot = np.abs(gx * n[..., 0] + gy * n[..., 1])
-            c = np.cos(np.radians(self.params.support_angle_deg))
-            ok = ok * (dot * dot >= c * c * (gx * gx + gy * gy) + 1e-6)
+            dot = np.abs(ux.ravel()[flat] * n[..., 0] + uy.ravel()[flat] * n[..., 1])
+            ok = ok * (dot >= np.cos(np.radians(self.params.support_angle_deg)))
         return ok.mean(axis=-1)
 
     def misfit(self, lo: np.ndarray, hi: np.ndarray, overhang_ok: float = 0.0) -> "float | np.ndarray":
@@ -483,7 +488,8 @@ def fit_circle(crop: Crop) -> ShapeFit:
         for rr in _radial_peaks(crop, xc, yc, rmin, rmax):
             if abs(rr - r) > 1.0:
                 cands.append(((float(xc), float(yc), rr), None))
-    if p.use_fallbacks:
+    early = bool(cands) and float(np.max(_circle_scores(crop, np.array([c for c, _ in cands])))) >= p.early_accept_score
+    if p.use_fallbacks and not early:
         for c, name in mask_contours(crop):
             if (fit := fit_circle_lsq(c)) is not None:
                 cands.append((fit, f"circle fitted to the {name} outline"))
@@ -748,9 +754,11 @@ def fit_square(crop: Crop) -> ShapeFit:
     cands: list[tuple[cvc.Rect, str | None]] = []
     lines = _square_lines(crop)
     r = _hough_rect(crop, lines)
+    early = False
     if r is not None:
         cands.append((r, None))
-    if p.use_fallbacks:
+        early = max(_rect_score(crop, r), _rect_score(crop, _snap_sides(crop, r)) if p.square_refine else 0.0) >= p.early_accept_score
+    if p.use_fallbacks and not early:
         for c, name in mask_contours(crop):
             cands.append((cvc.min_area_rect(c), f"rectangle of the {name} outline"))
         for th in _dominant_orientations(lines):
@@ -800,7 +808,7 @@ def fit_polygon(crop: Crop) -> ShapeFit:
     c = otsu_contour(crop)
     if c is not None:
         cands.append((c, None))
-    if p.use_fallbacks:
+    if p.use_fallbacks and not (c is not None and _contour_score(crop, c) >= p.early_accept_score):
         c2 = closed_edge_contour(crop)
         if c2 is not None:
             cands.append((c2, "closed Canny outline"))
@@ -918,9 +926,12 @@ def fit_ellipse(crop: Crop) -> ShapeFit:
     p = crop.params
     cands: list[tuple[cvc.Ellipse, str | None]] = []
     c = closed_edge_contour(crop)
+    early = False
     if c is not None:
-        cands.append((cvc.fit_ellipse(c), None))
-    if p.use_fallbacks:
+        e_paper = cvc.fit_ellipse(c)
+        cands.append((e_paper, None))
+        early = _ellipse_ok(crop, e_paper) and _ellipse_score(crop, e_paper) >= p.early_accept_score
+    if p.use_fallbacks and not early:
         per = np.pi * (crop.box[2] - crop.box[0] + crop.box[3] - crop.box[1]) / 2
         chains = sorted(_edge_chains(crop, int(0.2 * per)), key=len, reverse=True)[:6]
         for ch in chains:
@@ -931,7 +942,7 @@ def fit_ellipse(crop: Crop) -> ShapeFit:
     if not cands:
         raise NoGrasp("no plausible ellipse in the box")
     scores = [_ellipse_score(crop, e) for e, _ in cands]
-    if p.use_fallbacks:
+    if p.use_fallbacks and not early:
         # Concentric copies of the best candidate at the outer edges (a rim outside a well / sauce),
         # and the ellipse of its orientation inscribed in the box.
         e0 = cands[int(np.argmax(scores))][0]
@@ -1000,6 +1011,28 @@ def _mask_hull(crop: Crop, mask: np.ndarray) -> np.ndarray | None:
     return _hull(np.concatenate([c.reshape(-1, 2) for c in cs]).astype(np.float64)) if cs else None
 
 
+def _long_line_hull(crop: Crop) -> np.ndarray | None:
+    """Hull of the long straight edges that run along the box's diagonal extent (sticks, handles).
+
+    Segments at least `irregular_long_frac` of the box diagonal, parallel (10 deg) to the longest one.
+    """
+    p = crop.params
+    b = crop.box
+    diag = float(np.hypot(b[2] - b[0], b[3] - b[1]))
+    L = p.irregular_long_frac * diag
+    lines = cvc.hough_lines_p(crop.edges, 1.0, np.radians(1.0), max(8, int(0.5 * L)), L, max(3.0, 0.05 * diag))
+    if len(lines) < 2:
+        return None
+    d = lines[:, 2:] - lines[:, :2]
+    lens = np.hypot(d[:, 0], d[:, 1])
+    ang = np.degrees(np.arctan2(d[:, 1], d[:, 0])) % 180.0
+    a0 = ang[int(np.argmax(lens))]
+    sel = np.abs(((ang - a0 + 90.0) % 180.0) - 90.0) <= 10.0
+    if np.count_nonzero(sel) < 2:
+        return None
+    return _hull(lines[sel].reshape(-1, 2).astype(np.float64))
+
+
 def fit_irregular(crop: Crop) -> ShapeFit:
     p = crop.params
     lines = cvc.hough_lines_p(
@@ -1017,6 +1050,9 @@ def fit_irregular(crop: Crop) -> ShapeFit:
     if h is not None and cv2.contourArea(h.astype(np.float32)) >= min_area:
         cands.append((h, None))
     if p.use_fallbacks:
+        h4 = _long_line_hull(crop)
+        if h4 is not None:
+            cands.append((h4, "hull of the long parallel edges"))
         for mask, note in ((crop.otsu[1], "hull of the Otsu mask"), (crop.color_mask, "hull of the colour mask")):
             h2 = _mask_hull(crop, mask)
             if h2 is not None and cv2.contourArea(h2.astype(np.float32)) >= min_area:

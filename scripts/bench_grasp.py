@@ -31,6 +31,7 @@ import sys
 import time
 from collections import defaultdict
 
+import cv2
 import numpy as np
 
 from edgegrasp.grasp import CUT_OFF_REASON, CameraIntrinsics, GraspParams, extract_grasp
@@ -103,17 +104,25 @@ class ModelBoxes:
         return out
 
 
+def _touches_border(box, shape, params: GraspParams) -> bool:
+    H, W = shape[:2]
+    m = params.border_margin_px
+    return bool(box[0] <= m or box[1] <= m or box[2] >= W - 1 - m or box[3] >= H - 1 - m)
+
+
 def _yaw_err(a: float, b: float, sym: float) -> float:
     d = (a - b + sym / 2.0) % sym - sym / 2.0
     return abs(d)
 
 
 def run(args: argparse.Namespace) -> dict:
+    if args.cv_threads is not None and args.cv_threads >= 0:
+        cv2.setNumThreads(args.cv_threads)
     params = GraspParams.from_dict(json.loads(args.params)) if args.params else GraspParams()
     rng = np.random.default_rng(args.seed + 12345)
     model = ModelBoxes(args.model) if args.model else None
     stats: dict[str, dict[str, list]] = defaultdict(lambda: defaultdict(list))
-    cut = {"n": 0, "rejected": 0}
+    cut = {"n": 0, "rejected": 0, "touching": 0, "touching_rejected": 0}
     failures: list[dict] = []
     for s in range(args.seed, args.seed + args.scenes):
         sc = _render(s, args.imgsz, args.cache)
@@ -134,6 +143,12 @@ def run(args: argparse.Namespace) -> dict:
                 cut["rejected"] += int((not g.ok) and g.reason == CUT_OFF_REASON)
                 continue
             if o.occluded_fraction > args.max_occluded:
+                continue
+            if _touches_border(box, sc.image.shape, params):
+                # inside the image but touching its border: refused by design (GraspParams.reject_cut_off)
+                g = extract_grasp(sc.image, box, o.shape, params=params)
+                cut["touching"] += 1
+                cut["touching_rejected"] += int((not g.ok) and g.reason == CUT_OFF_REASON)
                 continue
             t0, c0 = time.perf_counter(), time.process_time()
             g = extract_grasp(sc.image, box, o.shape, depth=sc.depth_mm, camera=cam, params=params)
@@ -172,11 +187,11 @@ def run(args: argparse.Namespace) -> dict:
     return {
         "config": {
             "scenes": args.scenes, "seed": args.seed, "imgsz": args.imgsz, "jitter": args.jitter,
-            "model": args.model, "max_occluded": args.max_occluded,
+            "model": args.model, "max_occluded": args.max_occluded, "cv_threads": cv2.getNumThreads(),
         },
         "targets": TARGETS,
         "rows": rows,
-        "cut_off": {"n": cut["n"], "rejected": cut["rejected"]},
+        "cut_off": dict(cut),
         "failures": failures[: args.max_failures],
     }
 
@@ -210,9 +225,11 @@ def print_table(res: dict) -> None:
     t = res["targets"]
     print("targets: " + ", ".join(f"{k} <= {v}" for k, v in t.items()))
     c = res["cut_off"]
-    print(f"cut by the border: {c['rejected']}/{c['n']} rejected as '{CUT_OFF_REASON}'")
+    print(f"cut by the border: {c['rejected']}/{c['n']} rejected as '{CUT_OFF_REASON}'; "
+          f"inside but touching it: {c['touching_rejected']}/{c['touching']} rejected (by design, not counted above)")
     cfg = res["config"]
-    print(f"boxes: {'model ' + cfg['model'] if cfg['model'] else 'truth, jitter +-%g px' % cfg['jitter']}; scenes {cfg['scenes']} from seed {cfg['seed']}")
+    print(f"boxes: {'model ' + cfg['model'] if cfg['model'] else 'truth, jitter +-%g px' % cfg['jitter']}; "
+          f"scenes {cfg['scenes']} from seed {cfg['seed']}; OpenCV threads {cfg['cv_threads']}")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -224,6 +241,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--model", default=None, help="ONNX detector for the boxes instead of the truth")
     ap.add_argument("--max-occluded", type=float, default=0.0, help="largest occluded_fraction counted as visible")
     ap.add_argument("--params", default=None, help="GraspParams overrides as JSON")
+    ap.add_argument("--cv-threads", type=int, default=1,
+                    help="cv2.setNumThreads for the run (1: small crops gain nothing from threads, and the "
+                    "robot shares its cores with the detector); -1 leaves OpenCV's default")
     ap.add_argument("--cache", default=None, help="cache rendered scenes in this folder (for repeated tuning runs)")
     ap.add_argument("--shapes", default=None, help="comma-separated shape types to evaluate (default all)")
     ap.add_argument("--json", default=None, help="write the results here ('-' for stdout)")
