@@ -1,0 +1,375 @@
+"""INT8 static post-training quantization with onnxruntime (QDQ format).
+
+Pipeline: `quant_pre_process` (symbolic shape inference, `auto_merge` for a
+dynamic batch) -> calibration ranges collected here, in chunks -> the
+ranges handed to `quantize_static` through its calibration cache ->
+QDQ model.
+
+Why the ranges are collected here rather than inside `quantize_static`:
+
+- memory: onnxruntime's calibrators keep every intermediate output of every
+  image until the end; 300 images at 416x416 would need tens of GB. Feeding
+  `collect_data` a chunk at a time folds each chunk into the running
+  min/max or histogram and frees it;
+- Entropy: `quantize_static` does not pass `num_bins` / `num_quantized_bins`
+  on to the calibrator, whose defaults (128 / 128) leave exactly one
+  threshold candidate, the full range: Entropy silently equals MinMax.
+  Here the histogram has 512 bins and 128 quantized bins (193 candidates);
+  the KL search itself (`entropy_range`) is a numpy version of the same
+  TensorRT / MXNet algorithm (onnxruntime's is pure Python, ~30 s for this
+  small net) and clips the threshold to the observed min/max, so a SiLU
+  output's range is not (-t, t) with half an unsigned activation's codes
+  spent on negatives that never occur.
+
+Two targets: "cpu" (U8 asymmetric activations, S8 symmetric per-channel
+weights: fuses fully into QLinearConv on onnxruntime's CPU provider, the
+fastest here) and "tensorrt" (S8 symmetric activations, zero points 0, as
+TensorRT's explicit quantization requires).
+
+The head's prediction convolutions, sigmoids and decode arithmetic stay in
+float (nodes_to_exclude, found by graph position in `graph.find_head_tail`).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import io
+import logging
+import os
+import tempfile
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable, Iterator, Sequence
+
+import numpy as np
+import onnx
+
+from edgegrasp.export.errors import ExportError
+from edgegrasp.export.graph import HeadTail, find_head_tail
+
+CALIB_METHODS = ("minmax", "percentile", "entropy")
+TARGETS = ("cpu", "tensorrt")
+
+
+@dataclass(frozen=True)
+class CalibrationOptions:
+    method: str = "minmax"
+    percentile: float = 99.999
+    #: histogram bins (entropy: 512 -> 193 threshold candidates; percentile: 2048)
+    num_bins: int | None = None
+    num_quantized_bins: int = 128
+    #: images per collect_data call: bounds the calibrator's memory
+    chunk: int = 8
+
+    def __post_init__(self) -> None:
+        if self.method not in CALIB_METHODS:
+            raise ExportError(f"calibration method must be one of {', '.join(CALIB_METHODS)}, got {self.method!r}")
+        if not 0 < self.percentile <= 100:
+            raise ExportError(f"calibration percentile must be in (0, 100], got {self.percentile}")
+
+    def calibrator_options(self) -> dict[str, Any]:
+        if self.method == "minmax":
+            return {"symmetric": False}
+        if self.method == "percentile":
+            return {"num_bins": self.num_bins or 2048, "percentile": self.percentile, "symmetric": True}
+        bins = self.num_bins or 512
+        if bins < 2 * self.num_quantized_bins:
+            raise ExportError(
+                f"entropy calibration needs num_bins >= 2 x num_quantized_bins ({2 * self.num_quantized_bins}), got {bins}"
+            )
+        return {"num_bins": bins, "num_quantized_bins": self.num_quantized_bins, "symmetric": False}
+
+
+@dataclass
+class QuantizationInfo:
+    method: str
+    target: str
+    images: int
+    excluded: tuple[str, ...]
+    quantize_nodes: int = 0
+    dequantize_nodes: int = 0
+    float_convs: tuple[str, ...] = ()
+    warnings: list[str] = field(default_factory=list)
+
+    def to_dict(self) -> dict:
+        return {
+            "method": self.method,
+            "target": self.target,
+            "images": self.images,
+            "activations": "int8 symmetric" if self.target == "tensorrt" else "uint8 asymmetric",
+            "weights": "int8 symmetric per-channel",
+            "excluded_nodes": len(self.excluded),
+            "float_convs": list(self.float_convs),
+            "quantize_nodes": self.quantize_nodes,
+            "dequantize_nodes": self.dequantize_nodes,
+        }
+
+
+def _ort_method(method: str):
+    from onnxruntime.quantization import CalibrationMethod
+
+    return {"minmax": CalibrationMethod.MinMax, "percentile": CalibrationMethod.Percentile,
+            "entropy": CalibrationMethod.Entropy}[method]
+
+
+@contextlib.contextmanager
+def _quiet():
+    """onnxruntime's calibrators print per-tensor progress on stdout; keep --json output clean."""
+    root = logging.getLogger()
+    level = root.level
+    root.setLevel(max(level, logging.ERROR))
+    try:
+        with contextlib.redirect_stdout(io.StringIO()):
+            yield
+    finally:
+        root.setLevel(level)
+
+
+def pre_process(model: onnx.ModelProto, out_path: Path, dynamic_batch: bool) -> onnx.ModelProto:
+    """onnxruntime's quant_pre_process; `auto_merge` is needed for a dynamic batch (DESIGN.md)."""
+    from onnxruntime.quantization.shape_inference import quant_pre_process
+
+    src = out_path.with_name(out_path.stem + ".in.onnx")
+    onnx.save(model, str(src))
+    try:
+        with _quiet():
+            quant_pre_process(str(src), str(out_path), auto_merge=dynamic_batch)
+    except Exception as e:
+        raise ExportError(f"INT8: onnxruntime quant_pre_process failed: {str(e).strip().splitlines()[0][:300]}") from e
+    return onnx.load(str(out_path))
+
+
+def collect_ranges(
+    model_path: Path,
+    batches: Callable[[], Iterator[np.ndarray]],
+    options: CalibrationOptions,
+    workdir: Path,
+    input_name: str = "images",
+):
+    """Calibration ranges (onnxruntime TensorsData) and the number of images seen."""
+    from onnxruntime.quantization.calibrate import TensorData, TensorsData, create_calibrator
+
+    with _quiet():
+        calibrator = create_calibrator(
+            Path(model_path),
+            None,
+            augmented_model_path=str(workdir / "augmented.onnx"),
+            calibrate_method=_ort_method(options.method),
+            extra_options=options.calibrator_options(),
+        )
+    seen = 0
+
+    class _Chunk:
+        def __init__(self, items):
+            self.items = iter(items)
+
+        def get_next(self):
+            b = next(self.items, None)
+            return None if b is None else {input_name: b}
+
+    chunk: list[np.ndarray] = []
+    with _quiet():
+        for b in batches():
+            chunk.append(b)
+            seen += len(b)
+            if sum(len(c) for c in chunk) >= options.chunk:
+                calibrator.collect_data(_Chunk(chunk))
+                chunk = []
+        if chunk:
+            calibrator.collect_data(_Chunk(chunk))
+        if seen == 0:
+            raise ExportError("INT8: no calibration image could be used")
+        if options.method == "entropy":
+            # onnxruntime's own KL search is pure Python (about 0.1 s per tensor and candidate set);
+            # this one is the same TensorRT / MXNet algorithm with numpy segment sums.
+            ranges = TensorsData(
+                _ort_method("entropy"),
+                {name: TensorData(**dict(zip(("lowest", "highest"),
+                                             entropy_range(h[0], h[1], h[2], h[3], options.num_quantized_bins))))
+                 for name, h in calibrator.collector.histogram_dict.items()},
+            )
+        else:
+            ranges = calibrator.compute_data()
+    # Only the ranges are needed from here on (the histograms would bloat the cache file).
+    ranges = TensorsData(
+        ranges.calibration_method,
+        {name: TensorData(lowest=td.range_value[0], highest=td.range_value[1]) for name, td in ranges.items()},
+    )
+    with contextlib.suppress(OSError):
+        os.remove(workdir / "augmented.onnx")
+    return ranges, seen
+
+
+def entropy_range(hist: np.ndarray, edges: np.ndarray, lo: Any, hi: Any, num_quantized_bins: int = 128):
+    """KL-optimal (TensorRT-style) clipping range of one tensor from its symmetric histogram.
+
+    For each candidate width 2i+1 bins around zero (i from num_quantized_bins/2 to
+    the half-width), the clipped distribution p (outliers folded into the end
+    bins) is compared with q: the clipped bins merged into num_quantized_bins
+    bins (the last takes the remainder) and spread back evenly over p's
+    non-zero bins. Both are smoothed as onnxruntime does (zeros get 1e-4);
+    the candidate with the smallest KL(p || q) wins, clipped to the observed
+    [lo, hi]. All candidates are evaluated at once with numpy. Returns
+    (lowest, highest) as float32 arrays.
+    """
+    dtype = np.float32
+    hist = np.asarray(hist, dtype=np.float64)
+    lo, hi = np.asarray(lo, dtype), np.asarray(hi, dtype)
+    n = hist.size
+    nq = int(num_quantized_bins)
+    zero, half = n // 2, nq // 2
+    if n < nq or zero < half or hist.sum() == 0:
+        return lo, hi
+    i = np.arange(half, zero + 1)
+    start = zero - i
+    end = np.minimum(zero + i + 1, n)
+    length = end - start
+    c = len(i)
+    j = np.arange(n)[None, :]
+    valid = j < length[:, None]
+    sliced = np.where(valid, hist[np.clip(start[:, None] + j, 0, n - 1)], 0.0)
+    cum = np.concatenate([[0.0], np.cumsum(hist)])
+    rows = np.arange(c)
+    p = sliced.copy()
+    p[rows, 0] += cum[start]
+    p[rows, length - 1] += cum[n] - cum[end]
+    nz = valid & (p != 0)
+    m = length // nq
+    seg = np.minimum(j // m[:, None], nq - 1)
+    key = (rows[:, None] * nq + seg)[valid]
+    merged = np.bincount(key, weights=sliced[valid], minlength=c * nq).reshape(c, nq)
+    counts = np.bincount(key, weights=nz[valid].astype(np.float64), minlength=c * nq).reshape(c, nq)
+    per = np.divide(merged, counts, out=np.zeros_like(merged), where=counts > 0)
+    q = np.take_along_axis(per, np.where(valid, seg, 0), axis=1) * nz
+    eps = 1e-4
+
+    def smooth(d):
+        z = valid & (d == 0)
+        nzn = length - z.sum(1)
+        e1 = np.divide(eps * z.sum(1), nzn, out=np.zeros(c), where=nzn > 0)
+        out = np.where(z, eps, d - e1[:, None] * (valid & ~z))
+        out = np.where(valid, out, 0.0)
+        return out / out.sum(1, keepdims=True), nzn > 0
+
+    ps, okp = smooth(p)
+    qs, okq = smooth(q)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        terms = np.where(valid, ps * np.log(ps / qs), 0.0)
+    kl = terms.sum(1)
+    bad = ~okp | ~okq | ((qs <= 0) & valid).any(1) | ((ps <= 0) & valid).any(1) | ~np.isfinite(kl)
+    kl[bad] = np.inf
+    k = int(np.argmin(kl))
+    t_lo, t_hi = dtype(edges[start[k]]), dtype(edges[end[k]])
+    return np.asarray(max(t_lo, lo), dtype), np.asarray(min(t_hi, hi), dtype)
+
+
+def quantize(
+    pre_model_path: Path,
+    ranges,
+    tail: HeadTail,
+    target: str,
+    workdir: Path,
+) -> onnx.ModelProto:
+    """QDQ-quantize `pre_model_path` with precomputed ranges, leaving `tail` in float."""
+    from onnxruntime.quantization import QuantFormat, QuantType, quantize_static
+    from onnxruntime.quantization.calibrate import save_tensors_data
+
+    if target not in TARGETS:
+        raise ExportError(f"INT8 target must be one of {TARGETS}, got {target!r}")
+    cache = workdir / "ranges.json"
+    if not cache.exists():
+        save_tensors_data(ranges, cache)
+    out = workdir / f"int8_{target}.onnx"
+    trt = target == "tensorrt"
+    with _quiet():
+        quantize_static(
+            str(pre_model_path),
+            str(out),
+            calibration_data_reader=None,
+            quant_format=QuantFormat.QDQ,
+            per_channel=True,
+            reduce_range=False,
+            activation_type=QuantType.QInt8 if trt else QuantType.QUInt8,
+            weight_type=QuantType.QInt8,
+            nodes_to_exclude=list(tail.nodes),
+            calibrate_method=ranges.calibration_method,
+            calibration_cache_path=str(cache),
+            extra_options={
+                "ActivationSymmetric": trt,
+                "WeightSymmetric": True,
+                "QDQKeepRemovableActivations": False,
+                # TensorRT takes int8 Q/DQ only: biases stay float there (it folds them itself).
+                "QuantizeBias": not trt,
+            },
+        )
+    return onnx.load(str(out))
+
+
+def check_float_tail(model: onnx.ModelProto, tail: HeadTail) -> list[str]:
+    """Violations of 'the head tail stays float' in a quantized model (empty list: all good)."""
+    nodes = {n.name: n for n in model.graph.node}
+    producers = {o: n for n in model.graph.node for o in n.output}
+    inits = {i.name: i for i in model.graph.initializer}
+    problems = []
+    for name in tail.pred_convs:
+        n = nodes.get(name)
+        if n is None:
+            problems.append(f"prediction conv {name} is missing from the quantized graph")
+            continue
+        if n.op_type != "Conv":
+            problems.append(f"prediction conv {name} became {n.op_type}")
+            continue
+        w = n.input[1]
+        if w not in inits or inits[w].data_type not in (onnx.TensorProto.FLOAT, onnx.TensorProto.FLOAT16):
+            p = producers.get(w)
+            problems.append(f"prediction conv {name} reads quantized weights ({p.op_type if p else 'non-float'})")
+    tail_outputs = {o for name in tail.nodes if name in nodes for o in nodes[name].output}
+    for n in model.graph.node:
+        if n.op_type == "QuantizeLinear" and n.input[0] in tail_outputs:
+            problems.append(f"output of float node {producers[n.input[0]].name} is quantized")
+    for name in tail.decode_nodes:
+        if name not in nodes:
+            problems.append(f"decode node {name} is missing from the quantized graph")
+    return problems
+
+
+def quantize_int8(
+    model: onnx.ModelProto,
+    batches: Callable[[], Iterator[np.ndarray]],
+    *,
+    options: CalibrationOptions = CalibrationOptions(),
+    targets: Sequence[str] = ("cpu",),
+    dynamic_batch: bool = False,
+    num_classes: int | None = None,
+    levels: int | None = None,
+    log: Callable[[str], None] = lambda s: None,
+) -> dict[str, tuple[onnx.ModelProto, QuantizationInfo]]:
+    """FP32 model -> {target: (QDQ model, info)}; one calibration pass serves every target."""
+    with tempfile.TemporaryDirectory(prefix="edgegrasp-int8-") as tmp:
+        work = Path(tmp)
+        pre_path = work / "pre.onnx"
+        pre = pre_process(model, pre_path, dynamic_batch)
+        tail = find_head_tail(pre, num_classes, levels)
+        onnx.save(pre, str(pre_path))  # with the node names find_head_tail may have added
+        log(f"INT8: calibrating ({options.method}) ...")
+        ranges, seen = collect_ranges(pre_path, batches, options, work)
+        out = {}
+        for target in targets:
+            q = quantize(pre_path, ranges, tail, target, work)
+            problems = check_float_tail(q, tail)
+            if problems:
+                raise ExportError("INT8: the head's float tail was quantized: " + "; ".join(problems[:5]))
+            counts = {t: sum(1 for n in q.graph.node if n.op_type == t) for t in ("QuantizeLinear", "DequantizeLinear")}
+            if counts["QuantizeLinear"] == 0:
+                raise ExportError("INT8: quantize_static produced no QuantizeLinear node")
+            info = QuantizationInfo(
+                method=options.method,
+                target=target,
+                images=seen,
+                excluded=tail.nodes,
+                quantize_nodes=counts["QuantizeLinear"],
+                dequantize_nodes=counts["DequantizeLinear"],
+                float_convs=tail.pred_convs,
+            )
+            out[target] = (q, info)
+        return out

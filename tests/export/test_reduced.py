@@ -1,0 +1,124 @@
+"""FP16 and INT8: float32 I/O, outputs close to FP32, QDQ present, the head's tail left in float."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import onnx
+import onnxruntime as ort
+import pytest
+
+from edgegrasp.export import find_head_tail, read_metadata
+from edgegrasp.export.calibration import calibration_set, iter_batches
+from edgegrasp.export.quantize import CalibrationOptions, check_float_tail, collect_ranges, pre_process
+from edgegrasp.export.verify import run_onnx
+
+from .conftest import IMGSZ, NAMES, scenes
+
+
+def _scores(p):
+    return p[..., 4:5] * p[..., 5:]
+
+
+def test_fp16_float_io_and_close_to_fp32(fp32_path, fp16_path):
+    path = fp16_path
+    half = onnx.load(str(path))
+    assert half.graph.input[0].type.tensor_type.elem_type == onnx.TensorProto.FLOAT
+    assert half.graph.output[0].type.tensor_type.elem_type == onnx.TensorProto.FLOAT
+    conv_w = [i for i in half.graph.initializer if len(i.dims) == 4]
+    assert conv_w and all(i.data_type == onnx.TensorProto.FLOAT16 for i in conv_w)
+    assert read_metadata(path)["precision"] == "fp16"
+    x = scenes(3)
+    ref, out = run_onnx(fp32_path, x), run_onnx(path, x)
+    assert np.abs(_scores(out) - _scores(ref)).max() < 5e-3
+    assert (np.abs(out[..., :4] - ref[..., :4]) / np.maximum(1, np.abs(ref[..., :4]))).max() < 2e-2
+
+
+def test_int8_qdq_and_float_head(tmp_path, fp32_path, int8_path):
+    q = onnx.load(str(int8_path))
+    ops = {n.op_type for n in q.graph.node}
+    assert {"QuantizeLinear", "DequantizeLinear"} <= ops
+    meta = read_metadata(int8_path)
+    assert meta["precision"] == "int8"
+    quant = json.loads(meta["quantization"])
+    assert quant["activations"] == "uint8 asymmetric" and quant["float_convs"]
+
+    # the excluded nodes are the head's 9 prediction convs (box 4, obj 1, cls C per level) and the decode
+    tail = find_head_tail(onnx.load(str(fp32_path)), len(NAMES), 3)
+    assert sorted(tail.pred_channels) == sorted([4, 1, len(NAMES)] * 3)
+    assert all("preds" in n for n in tail.pred_convs)  # the TorchScript exporter's names agree
+    assert {"Sigmoid", "Exp"} <= {n.op_type for n in q.graph.node if n.name in set(quant_nodes(q, quant))}
+    convs = {n.name: n for n in q.graph.node if n.op_type == "Conv"}
+    inits = {i.name: i for i in q.graph.initializer}
+    for name in quant["float_convs"]:
+        w = inits[convs[name].input[1]]
+        assert w.data_type == onnx.TensorProto.FLOAT  # float weights, no DequantizeLinear in front
+    # every other conv reads dequantized int8 weights
+    producers = {o: n for n in q.graph.node for o in n.output}
+    body = [c for n, c in convs.items() if n not in quant["float_convs"]]
+    assert body and all(producers[c.input[1]].op_type == "DequantizeLinear" for c in body)
+
+    # onnxruntime fuses the QDQ pattern into QLinearConv
+    so = ort.SessionOptions()
+    so.optimized_model_filepath = str(tmp_path / "optimized.onnx")
+    ort.InferenceSession(str(int8_path), so, providers=["CPUExecutionProvider"])
+    opt_ops = [n.op_type for n in onnx.load(so.optimized_model_filepath).graph.node]
+    assert "QLinearConv" in opt_ops
+
+    x = scenes(3)
+    ref, out = run_onnx(fp32_path, x), run_onnx(int8_path, x)
+    assert out.dtype == np.float32 and out.shape == ref.shape
+    assert np.abs(_scores(out) - _scores(ref)).mean() < 0.05
+
+
+def quant_nodes(q, quant):
+    """Names of the decode nodes, read back from the graph: everything after the float convs."""
+    consumers = {}
+    for n in q.graph.node:
+        for i in n.input:
+            consumers.setdefault(i, []).append(n)
+    start = [n for n in q.graph.node if n.name in quant["float_convs"]]
+    seen, stack = set(), [c for s in start for o in s.output for c in consumers.get(o, [])]
+    while stack:
+        n = stack.pop()
+        if n.name in seen:
+            continue
+        seen.add(n.name)
+        assert n.op_type not in ("QuantizeLinear", "DequantizeLinear"), f"{n.name} after the head convs is quantized"
+        stack.extend(c for o in n.output for c in consumers.get(o, []))
+    return seen
+
+
+def test_entropy_calibration_is_not_minmax(tmp_path, fp32_path, calib_dir):
+    pre_path = tmp_path / "pre.onnx"
+    pre = pre_process(onnx.load(str(fp32_path)), pre_path, dynamic_batch=False)
+    cset = calibration_set(calib_dir, 6)
+    batches = lambda: iter_batches(cset.images, IMGSZ)  # noqa: E731
+    ranges = {}
+    for method in ("minmax", "entropy", "percentile"):
+        opts = CalibrationOptions(method=method, num_bins=256 if method == "entropy" else None)
+        r, seen = collect_ranges(pre_path, batches, opts, tmp_path)
+        assert seen == 6
+        ranges[method] = {k: tuple(float(np.ravel(v)[0]) for v in r[k].range_value) for k in r.keys()}
+    common = set(ranges["minmax"]) & set(ranges["entropy"])
+    assert len(common) > 50
+    narrower = [k for k in common if ranges["entropy"][k][1] < ranges["minmax"][k][1] - 1e-6]
+    assert len(narrower) > len(common) // 4, "entropy thresholds should clip many tensors below their max"
+    for k in common:  # clipped to the observed range: never wider than min/max
+        lo, hi = ranges["entropy"][k]
+        assert lo >= ranges["minmax"][k][0] - 1e-6 and hi <= ranges["minmax"][k][1] + 1e-6
+    assert any(ranges["percentile"][k] != ranges["minmax"][k] for k in common)
+    assert find_head_tail(pre, len(NAMES), 3).pred_convs
+
+
+def test_float_tail_check_catches_a_quantized_head(fp32_path):
+    model = onnx.load(str(fp32_path))
+    tail = find_head_tail(model, len(NAMES), 3)
+    assert check_float_tail(model, tail) == []
+    # drop one prediction conv from the graph: the check must notice
+    victim = tail.pred_convs[0]
+    for n in model.graph.node:
+        if n.name == victim:
+            n.op_type = "QLinearConv"
+    assert any(victim in p for p in check_float_tail(model, tail))
