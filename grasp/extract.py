@@ -101,11 +101,6 @@ def _to_u8(crop: np.ndarray) -> np.ndarray:
     return np.clip((f - lo) * (255.0 / (hi - lo)) + 0.5, 0, 255).astype(np.uint8)
 
 
-def _to_gray_u8(crop: np.ndarray) -> np.ndarray:
-    c = _to_u8(crop)
-    return cv2.cvtColor(c, cv2.COLOR_BGR2GRAY) if c.ndim == 3 else c
-
-
 def _join(*notes: str | None) -> str | None:
     out = [n for n in notes if n]
     return "; ".join(out) if out else None

@@ -550,13 +550,6 @@ def _intersect_lines(p1: np.ndarray, d1: np.ndarray, p2: np.ndarray, d2: np.ndar
     return p1 + s * d1
 
 
-def _rect_samples(rect: cvc.Rect, per_side: int = 20, skip: float = 0.15) -> np.ndarray:
-    """Points along the four sides, leaving out `skip` of each side at the (maybe rounded) corners."""
-    c = rect.corners
-    t = np.linspace(skip, 1 - skip, per_side)
-    return np.concatenate([c[k] + (c[(k + 1) % 4] - c[k]) * t[:, None] for k in range(4)])
-
-
 def _rect_score(crop: Crop, rect: cvc.Rect) -> float:
     return float(_rect_scores(crop, [rect])[0])
 
