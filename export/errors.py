@@ -12,4 +12,9 @@ class ExportError(ValueError):
 
 
 class VerificationError(RuntimeError):
-    """An exported model that does not reproduce the PyTorch model (a bug, not bad input: exit code 1)."""
+    """An exported model that does not reproduce the PyTorch model, or loses more mAP than allowed
+    (not bad input: exit code 1). `report` is the ExportReport (the files are written)."""
+
+    def __init__(self, message: str, report=None):
+        super().__init__(message)
+        self.report = report

@@ -409,11 +409,16 @@ def export_all(
     val: str | os.PathLike | None = None,
     threads: int = 2,
     bench_seconds: float = 8.0,
+    max_map_drop: float | None = None,
     exporter: str = "torchscript",
     simplify: bool = True,
     log: Log = _nolog,
 ):
     """Export every precision asked for into out_dir, check, verify and benchmark them.
+
+    max_map_drop (mAP points, e.g. 1.0): with val, fail (VerificationError, after the
+    files and export.json are written) when a reduced precision's mAP@0.5:0.95 or
+    mAP@0.5 falls more than this below FP32's.
 
     Files: <stem>_fp32.onnx (always: the reference the others are made from), <stem>_fp16.onnx, <stem>_int8.onnx (onnxruntime CPU),
     <stem>_int8_trt.onnx (TensorRT explicit quantization, with tensorrt=True),
@@ -426,6 +431,8 @@ def export_all(
     bad = [p for p in precisions if p not in PRECISIONS]
     if bad or not precisions:
         raise ExportError(f"precision must be a comma list of {', '.join(PRECISIONS)}, got {','.join(precisions) or 'nothing'}")
+    if max_map_drop is not None and (val is None or not verify):
+        raise ExportError("max_map_drop (--max-map-drop) needs val data (--val) and verification (--verify)")
     out = check_output_dir(out_dir)
     src = load_source(weights)
     size = parse_imgsz(imgsz, src.ckpt.imgsz)
@@ -491,13 +498,39 @@ def export_all(
         from edgegrasp.export.verify import run_verification
 
         run_verification(report, src, paths, cset, val=val, threads=threads, bench_seconds=bench_seconds, log=log)
+        if max_map_drop is not None and report.accuracy:
+            report.accuracy_check = accuracy_check(report.accuracy, max_map_drop)
     from edgegrasp.fileio import atomic_write_text
     import json
 
     atomic_write_text(out / "export.json", json.dumps(report.to_dict(), indent=2) + "\n")
+    from edgegrasp.export.errors import VerificationError
+
     failed = [k for k, v in (report.verify or {}).items() if isinstance(v, dict) and v.get("ok") is False]
     if failed:
-        from edgegrasp.export.errors import VerificationError
-
-        raise VerificationError(f"{', '.join(failed)}: exported model differs from PyTorch ({report.verify[failed[0]]})")
+        raise VerificationError(f"{', '.join(failed)}: exported model differs from PyTorch ({report.verify[failed[0]]})", report)
+    if report.accuracy_check and not report.accuracy_check["ok"]:
+        bad = [f"{k} {m} {d['fp32']:.4f} -> {d[k]:.4f} (-{d['drop_points']:.2f} points)"
+               for k, ms in report.accuracy_check["precisions"].items() for m, d in ms.items() if not d["ok"]]
+        raise VerificationError(f"mAP drop over {max_map_drop} points: " + "; ".join(bad), report)
     return report
+
+
+def accuracy_check(accuracy: dict, limit_points: float) -> dict:
+    """Each reduced precision's mAP drop from FP32, in points (100 x), against the limit."""
+    ref = accuracy.get("fp32")
+    out: dict[str, Any] = {"limit_points": limit_points, "precisions": {}, "ok": True}
+    if not ref:
+        return out
+    for key, m in accuracy.items():
+        if key == "fp32":
+            continue
+        res = {}
+        for metric in ("map50_95", "map50"):
+            if ref.get(metric) is None or m.get(metric) is None:
+                continue
+            drop = 100.0 * (ref[metric] - m[metric])
+            res[metric] = {"fp32": ref[metric], key: m[metric], "drop_points": drop, "ok": drop <= limit_points}
+            out["ok"] = out["ok"] and res[metric]["ok"]
+        out["precisions"][key] = res
+    return out

@@ -47,6 +47,10 @@ class ExportReport:
     verify: dict[str, Any] | None = None
     rows: list[Row] = field(default_factory=list)
     benchmark: dict[str, Any] | None = None
+    #: {key: {"map50_95", "map50"}} on --val
+    accuracy: dict[str, Any] | None = None
+    #: INT8 vs FP32 mAP drop check (max_map_drop): {"limit_points", "int8": {...}, "ok"}
+    accuracy_check: dict[str, Any] | None = None
     trtexec: str | None = None
     warnings: list[str] = field(default_factory=list)
     notes: list[str] = field(default_factory=list)

@@ -110,21 +110,22 @@ def output_drift(ref: np.ndarray, out: np.ndarray) -> dict:
 # -- accuracy -------------------------------------------------------------------------------------
 
 
-def evaluate_model(model_path: str | os.PathLike, val: str | os.PathLike, threads: int = 2,
+def evaluate_model(model_path: str | os.PathLike, val: str | os.PathLike | None = None, threads: int = 2,
                    conf: float = MAP_CONF, iou: float = MAP_IOU, dataset: Any = None) -> dict:
-    """{'map50_95': ..., 'map50': ..., ...} of an exported model on a dataset split (default: val)."""
-    from edgegrasp.datasets import load_dataset
-    from edgegrasp.datasets.images import load_image
-    from edgegrasp.evaluation import evaluate
-    from edgegrasp.runtime.detector import Detector
+    """EvalResult.to_dict() ('map50_95', 'map50', per class ...) of an exported model on a split (default val).
+
+    The same path as `edgegrasp eval MODEL.onnx`: runtime.evaluate.evaluate_onnx (the runtime's
+    Detector: letterbox, multi-label NMS at conf 0.001 / IoU 0.6) and edgegrasp.evaluation.
+    """
+    from edgegrasp.runtime.evaluate import NameMismatchError, evaluate_onnx
 
     if dataset is None:
         dataset = load_val(val)
-    det = Detector(model_path, threads=threads, conf=conf, iou=iou, max_det=300)
-    preds = []
-    for s in dataset.samples:
-        preds.append(det.detect(load_image(s.image), color="bgr"))
-    return evaluate(dataset, preds).to_dict()
+    try:
+        result, _ = evaluate_onnx(model_path, dataset, conf=conf, iou=iou, threads=threads)
+    except NameMismatchError as e:
+        raise ExportError(str(e)) from None
+    return result.to_dict()
 
 
 def load_val(val: str | os.PathLike):
@@ -209,11 +210,8 @@ def run_verification(report, src, paths: Mapping[str, Path], cset: CalibrationSe
         if dataset is not None:
             for key, p in paths.items():
                 log(f"eval: {key} on {val} ({len(dataset.samples)} images) ...")
-                try:
-                    maps[key] = evaluate_model(p, val, threads, dataset=dataset)
-                except ImportError as e:
-                    report.warnings.append(f"mAP not measured: {e}")
-                    break
+                maps[key] = evaluate_model(p, val, threads, dataset=dataset)
+            report.accuracy = {k: {"map50_95": v["map50_95"], "map50": v["map50"]} for k, v in maps.items()}
     # The TensorRT QDQ model (S8 activations) is not meant for onnxruntime's CPU provider, where it
     # runs 3-5x slower than the U8 model: it is scored for accuracy but not timed.
     timed = {k: p for k, p in paths.items() if k != "int8_trt"}

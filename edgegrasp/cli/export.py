@@ -33,6 +33,10 @@ def export(
     ),
     verify: bool = typer.Option(True, "--verify/--no-verify", help="Compare with PyTorch, evaluate (--val) and time every model."),
     val: Optional[str] = typer.Option(None, "--val", help="data.yaml[:split] (default split val) for the mAP columns."),
+    max_map_drop: Optional[float] = typer.Option(
+        None, "--max-map-drop", min=0.0,
+        help="With --val: exit 1 if FP16 / INT8 mAP (0.5:0.95 or 0.5) is more than this many points below FP32's.",
+    ),
     threads: int = typer.Option(2, "--threads", min=1, help="onnxruntime threads for verification and latency."),
     bench_seconds: float = typer.Option(8.0, "--bench-seconds", min=0.0, help="Time budget of the latency benchmark."),
     as_json: bool = typer.Option(False, "--json", help="Print the report as JSON (progress goes to stderr)."),
@@ -51,6 +55,7 @@ def export(
     def log(msg: str) -> None:
         typer.echo(msg, err=True)
 
+    failure = None
     try:
         report = export_all(
             weights,
@@ -68,6 +73,7 @@ def export(
             val=val,
             threads=threads,
             bench_seconds=bench_seconds,
+            max_map_drop=max_map_drop,
             exporter=exporter,
             simplify=simplify,
             log=log,
@@ -75,7 +81,15 @@ def export(
     except ExportError as e:
         raise fail(str(e))
     except VerificationError as e:
-        raise fail(f"verification failed: {e}", code=1)
+        if e.report is None:
+            raise fail(f"verification failed: {e}", code=1)
+        report, failure = e.report, e
+    _print_report(report, threads, as_json)
+    if failure is not None:
+        raise fail(f"verification failed: {failure}", code=1)
+
+
+def _print_report(report, threads: int, as_json: bool) -> None:
     if as_json:
         typer.echo(json.dumps(report.to_dict(), indent=2))
         return
@@ -96,9 +110,16 @@ def export(
             table.add_column(col, justify="left" if col in ("precision", "note") else "right")
         for row in report.table_rows():
             table.add_row(*row)
-        Console(file=sys.stdout).print(table)
+        Console(file=sys.stdout, width=None if sys.stdout.isatty() else 120).print(table)
     if report.verify:
         v = report.verify["fp32_vs_torch"]
-        typer.echo(f"FP32 ONNX vs PyTorch: max |d| {v['max_abs_diff']:.2e} on {v['images']} images: ok")
+        verdict = "ok" if v["ok"] else "FAILED"
+        typer.echo(f"FP32 ONNX vs PyTorch: max |d| {v['max_abs_diff']:.2e} on {v['images']} images ({v['tolerance']}): {verdict}")
+    if report.accuracy_check:
+        c = report.accuracy_check
+        for key, ms in c["precisions"].items():
+            parts = [f"{m} -{d['drop_points']:.2f} pt" for m, d in ms.items()]
+            verdict = "ok" if all(d["ok"] for d in ms.values()) else "OVER THE LIMIT"
+            typer.echo(f"mAP drop {key} vs fp32: {', '.join(parts)} (limit {c['limit_points']} pt): {verdict}")
     for n in report.notes:
         typer.echo(f"note: {n}")

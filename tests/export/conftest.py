@@ -88,8 +88,25 @@ def calib_dir(workdir) -> Path:
 
 
 @pytest.fixture(scope="session")
-def exported(workdir, ckpt_path, calib_dir):
-    """One full `edgegrasp export` run (fp32, fp16, int8 + TensorRT int8, verify, short benchmark):
+def data_yaml(workdir) -> Path:
+    """A tiny YOLO dataset (4 train, 3 val scenes, one labelled box each)."""
+    root = workdir / "ds"
+    rng = np.random.default_rng(5)
+    for split, n, seed in (("train", 4, 7), ("val", 3, 8)):
+        (root / "images" / split).mkdir(parents=True)
+        (root / "labels" / split).mkdir(parents=True)
+        for i, img in enumerate(synthetic_images(n, (72, 88), seed=seed)):
+            cv2.imwrite(str(root / "images" / split / f"{i}.png"), img)
+            cx, cy, w, h = rng.uniform(0.3, 0.7, 2).tolist() + rng.uniform(0.2, 0.4, 2).tolist()
+            (root / "labels" / split / f"{i}.txt").write_text(f"{i % 3} {cx:.4f} {cy:.4f} {w:.4f} {h:.4f}\n")
+    yaml = root / "data.yaml"
+    yaml.write_text("path: .\ntrain: images/train\nval: images/val\nnames: [plate, bowl, cup]\n")
+    return yaml
+
+
+@pytest.fixture(scope="session")
+def exported(workdir, ckpt_path, calib_dir, data_yaml):
+    """One full `edgegrasp export` run (fp32, fp16, int8 + TensorRT int8, verify, mAP, short benchmark):
     (output folder, the --json report). Most tests read its files."""
     from typer.testing import CliRunner
 
@@ -97,7 +114,8 @@ def exported(workdir, ckpt_path, calib_dir):
 
     out = workdir / "out"
     r = CliRunner().invoke(app, ["export", str(ckpt_path), "--out", str(out), "--precision", "fp32,fp16,int8",
-                                 "--calib", str(calib_dir), "--bench-seconds", "0.2", "--json"])
+                                 "--calib", str(calib_dir), "--val", str(data_yaml), "--max-map-drop", "100",
+                                 "--bench-seconds", "0.2", "--json"])
     assert r.exit_code == 0, r.output
     return out, json.loads(r.stdout)
 

@@ -113,3 +113,37 @@ def test_full_cli_run_json(exported):
     assert files["int8"]["tensorrt"] != "ok"
     assert "--int8 --fp16" in (out / "trtexec.txt").read_text()
     assert json.loads((out / "export.json").read_text())["rows"] == report["rows"]
+    # --val: every model evaluated through the runtime Detector; --max-map-drop checked
+    for key in ("fp32", "fp16", "int8", "int8_trt"):
+        assert 0.0 <= rows[key]["map50_95"] <= rows[key]["map50"] <= 1.0
+    assert report["accuracy_check"]["ok"] and set(report["accuracy_check"]["precisions"]) == {"fp16", "int8", "int8_trt"}
+
+
+def test_accuracy_check_flags_a_drop():
+    from edgegrasp.export.exporter import accuracy_check
+
+    c = accuracy_check({"fp32": {"map50_95": 0.70, "map50": 0.95}, "int8": {"map50_95": 0.685, "map50": 0.945}}, 1.0)
+    assert not c["ok"]
+    assert not c["precisions"]["int8"]["map50_95"]["ok"] and c["precisions"]["int8"]["map50"]["ok"]
+    assert abs(c["precisions"]["int8"]["map50_95"]["drop_points"] - 1.5) < 1e-9
+
+
+def test_map_drop_needs_val(tmp_path, ckpt_path):
+    r = run(ckpt_path, "--out", tmp_path, "-p", "fp32", "--max-map-drop", "1")
+    assert r.exit_code == 2 and "--val" in r.output
+
+
+def test_calibration_sources(tmp_path, data_yaml, workdir):
+    from edgegrasp.export import calibration_set, load_source
+    from edgegrasp.export.exporter import default_calib
+
+    assert len(calibration_set(f"{data_yaml}:val", 300)) == 3
+    assert len(calibration_set(data_yaml, 300)) == 4  # default split: train
+    assert len(calibration_set(data_yaml.parent / "images" / "val", 2)) == 2  # a folder; 2 of 3 spread
+    with pytest.raises(ExportError, match="fewer than the calibration batch size 5"):
+        calibration_set(f"{data_yaml}:val", 300, batch=5)
+    # the checkpoint's recorded training data is the default source
+    from .conftest import make_checkpoint
+
+    ck = make_checkpoint(tmp_path / "trained.pt", extra={"train_args": {"data": str(data_yaml), "epochs": 1}})
+    assert default_calib(load_source(ck)) == f"{data_yaml}:train"
