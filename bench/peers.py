@@ -152,7 +152,7 @@ class PeerDetector(Detector):
         meta = dict(self.session.get_modelmeta().custom_metadata_map)
         size = self._imgsz(path, inp.shape, meta, imgsz)
         self._out_shape = list(out.shape)
-        nc = self._num_classes(self._out_shape)
+        nc = self._num_classes(self._out_shape, len(names) if names is not None else None)
         if names is None:
             names = _names_from_metadata(meta)
             if names is not None and nc is not None and len(names) != nc:
@@ -192,7 +192,8 @@ class PeerDetector(Detector):
             return from_meta
         raise PeerError(f"{path}: the input size is dynamic and the file records none: give imgsz")
 
-    def _num_classes(self, out_shape: Sequence[Any]) -> int | None:
+    def _num_classes(self, out_shape: Sequence[Any], expected: int | None = None) -> int | None:
+        """Classes the output layout holds (None where its dims are symbolic); `expected`: the names given."""
         raise NotImplementedError
 
     def _probe_classes(self, inp: Any, size: tuple[int, int]) -> int:
@@ -274,10 +275,12 @@ class YOLOv8Detector(PeerDetector):
     adapter = "yolov8"
     default_preprocess = Preprocess(letterbox_pad=114, channel_order="RGB", scale=1.0 / 255.0, center=True)
 
-    def _num_classes(self, s: Sequence[Any]) -> int | None:
+    def _num_classes(self, s: Sequence[Any], expected: int | None = None) -> int | None:
         if len(s) != 3:
             raise PeerError(f"{self.model_path}: a yolov8 output is [N, 4 + C, A], got {list(s)}")
         c, a = s[1], s[2]
+        if expected is not None and expected + 4 in (c, a):
+            return expected
         if isinstance(c, int) and isinstance(a, int):
             # the channel axis is the short one; exports transposed to [N, A, 4 + C] are accepted
             return (c - 4) if c < a else (a - 4)
@@ -319,7 +322,7 @@ class YOLOXDetector(PeerDetector):
         self._grid: tuple[np.ndarray, np.ndarray] | None = None
         super().__init__(model_path, *args, **kwargs)
 
-    def _num_classes(self, s: Sequence[Any]) -> int | None:
+    def _num_classes(self, s: Sequence[Any], expected: int | None = None) -> int | None:
         if len(s) != 3:
             raise PeerError(f"{self.model_path}: a yolox output is [N, A, 5 + C], got {list(s)}")
         return s[2] - 5 if isinstance(s[2], int) else None

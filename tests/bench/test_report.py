@@ -1,0 +1,138 @@
+"""`edgegrasp report`: every file, tables and embedded plots, numbers equal to the evaluator's, ablation rule."""
+
+from __future__ import annotations
+
+import csv
+import json
+import re
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from edgegrasp.bench.report import build_report
+from edgegrasp.cli import app
+
+
+@pytest.fixture(scope="module")
+def neck_models(make_toy, bench_dir, preds_of, names):
+    folder = bench_dir / "necks"
+    gs = make_toy("yolo-gs", name="neck-gs-fp32.onnx", folder=folder)
+    gs16 = make_toy("yolo-gs", "fp16", name="neck-gs-fp16.onnx", folder=folder)  # a sibling: found by name
+    ghost = make_toy("yolo-gs-ghost", name="neck-ghost-fp32.onnx", folder=folder)
+    weak = preds_of([(20, 20, 10, 10, 0.6, 3, 0.9)], len(names))
+    conv = make_toy("yolo-gs-conv", preds=weak, name="neck-conv-fp32.onnx", folder=folder)
+    return gs, gs16, ghost, conv
+
+
+@pytest.fixture(scope="module")
+def peer(bench_dir, onnx_const, names, truth_preds):
+    """A YOLOv8-layout peer predicting the same boxes as the toys (no objectness: prob = obj * cls)."""
+    p = truth_preds[0]
+    v8 = np.zeros((4 + len(names), p.shape[0]), np.float32)
+    v8[:4] = p[:, :4].T
+    v8[4:] = (p[:, 5:] * p[:, 4:5]).T
+    return onnx_const(bench_dir / "peers" / "v8toy.onnx", v8[None], output_name="output0")
+
+
+@pytest.fixture(scope="module")
+def report(neck_models, peer, tiny_data, bench_dir):
+    gs, _, ghost, conv = neck_models
+    out = bench_dir / "report"
+    res = build_report([str(gs), str(ghost), str(conv)], tiny_data, out, precisions=["fp32", "fp16"],
+                       peers=[f"{peer}:yolov8"], robustness=1, threads=[1, 2], runs=3, warmup=1, frames=2,
+                       memory=False)
+    return out, res
+
+
+def test_report_writes_every_file(report):
+    out, res = report
+    for f in ("report.md", "report.html", "results.json", "results.csv", "plots/map_vs_params.png",
+              "plots/map_vs_gflops.png", "plots/map_vs_fps.png", "plots/pr_curves.png", "plots/robustness.png"):
+        assert (out / f).is_file() and (out / f).stat().st_size > 0, f
+    labels = [m["label"] for m in res["models"]]
+    assert labels == ["neck-gs fp32", "neck-gs fp16", "neck-ghost fp32", "neck-conv fp32", "v8toy (yolov8) fp32"]
+    assert any("no fp16 model" in n for n in res["notes"])  # ghost / conv have no fp16 file and no checkpoint
+
+
+def test_html_is_self_contained_with_tables_and_images(report):
+    out, res = report
+    html = (out / "report.html").read_text()
+    for tid in ("table-accuracy", "table-platforms", "table-per-class", "table-ablation", "table-latency",
+                "table-robustness", "environment"):
+        assert f'id="{tid}"' in html, tid
+    assert len(re.findall(r'src="data:image/png;base64,[A-Za-z0-9+/=]{200,}"', html)) == 5
+    assert not re.search(r'(src|href)="(https?:|plots/|file:)', html)  # nothing outside the file
+    assert "<style>" in html and "CPU 1 thread" in html and "CPU 2 threads" in html
+    md = (out / "report.md").read_text()
+    assert "](plots/pr_curves.png)" in md and "| Model | Precision |" in md and "Neck ablation" in md
+
+
+def test_numbers_equal_the_evaluator(report, tiny_data, neck_models):
+    from edgegrasp.datasets import load_dataset, load_image
+    from edgegrasp.evaluation import evaluate
+    from edgegrasp.runtime import Detector
+
+    out, _ = report
+    ds = load_dataset(tiny_data, "val")
+    det = Detector(neck_models[0], conf=0.001, iou=0.6, max_det=300)
+    imgs = [load_image(s.image) for s in ds.samples]
+    ev = evaluate(ds, [det.detect(i) for i in imgs], conf=0.5, iou=0.5)
+    op = evaluate(ds, [det.detect(i, conf=0.5, iou=0.3) for i in imgs], conf=0.5, iou=0.5)
+    assert 0 < ev.map50 < 1  # the toy finds the first image's dishes only
+    data = json.loads((out / "results.json").read_text())
+    row = data["models"][0]
+    assert row["main"] and row["accuracy"]["map50"] == pytest.approx(ev.map50, abs=1e-12)
+    assert row["accuracy"]["map50_95"] == pytest.approx(ev.map50_95, abs=1e-12)
+    assert row["accuracy"]["map75"] == pytest.approx(ev.map75, abs=1e-12)
+    assert row["accuracy"]["f1"] == pytest.approx(op.f1, abs=1e-12)
+    name = next(n for n, m in op.per_class.items() if m.tp > 0)
+    assert row["per_class"][name]["recall"] == pytest.approx(op.per_class[name].recall)
+    assert row["per_class"][name]["ap50"] == pytest.approx(ev.per_class[name].ap50)
+    with open(out / "results.csv", newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    got = {(r["section"], r["model"], r["precision"], r["item"], r["metric"]): r["value"] for r in rows}
+    assert float(got[("accuracy", "neck-gs", "fp32", "", "map50")]) == pytest.approx(ev.map50, abs=1e-12)
+    assert float(got[("accuracy", "neck-gs", "fp32", "", "precision")]) == pytest.approx(op.precision, abs=1e-12)
+    assert float(got[("per_class", "neck-gs", "fp32", name, "tp")]) == op.per_class[name].tp
+    lat = data["models"][0]["latency"]["CPU 2 threads"]["inference"]["p50_ms"]
+    assert float(got[("latency", "neck-gs", "fp32", "CPU 2 threads", "inference_p50_ms")]) == pytest.approx(lat)
+    # the peer scores the same boxes, so the same mAP
+    assert data["models"][-1]["accuracy"]["map50"] == pytest.approx(ev.map50, abs=1e-9)
+    assert data["models"][-1]["kind"] == "peer"
+    # GFLOPs come from the graph: the toys have no convolutions; params n/a, recorded as such
+    assert ("complexity", "neck-gs", "fp32", "", "gflops") not in got
+
+
+def test_ablation_and_environment(report):
+    out, res = report
+    ab = res["ablation"]
+    assert ab["precision"] == "fp32" and [r["variant"] for r in ab["rows"]] == ["yolo-gs", "yolo-gs-ghost",
+                                                                              "yolo-gs-conv"]
+    env = res["environment"]
+    assert env["cpu"] and env["date"] and env["libraries"]["onnxruntime"] and env["threads"] == [1, 2]
+    html = (out / "report.html").read_text()
+    assert env["cpu"] in html and f"onnxruntime {env['libraries']['onnxruntime']}" in html and env["date"] in html
+    rob = res["robustness"]
+    assert list(rob["results"]) == ["neck-gs fp32", "neck-gs fp16"]  # the main model's precisions
+    assert len(rob["conditions"]) == 15
+
+
+def test_no_ablation_without_all_three_necks_and_cli(neck_models, tiny_data, bench_dir, exported_model):
+    gs, _, ghost, _ = neck_models
+    out = bench_dir / "report2"
+    # a shell glob after --models puts the extra files in positional arguments
+    r = CliRunner().invoke(app, ["report", "--models", str(exported_model), str(ghost), "--data", str(tiny_data),
+                                 "--out", str(out), "--precisions", "fp32", "--runs", "2", "--warmup", "0",
+                                 "--frames", "1", "--threads", "1", "--no-memory", "--json"])
+    assert r.exit_code == 0, r.output
+    d = json.loads(r.stdout[r.stdout.index("{"):])
+    assert d["ablation"] is None and d["robustness"] is None
+    assert [m["label"] for m in d["models"]] == ["tiny-gs fp32", "neck-ghost fp32"]
+    real = d["models"][0]["complexity"]
+    assert real["gflops"] > 0 and real["params"] > 500_000  # the exported yolo-gs: graph FLOPs, zoo params
+    html = (out / "report.html").read_text()
+    assert 'id="table-ablation"' not in html and 'id="table-robustness"' not in html
+    bad = CliRunner().invoke(app, ["report", "--models", str(gs), "--data", str(tiny_data), "--out", str(out),
+                                   "--precisions", "fp64"])
+    assert bad.exit_code == 2 and "--precisions" in bad.output
