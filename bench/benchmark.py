@@ -334,7 +334,8 @@ def run_benchmark(
         "session": "runtime session options: intra-op threads as listed, inter-op 1, sequential, "
                    "session.force_spinning_stop=1",
         "memory": "per unit in a fresh process (edgegrasp.bench.probe): peak RSS (VmHWM after resetting it via "
-                  "/proc/self/clear_refs) minus RSS before the session was created" if memory else "not measured",
+                  "/proc/self/clear_refs) minus RSS before the session was created, after onnxruntime's one-time "
+                  "process set-up (reported as runtime_init_mb)" if memory else "not measured",
         "ratios": "against the first model at the same thread count (p50 ratio < 1: faster than the first)",
     }
     return BenchResult(env, settings, [s.to_dict() for s in specs], results, schedule)

@@ -5,8 +5,11 @@
 Each model (and thread count) runs in its own interpreter so peaks of
 different models never mix. How the peak is read (Linux):
 
-1. import everything the runtime needs and load the frames, then
-   ``gc.collect()``;
+1. import everything the runtime needs, load the frames, and create, run
+   and drop one trivial session (a 72-byte Relu model) so onnxruntime's
+   one-time process set-up (environment, allocators, kernel registries) is
+   not charged to the model (it is reported apart as ``runtime_init_mb``),
+   then ``gc.collect()``;
 2. reset the kernel's peak-RSS counter by writing ``5`` to
    ``/proc/self/clear_refs`` (Linux >= 4.0), so VmHWM restarts from the
    current RSS;
@@ -57,6 +60,24 @@ def reset_peak() -> bool:
         return False
 
 
+#: A valid 72-byte ONNX model (y = Relu(x), x: float [1, 4]) to initialise onnxruntime before the baseline.
+_WARM_MODEL = "CAg6PgoMCgF4EgF5IgRSZWx1EgR3YXJtWhMKAXgSDgoMCAESCAoCCAEKAggEYhMKAXkSDgoMCAESCAoCCAEKAggEQgQKABAN"
+
+
+def _warm_runtime(threads: int | None) -> None:
+    import base64
+
+    import numpy as np
+    import onnxruntime as ort
+
+    from edgegrasp.runtime.detector import session_options
+
+    sess = ort.InferenceSession(base64.b64decode(_WARM_MODEL), sess_options=session_options(threads),
+                                providers=["CPUExecutionProvider"])
+    sess.run(None, {"x": np.zeros((1, 4), np.float32)})
+    del sess
+
+
 def probe(cfg: dict) -> dict:
     import gc
     import time
@@ -74,6 +95,8 @@ def probe(cfg: dict) -> dict:
     spec = ModelSpec(arg=cfg["path"], path=__import__("pathlib").Path(cfg["path"]), label=cfg.get("label", ""),
                      kind=cfg.get("kind", "edgegrasp"), adapter=cfg.get("adapter"), names=cfg.get("names"),
                      imgsz=tuple(cfg["imgsz"]) if cfg.get("imgsz") else None)
+    before_init = status_kb()["VmRSS"]
+    _warm_runtime(cfg.get("threads"))
     gc.collect()
     was_reset = reset_peak()
     base = status_kb()["VmRSS"]
@@ -96,13 +119,15 @@ def probe(cfg: dict) -> dict:
         "baseline_rss_mb": round(base * mb, 2),
         "loaded_rss_mb": round(loaded * mb, 2),
         "peak_rss_mb": round(st["VmHWM"] * mb, 2),
+        "runtime_init_mb": round((base - before_init) * mb, 2),
         "loaded_delta_mb": round((loaded - base) * mb, 2),
         "peak_delta_mb": round(max(0, st["VmHWM"] - base) * mb, 2),
         "load_ms": round(load_ms, 3),
         "first_frame_ms": round(first_ms or 0.0, 3),
         "runs": max(1, int(cfg.get("runs", 5))),
         "hwm_reset": was_reset,
-        "method": "fresh process; /proc/self/clear_refs=5 then VmHWM - VmRSS baseline" if was_reset
+        "method": "fresh process, onnxruntime initialised first; /proc/self/clear_refs=5, then VmHWM - VmRSS "
+                  "baseline" if was_reset
         else "fresh process; peak RSS not resettable here: upper bound including imports",
     }
 
