@@ -143,6 +143,12 @@ def resolve_rows(
                 fam["files"][spec.precision] = spec
         else:
             raise BenchError(f"{arg}: expected .onnx, .pt or PATH.onnx:ADAPTER")
+    peer_rows = []  # opened first: a peer that does not fit fails before any slow export
+    for ps in peer_specs:
+        spec = describe_peer(ps, names=dataset_names)
+        fam_label = spec.label
+        spec.label = f"{fam_label} {spec.precision}"
+        peer_rows.append(Row(fam_label, spec.precision, spec, "peer", spec.model))
     labels_seen: dict[str, int] = {}
     rows: list[Row] = []
     for fam in families.values():
@@ -182,11 +188,7 @@ def resolve_rows(
         for prec, spec in got.items():
             spec.label = f"{label} {prec}"
             rows.append(Row(label, prec, spec, "edgegrasp", spec.model))
-    for ps in peer_specs:
-        spec = describe_peer(ps, names=dataset_names)
-        fam_label = spec.label
-        spec.label = f"{fam_label} {spec.precision}"
-        rows.append(Row(fam_label, spec.precision, spec, "peer", spec.model))
+    rows += peer_rows
     if not rows:
         raise BenchError("no models given: pass --models (and/or --peers)")
     main_family = rows[0].family
