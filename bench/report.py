@@ -479,7 +479,7 @@ def _plots(rows, main, ref_platform, rob) -> dict[str, bytes]:
 
 def _sections(results, rows, main, platforms, ref_platform, ablation, rob, plots, notes) -> list[Section]:
     st = results["settings"]
-    secs: list[Section] = []
+    secs: list[Section] = [Section("Summary", [Text(_summary(rows, main, ref_platform, rob))], id="summary")]
     # Table II
     t2 = Table(
         ["Model", "Precision", "Params (M)", "GFLOPs", "mAP@0.5:0.95 (%)", "mAP@0.5 (%)", "mAP@0.75 (%)",
@@ -501,8 +501,9 @@ def _sections(results, rows, main, platforms, ref_platform, ablation, rob, plots
                 + [f"{_f(_lat(r, p))} ({_f(_lat(r, p, 'inference', 'fps'), 1)})" for p in platforms]
                 + [_f(_lat(r, p, "pipeline")) for p in platforms] for r in rows],
                caption="Median inference latency per execution platform (onnxruntime CPUExecutionProvider at each "
-                       "thread count); FP16 on the CPU provider computes in FP32 with Cast nodes, so it is no faster "
-                       "there: it is meant for GPU / Jetson targets.",
+                       "thread count)." + (" FP16 on the CPU provider computes in FP32 with Cast nodes, so it is no "
+                                          "faster there: it is meant for GPU / Jetson targets."
+                                          if any(r.precision == "fp16" for r in rows) else ""),
                id="table-platforms", align=["l", "l"] + ["r"] * (1 + 2 * len(platforms)))
     secs.append(Section("Precision by platform (Table VI)", [t6], id="platforms"))
     # Table V
@@ -590,6 +591,35 @@ def _sections(results, rows, main, platforms, ref_platform, ablation, rob, plots
     secs.append(Section("Environment", [Table(["Item", "Value"], env_rows, id="environment", align=["l", "l"])],
                         id="environment"))
     return secs
+
+
+def _summary(rows: Sequence[Row], main: Row, platform: str | None, rob: dict | None) -> str:
+    a = main.accuracy
+    parts = [f"Main model {main.label}: mAP@0.5 {_pct(a.get('map50'))} %, mAP@0.5:0.95 {_pct(a.get('map50_95'))} %, "
+             f"F1 {_pct(a.get('f1'))} % at conf {OP_CONF} / NMS IoU {OP_NMS_IOU}; "
+             f"{_f(_lat(main, platform))} ms inference ({_f(_lat(main, platform, 'inference', 'fps'), 1)} FPS) and "
+             f"{_f(_lat(main, platform, 'pipeline'))} ms for the whole pipeline on {platform}."]
+    timed = [r for r in rows if _lat(r, platform) is not None]
+    if len(timed) > 1:
+        fast = min(timed, key=lambda r: _lat(r, platform))
+        base = _lat(main, platform)
+        if fast is not main and base:
+            parts.append(f"Fastest row: {fast.label}, {_f(_lat(fast, platform))} ms "
+                         f"({base / _lat(fast, platform):.2f}x the main model's speed), mAP@0.5 "
+                         f"{_pct(fast.accuracy.get('map50'))} %.")
+        fam = [r for r in rows if r.family == main.family and r is not main and r.accuracy.get("map50") is not None]
+        for r in fam:
+            d = (r.accuracy["map50"] - (a.get("map50") or 0.0)) * 100
+            parts.append(f"{r.precision.upper()}: mAP@0.5 {d:+.2f} points, {_f(_lat(r, platform))} ms.")
+    if rob:
+        res = rob["results"].get(main.label)
+        if res:
+            worst = min(res.items(), key=lambda kv: kv[1]["map50"] if kv[1]["map50"] is not None else 1.0)
+            gs = [m["grasp_success"] for m in res.values() if m["grasp_success"] is not None]
+            parts.append(f"Robustness: lowest mAP@0.5 under '{worst[0]}' ({_pct(worst[1]['map50'], 1)} %); grasp "
+                         f"success {_pct(min(gs), 1) if gs else '-'} to {_pct(max(gs), 1) if gs else '-'} % across "
+                         "conditions.")
+    return " ".join(parts)
 
 
 def _shapes_of(row: Row) -> list[Any]:
