@@ -14,7 +14,7 @@ from edgegrasp.cli.app import app, fail
 @app.command()
 def report(
     extra: Optional[List[str]] = typer.Argument(
-        None, help="More models (so that `--models weights/*.onnx` works with a shell glob); PATH.onnx:ADAPTER "
+        None, metavar="MODELS", help="More models (so that `--models weights/*.onnx` works with a shell glob); PATH.onnx:ADAPTER "
                    "entries are peers."
     ),
     models: Optional[List[str]] = typer.Option(
