@@ -132,7 +132,27 @@ def default_calib(src: Source) -> str | None:
 # -- FP32 -----------------------------------------------------------------------------------------
 
 
+@contextlib.contextmanager
+def torch_threads(n: int = 1):
+    """Run torch with n intra-op threads (restored after). The export's torch work is one trace and a
+    few forward passes; with the cores shared (a training run beside it) torch's default OpenMP
+    threads spin against the other processes and the same work took 10-50x longer here."""
+    import torch
+
+    old = torch.get_num_threads()
+    torch.set_num_threads(n)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(old)
+
+
 def _torch_export(model, imgsz: tuple[int, int], dynamic_batch: bool, opset: int, exporter: str, path: Path) -> None:
+    with torch_threads(1):
+        _torch_export_impl(model, imgsz, dynamic_batch, opset, exporter, path)
+
+
+def _torch_export_impl(model, imgsz: tuple[int, int], dynamic_batch: bool, opset: int, exporter: str, path: Path) -> None:
     import torch
 
     x = torch.zeros(1, 3, *imgsz)

@@ -62,7 +62,7 @@ def verification_inputs(imgsz: tuple[int, int], cset: CalibrationSet | None, n: 
     return np.stack(chws).astype(np.float32)
 
 
-def _session(path: str | os.PathLike, threads: int = 2):
+def _session(path: str | os.PathLike, threads: int = 1):
     from edgegrasp.runtime.detector import session_options
     from edgegrasp.runtime.model_info import create_session
 
@@ -70,7 +70,7 @@ def _session(path: str | os.PathLike, threads: int = 2):
 
 
 def run_onnx(path_or_session: Any, x: np.ndarray, dynamic_batch: bool | None = None) -> np.ndarray:
-    """Predictions for a batch; a fixed-batch model is run image by image."""
+    """Predictions for a batch (one onnxruntime thread); a fixed-batch model is run image by image."""
     sess = path_or_session if hasattr(path_or_session, "run") else _session(path_or_session)
     inp = sess.get_inputs()[0]
     fixed = isinstance(inp.shape[0], int) if dynamic_batch is None else not dynamic_batch
@@ -82,7 +82,9 @@ def run_onnx(path_or_session: Any, x: np.ndarray, dynamic_batch: bool | None = N
 def run_torch(model, x: np.ndarray) -> np.ndarray:
     import torch
 
-    with torch.no_grad():
+    from edgegrasp.export.exporter import torch_threads
+
+    with torch.no_grad(), torch_threads(1):
         return model.eval()(torch.from_numpy(x)).numpy()
 
 

@@ -23,9 +23,22 @@ from edgegrasp.export.calibration import preprocess_image, synthetic_images
 from edgegrasp.model_zoo import build_model
 from edgegrasp.model_zoo.checkpoint import Checkpoint, save_checkpoint
 
+# One torch thread: with the 2 cores shared, torch's OpenMP threads spin against the other
+# processes and the same tiny forward passes took 10-50x longer.
+torch.set_num_threads(1)
+
 IMGSZ = (64, 64)
 NAMES = ["plate", "bowl", "cup"]
 SHAPES = ["circle", "circle", "irregular"]
+
+
+def one_thread():
+    import onnxruntime as ort
+
+    so = ort.SessionOptions()
+    so.intra_op_num_threads = 1
+    so.inter_op_num_threads = 1
+    return so
 
 
 def scenes(n: int, imgsz=IMGSZ, seed: int = 0) -> np.ndarray:

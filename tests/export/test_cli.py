@@ -143,7 +143,19 @@ def test_calibration_sources(tmp_path, data_yaml, workdir):
     with pytest.raises(ExportError, match="fewer than the calibration batch size 5"):
         calibration_set(f"{data_yaml}:val", 300, batch=5)
     # the checkpoint's recorded training data is the default source
-    from .conftest import make_checkpoint
+    src = load_source(workdir / "tiny.pt")
+    src.ckpt.extra["train_args"] = {"data": str(data_yaml), "epochs": 1}
+    try:
+        assert default_calib(src) == f"{data_yaml}:train"
+    finally:
+        del src.ckpt.extra["train_args"]
 
-    ck = make_checkpoint(tmp_path / "trained.pt", extra={"train_args": {"data": str(data_yaml), "epochs": 1}})
-    assert default_calib(load_source(ck)) == f"{data_yaml}:train"
+
+def test_bad_calibration_method_exits_2(tmp_path, ckpt_path):
+    r = run(ckpt_path, "--out", tmp_path, "-p", "int8", "--calib-method", "kl")
+    assert r.exit_code == 2 and "minmax, percentile, entropy" in r.output
+
+
+def test_bad_precision_exits_2(tmp_path, ckpt_path):
+    r = run(ckpt_path, "--out", tmp_path, "-p", "fp32,int4")
+    assert r.exit_code == 2 and "int4" in r.output

@@ -16,7 +16,7 @@ from edgegrasp.export.verify import compare, run_onnx, run_torch
 from edgegrasp.model_zoo import VARIANTS
 from edgegrasp.model_zoo.checkpoint import file_sha256, load_checkpoint
 
-from .conftest import IMGSZ, NAMES, SHAPES, make_checkpoint, scenes
+from .conftest import IMGSZ, NAMES, SHAPES, make_checkpoint, one_thread, scenes
 
 
 @pytest.mark.parametrize("variant", sorted(VARIANTS))
@@ -81,7 +81,7 @@ def test_dynamic_batch_n1_n3(tmp_path, ckpt_path, calib_dir):
         assert read_metadata(path)["dynamic_batch"] == "true"
         dim0 = onnx.load(str(path)).graph.input[0].type.tensor_type.shape.dim[0]
         assert dim0.dim_param and not dim0.dim_value
-        sess = ort.InferenceSession(str(path), providers=["CPUExecutionProvider"])
+        sess = ort.InferenceSession(str(path), one_thread(), providers=["CPUExecutionProvider"])
         one = sess.run(None, {"images": x[:1]})[0]
         three = sess.run(None, {"images": x})[0]
         assert one.shape[0] == 1 and three.shape[0] == 3
@@ -108,3 +108,19 @@ def test_loads_without_torch(fp32_path):
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
     assert r.returncode == 0, r.stderr[-2000:]
     assert r.stdout.startswith("ok")
+
+
+def test_exporter_and_opset_errors(ckpt_path):
+    from edgegrasp.export import ExportError
+
+    with pytest.raises(ExportError, match="opset 17: the dynamo exporter"):
+        export_fp32(ckpt_path, opset=17, exporter="dynamo")
+    with pytest.raises(ExportError, match="opset 12"):
+        export_fp32(ckpt_path, opset=12)
+    with pytest.raises(ExportError, match="exporter must be one of"):
+        export_fp32(ckpt_path, exporter="tflite")
+    try:
+        import onnxscript  # noqa: F401
+    except ImportError:
+        with pytest.raises(ExportError, match="onnxscript"):
+            export_fp32(ckpt_path, exporter="dynamo")

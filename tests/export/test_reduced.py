@@ -14,7 +14,7 @@ from edgegrasp.export.calibration import calibration_set, iter_batches
 from edgegrasp.export.quantize import CalibrationOptions, check_float_tail, collect_ranges, pre_process
 from edgegrasp.export.verify import run_onnx
 
-from .conftest import IMGSZ, NAMES, scenes
+from .conftest import IMGSZ, NAMES, one_thread, scenes
 
 
 def _scores(p):
@@ -60,7 +60,7 @@ def test_int8_qdq_and_float_head(tmp_path, fp32_path, int8_path):
     assert body and all(producers[c.input[1]].op_type == "DequantizeLinear" for c in body)
 
     # onnxruntime fuses the QDQ pattern into QLinearConv
-    so = ort.SessionOptions()
+    so = one_thread()
     so.optimized_model_filepath = str(tmp_path / "optimized.onnx")
     ort.InferenceSession(str(int8_path), so, providers=["CPUExecutionProvider"])
     opt_ops = [n.op_type for n in onnx.load(so.optimized_model_filepath).graph.node]
