@@ -75,15 +75,23 @@ def mosaic(images: list[np.ndarray], boxes: list[np.ndarray], classes: list[np.n
 
 
 def random_affine(
-    img: np.ndarray, boxes: np.ndarray, classes: np.ndarray, out_size: int, cfg: AugmentConfig, rng: np.random.Generator
+    img: np.ndarray, boxes: np.ndarray, classes: np.ndarray, out_size: int, cfg: AugmentConfig, rng: np.random.Generator,
+    base_scale: float | None = None,
 ):
-    """Rotate / scale / translate `img` about its centre into an out_size x out_size image."""
+    """Rotate / scale / translate `img` about its centre into an out_size x out_size image.
+
+    base_scale: the zoom at random scale 1. Default: fit the image's long side
+    to out_size. A mosaic canvas passes 1.0 so its objects keep their size and
+    the output is a window on the canvas's centre (as YOLOX does).
+    """
     h, w = img.shape[:2]
+    if base_scale is None:
+        base_scale = out_size / max(h, w)
     C = np.eye(3)
     C[0, 2], C[1, 2] = -w / 2, -h / 2
     R = np.eye(3)
     angle = rng.uniform(-cfg.degrees, cfg.degrees)
-    scale = rng.uniform(*cfg.scale) * out_size / max(h, w)
+    scale = rng.uniform(*cfg.scale) * base_scale
     R[:2] = cv2.getRotationMatrix2D((0, 0), angle, scale)
     S = np.eye(3)
     S[0, 1] = np.tan(np.radians(rng.uniform(-cfg.shear, cfg.shear)))

@@ -64,7 +64,7 @@ class TrainDataset(Dataset):
             idx = [index] + list(rng.integers(0, len(self), 3))
             parts = [self._load(int(i)) for i in idx]
             img, boxes, cls = mosaic([p[0] for p in parts], [p[1] for p in parts], [p[2] for p in parts], S, rng)
-            img, boxes, cls = random_affine(img, boxes, cls, S, cfg, rng)
+            img, boxes, cls = random_affine(img, boxes, cls, S, cfg, rng, base_scale=1.0)
         else:
             img, boxes, cls = self._load(index)
             if cfg.degrees or cfg.translate or cfg.scale != (1.0, 1.0) or cfg.shear:

@@ -39,6 +39,7 @@ class TrainConfig:
     epochs: int = 100
     batch: int = 16  # global batch, split over processes
     imgsz: int = 416
+    val_imgsz: int | None = None  # validate at the deployment size when training smaller (default: imgsz)
     lr0: float = 1e-3
     lr_min: float = 1e-5
     warmup_epochs: float = 1.0
@@ -312,13 +313,13 @@ def train(cfg: TrainConfig | None, resume: str | None = None, verbose: bool = Tr
             from edgegrasp.model_zoo.validate import evaluate_model
 
             t1 = time.perf_counter()
-            metrics = evaluate_model(deploy, val_data, cfg.imgsz).to_dict()
+            metrics = evaluate_model(deploy, val_data, cfg.val_imgsz or cfg.imgsz).to_dict()
             row.update({k: metrics[k] for k in ("map50_95", "map50", "map75")}, val_s=round(time.perf_counter() - t1, 1))
         if is_main:
             history.append(row)
             fit = fitness(row)
             ck = Checkpoint(
-                model=cfg.model, config=model.config, names=names, shapes=shapes, imgsz=(cfg.imgsz, cfg.imgsz),
+                model=cfg.model, config=model.config, names=names, shapes=shapes, imgsz=(cfg.val_imgsz or cfg.imgsz,) * 2,
                 state_dict={k: v.detach().clone() for k, v in deploy.state_dict().items()},
                 extra={
                     "epoch": epoch, "raw_state_dict": model.state_dict(), "optimizer": optimizer.state_dict(),

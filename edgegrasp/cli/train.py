@@ -17,6 +17,7 @@ def train(
     epochs: int = typer.Option(100, min=1),
     batch: int = typer.Option(16, min=1, help="Global batch size (split over torchrun processes)."),
     imgsz: int = typer.Option(416, help="Training size (multiple of 32)."),
+    val_imgsz: Optional[int] = typer.Option(None, help="Validation / deployment size (default: --imgsz)."),
     lr0: float = typer.Option(1e-3, help="Peak learning rate (after warm-up)."),
     lr_min: float = typer.Option(1e-5, help="Final learning rate of the cosine decay."),
     warmup_epochs: float = typer.Option(1.0),
@@ -34,8 +35,9 @@ def train(
     as_json: bool = typer.Option(False, "--json", help="Print the summary as JSON."),
 ) -> None:
     """Train a YOLO-GS detector (SimOTA, BCE + CIoU, EMA, cosine LR)."""
-    if imgsz % 32:
-        raise fail(f"--imgsz {imgsz} is not a multiple of 32")
+    for name, size in (("--imgsz", imgsz), ("--val-imgsz", val_imgsz)):
+        if size is not None and size % 32:
+            raise fail(f"{name} {size} is not a multiple of 32")
     if data is None and resume is None:
         raise fail("give a dataset (data.yaml) or --resume runs/.../last.pt")
     try:
@@ -46,7 +48,7 @@ def train(
     except ImportError as e:
         raise fail(f"training needs the training extra (pip install 'edgegrasp[train]'): {e}")
     cfg = TrainConfig(
-        data=data or "", model=model, epochs=epochs, batch=batch, imgsz=imgsz, lr0=lr0, lr_min=lr_min,
+        data=data or "", model=model, epochs=epochs, batch=batch, imgsz=imgsz, val_imgsz=val_imgsz, lr0=lr0, lr_min=lr_min,
         warmup_epochs=warmup_epochs, close_mosaic=close_mosaic, workers=workers, seed=seed, out=out, init=init,
         ema=not no_ema, threads=threads, max_steps=max_steps, augment=AugmentConfig(mosaic=mosaic, degrees=degrees),
     )

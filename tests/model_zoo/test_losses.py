@@ -1,0 +1,93 @@
+"""Box arithmetic, CIoU, SimOTA and the loss on known answers."""
+
+import math
+
+import torch
+
+from edgegrasp.model_zoo.assign import simota_assign
+from edgegrasp.model_zoo.boxes import ciou, pairwise_iou
+from edgegrasp.model_zoo.losses import DetectionLoss
+from edgegrasp.model_zoo.train import lr_at
+
+
+def test_pairwise_iou_known_values():
+    a = torch.tensor([[0.0, 0, 10, 10]])
+    b = torch.tensor([[0.0, 0, 10, 10], [5, 0, 15, 10], [20, 20, 30, 30]])
+    assert torch.allclose(pairwise_iou(a, b), torch.tensor([[1.0, 50 / 150, 0.0]]))
+
+
+def test_ciou_identical_boxes_is_one_and_penalises_distance_and_aspect():
+    t = torch.tensor([[0.0, 0, 10, 10]])
+    iou, c = ciou(t.clone(), t)
+    assert torch.allclose(iou, torch.ones(1)) and torch.allclose(c, torch.ones(1), atol=1e-6)
+    # same size, shifted by 10 along x: IoU 0, rho^2 = 100, enclosing diagonal^2 = 20^2 + 10^2
+    iou, c = ciou(torch.tensor([[10.0, 0, 20, 10]]), t)
+    assert abs(float(iou)) < 1e-6 and abs(float(c) - (-100 / 500)) < 1e-5
+    # concentric, different aspect: the v term makes CIoU < IoU
+    iou, c = ciou(torch.tensor([[0.0, 2.5, 10, 7.5]]), t)
+    v = 4 / math.pi**2 * (math.atan(1) - math.atan(2)) ** 2
+    alpha = v / (v - 0.5 + 1)
+    assert abs(float(iou) - 0.5) < 1e-6 and abs(float(c) - (0.5 - alpha * v)) < 1e-5
+
+
+def _anchors(size=64, strides=(8, 16, 32)):
+    centers, st = [], []
+    for s in strides:
+        n = size // s
+        ys, xs = torch.meshgrid(torch.arange(n), torch.arange(n), indexing="ij")
+        centers.append(torch.stack(((xs.flatten() + 0.5) * s, (ys.flatten() + 0.5) * s), 1).float())
+        st.append(torch.full((n * n,), float(s)))
+    return torch.cat(centers), torch.cat(st)
+
+
+def test_simota_assigns_anchors_inside_the_box_to_it_only():
+    centers, strides = _anchors()
+    a = len(centers)
+    gt = torch.tensor([[8.0, 8, 40, 40], [44, 44, 60, 60]])
+    # predictions: each anchor predicts the gt box it lies in, others predict a tiny box far away
+    pred = torch.tensor([[100.0, 100, 101, 101]]).repeat(a, 1)
+    for g in range(2):
+        inside = (centers[:, 0] > gt[g, 0]) & (centers[:, 0] < gt[g, 2]) & (centers[:, 1] > gt[g, 1]) & (centers[:, 1] < gt[g, 3])
+        pred[inside] = gt[g]
+    res = simota_assign(pred, torch.zeros(a), torch.zeros(a, 2), centers, strides, gt, torch.tensor([0, 1]))
+    assert res.num_fg >= 2
+    fg_centers = centers[res.fg_mask]
+    for c, g in zip(fg_centers, res.gt_index):
+        box = gt[g]
+        assert box[0] < c[0] < box[2] and box[1] < c[1] < box[3]
+    assert set(res.gt_index.tolist()) == {0, 1}
+    assert torch.allclose(res.iou, torch.ones_like(res.iou))
+
+
+def test_simota_with_no_boxes_assigns_nothing():
+    centers, strides = _anchors()
+    a = len(centers)
+    res = simota_assign(torch.rand(a, 4), torch.zeros(a), torch.zeros(a, 3), centers, strides, torch.zeros(0, 4), torch.zeros(0))
+    assert res.num_fg == 0
+
+
+def test_loss_decreases_when_fitting_one_image():
+    torch.manual_seed(0)
+    from edgegrasp.model_zoo import build_model
+
+    m = build_model("yolo-gs", 2).train()
+    loss = DetectionLoss(2, m.strides)
+    x = torch.rand(1, 3, 64, 64)
+    targets = [(torch.tensor([[10.0, 12, 40, 44]]), torch.tensor([1]))]
+    opt = torch.optim.Adam(m.parameters(), 3e-3)
+    first = None
+    for _ in range(40):
+        items = loss(m(x), targets)
+        opt.zero_grad()
+        items.total.backward()
+        opt.step()
+        first = first if first is not None else float(items.total.detach())
+    assert float(items.total.detach()) < 0.6 * first
+
+
+def test_lr_schedule_warms_up_then_decays_to_min():
+    assert abs(lr_at(0, 100, 10, 1e-3, 1e-5) - 1e-5) < 1e-12
+    assert abs(lr_at(10, 100, 10, 1e-3, 1e-5) - 1e-3) < 1e-12
+    assert abs(lr_at(100, 100, 10, 1e-3, 1e-5) - 1e-5) < 1e-12
+    vals = [lr_at(s, 100, 10, 1e-3, 1e-5) for s in range(10, 101)]
+    assert all(a >= b for a, b in zip(vals, vals[1:]))

@@ -1,0 +1,97 @@
+"""Training runs end to end, resumes exactly, and keeps DDP replicas identical."""
+
+import os
+import socket
+import subprocess
+import sys
+import textwrap
+
+import pytest
+import torch
+
+from edgegrasp.model_zoo.augment import AugmentConfig
+from edgegrasp.model_zoo.checkpoint import CheckpointError, load_checkpoint
+from edgegrasp.model_zoo.train import TrainConfig, train
+
+
+def _cfg(data, out, **kw):
+    base = dict(data=str(data), epochs=2, batch=4, imgsz=64, workers=0, out=str(out), threads=1, close_mosaic=1,
+                warmup_epochs=0.5, augment=AugmentConfig(degrees=5.0))
+    base.update(kw)
+    return TrainConfig(**base)
+
+
+def test_train_writes_checkpoints_that_load_weights_only(tiny_data, tmp_path):
+    summary = train(_cfg(tiny_data, tmp_path / "run"), verbose=False)
+    ck = load_checkpoint(summary["best"])
+    assert ck.names == ["box", "disc"] and ck.shapes == ["square", "circle"] and ck.imgsz == (64, 64)
+    model = ck.build()
+    with torch.no_grad():
+        assert model(torch.rand(1, 3, 64, 64)).shape == (1, 84, 7)
+    assert (tmp_path / "run" / "results.csv").read_text().count("\n") == 3  # header + 2 epochs
+    assert "map50" in (tmp_path / "run" / "results.csv").read_text().splitlines()[0]
+    assert torch.load(summary["last"], weights_only=True)["epoch"] == 1
+
+
+def test_resume_continues_exactly(tiny_data, tmp_path):
+    full = train(_cfg(tiny_data, tmp_path / "full"), verbose=False)
+    # the same run killed after its first epoch (2 steps of 4 images), then resumed
+    train(_cfg(tiny_data, tmp_path / "cut", max_steps=2), verbose=False)
+    assert load_checkpoint(tmp_path / "cut" / "last.pt").extra["epoch"] == 0
+    train(None, resume=str(tmp_path / "cut" / "last.pt"), verbose=False)
+    a = load_checkpoint(full["last"]).state_dict
+    b = load_checkpoint(tmp_path / "cut" / "last.pt").state_dict
+    assert a.keys() == b.keys()
+    for k in a:
+        assert torch.equal(a[k], b[k]), k
+
+
+def test_corrupt_checkpoint_is_a_clear_error(tmp_path):
+    bad = tmp_path / "bad.pt"
+    bad.write_bytes(b"not a checkpoint at all")
+    with pytest.raises(CheckpointError, match="bad.pt"):
+        load_checkpoint(bad)
+    foreign = tmp_path / "foreign.pt"
+    torch.save({"state_dict": {}}, foreign)
+    with pytest.raises(CheckpointError, match="not an edgegrasp checkpoint"):
+        load_checkpoint(foreign)
+
+
+def test_ddp_two_cpu_processes_keep_replicas_identical(tiny_data, tmp_path):
+    script = tmp_path / "ddp.py"
+    script.write_text(textwrap.dedent(f"""
+        import hashlib, os, torch, torch.distributed as dist
+        from edgegrasp.model_zoo.augment import AugmentConfig
+        from edgegrasp.model_zoo import train as T
+        captured = {{}}
+        orig = T.ModelEMA.update
+        def spy(self, model):
+            orig(self, model)
+            captured['model'] = model
+        T.ModelEMA.update = spy
+        cfg = T.TrainConfig(data={str(tiny_data)!r}, epochs=1, batch=4, imgsz=64, workers=0, out={str(tmp_path / 'ddp')!r},
+                            threads=1, max_steps=2, augment=AugmentConfig(degrees=0.0))
+        T.train(cfg, verbose=False)
+        # parameters, not BatchNorm running stats: DDP re-broadcasts rank 0's buffers at every forward,
+        # so each rank's last local update of them is discarded anyway
+        params = dict(captured['model'].named_parameters())
+        h = hashlib.sha256(b''.join(params[k].detach().numpy().tobytes() for k in sorted(params))).hexdigest()
+        hashes = [None] * dist.get_world_size()
+        dist.all_gather_object(hashes, h)
+        if dist.get_rank() == 0:
+            print('HASHES', hashes)
+        dist.destroy_process_group()
+    """))
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    with socket.socket() as s:  # a free loopback port for the rendezvous
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    r = subprocess.run(
+        [sys.executable, "-m", "torch.distributed.run", "--nproc_per_node=2", "--master_addr=127.0.0.1",
+         f"--master_port={port}", str(script)],
+        capture_output=True, text=True, timeout=300, env=env,
+    )
+    assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-4000:]
+    line = next(l for l in r.stdout.splitlines() if l.startswith("HASHES"))
+    hashes = eval(line[len("HASHES "):])
+    assert len(hashes) == 2 and hashes[0] == hashes[1]
