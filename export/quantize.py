@@ -139,14 +139,52 @@ def pre_process(model: onnx.ModelProto, out_path: Path, dynamic_batch: bool) -> 
     return onnx.load(str(out_path))
 
 
+def _robust_collector(calibrator):
+    """onnxruntime's HistogramCollector, safe for near-constant tensors.
+
+    np.histogram refuses 2048 bins over a range below float32 resolution
+    ("Too many bins for data range"), which a nearly constant tensor (an
+    untrained net's activations, a saturated branch) produces; such a
+    tensor's samples get two sentinels at +-0.1 % of its magnitude so the
+    histogram has a valid range. Other tensors are untouched.
+    """
+    from onnxruntime.quantization.calibrate import HistogramCollector
+
+    class RobustHistogramCollector(HistogramCollector):
+        def collect(self, name_to_arr):
+            fixed = {}
+            for name, value in name_to_arr.items():
+                arr = np.asarray(value).ravel() if not isinstance(value, list) else np.concatenate(
+                    [np.asarray(a).ravel() for a in value])
+                if arr.size:
+                    lo, hi = float(np.nanmin(arr)), float(np.nanmax(arr))
+                    scale = max(abs(lo), abs(hi))
+                    if hi - lo <= 1e-3 * scale:
+                        d = 1e-3 * scale + 1e-12
+                        arr = np.concatenate([arr, np.array([lo - d, hi + d], dtype=arr.dtype)])
+                fixed[name] = arr
+            return super().collect(fixed)
+
+    return RobustHistogramCollector(
+        method=calibrator.method, symmetric=calibrator.symmetric, num_bins=calibrator.num_bins,
+        num_quantized_bins=calibrator.num_quantized_bins, percentile=calibrator.percentile,
+        scenario=getattr(calibrator, "scenario", "same"),
+    )
+
+
 def collect_ranges(
     model_path: Path,
     batches: Callable[[], Iterator[np.ndarray]],
     options: CalibrationOptions,
     workdir: Path,
     input_name: str = "images",
+    skip_tensors: Sequence[str] = (),
 ):
-    """Calibration ranges (onnxruntime TensorsData) and the number of images seen."""
+    """Calibration ranges (onnxruntime TensorsData) and the number of images seen.
+
+    skip_tensors: tensors not to measure (the outputs of the float tail, which
+    are not quantized).
+    """
     from onnxruntime.quantization.calibrate import TensorData, TensorsData, create_calibrator
 
     with _quiet():
@@ -157,6 +195,10 @@ def collect_ranges(
             calibrate_method=_ort_method(options.method),
             extra_options=options.calibrator_options(),
         )
+        skip = set(skip_tensors)
+        if getattr(calibrator, "tensors_to_calibrate", None) is not None:  # histogram calibrators
+            calibrator.tensors_to_calibrate = set(calibrator.tensors_to_calibrate) - skip
+            calibrator.collector = _robust_collector(calibrator)
     seen = 0
 
     class _Chunk:
@@ -193,7 +235,8 @@ def collect_ranges(
     # Only the ranges are needed from here on (the histograms would bloat the cache file).
     ranges = TensorsData(
         ranges.calibration_method,
-        {name: TensorData(lowest=td.range_value[0], highest=td.range_value[1]) for name, td in ranges.items()},
+        {name: TensorData(lowest=td.range_value[0], highest=td.range_value[1])
+         for name, td in ranges.items() if name not in skip},
     )
     with contextlib.suppress(OSError):
         os.remove(workdir / "augmented.onnx")
@@ -352,7 +395,9 @@ def quantize_int8(
         tail = find_head_tail(pre, num_classes, levels)
         onnx.save(pre, str(pre_path))  # with the node names find_head_tail may have added
         log(f"INT8: calibrating ({options.method}) ...")
-        ranges, seen = collect_ranges(pre_path, batches, options, work)
+        nodes = {n.name: n for n in pre.graph.node}
+        tail_outputs = [o for name in tail.nodes for o in nodes[name].output]
+        ranges, seen = collect_ranges(pre_path, batches, options, work, skip_tensors=tail_outputs)
         out = {}
         for target in targets:
             q = quantize(pre_path, ranges, tail, target, work)

@@ -122,3 +122,68 @@ def test_float_tail_check_catches_a_quantized_head(fp32_path):
         if n.name == victim:
             n.op_type = "QLinearConv"
     assert any(victim in p for p in check_float_tail(model, tail))
+
+
+def test_histogram_calibration_survives_constant_tensors():
+    """np.histogram refuses 2048 bins over a near-constant tensor (an untrained net's sigmoids)."""
+    from types import SimpleNamespace
+
+    from edgegrasp.export.quantize import _robust_collector
+
+    cal = SimpleNamespace(method="percentile", symmetric=True, num_bins=2048, num_quantized_bins=128,
+                          percentile=99.999, scenario="same")
+    col = _robust_collector(cal)
+    flat = np.full((2, 50), 0.01, np.float32) + np.float32(1e-9) * np.arange(100, dtype=np.float32).reshape(2, 50)
+    col.collect({"flat": [flat[0], flat[1]], "normal": [np.random.default_rng(0).normal(size=100).astype(np.float32)]})
+    lo, hi = col.compute_collection_result()["flat"][:2]
+    assert lo <= 0.01 <= hi and hi - lo < 1e-4
+
+
+def test_entropy_range_matches_a_loop_reference():
+    """The vectorised KL search equals a plain per-candidate loop (the TensorRT / MXNet algorithm)."""
+    from edgegrasp.export.quantize import entropy_range
+
+    def reference(hist, edges, lo, hi, nq=128, eps=1e-4):
+        hist = hist.astype(np.float64)
+        n = hist.size
+        zero, half = n // 2, nq // 2
+        best = (np.inf, None)
+        for i in range(half, zero + 1):
+            s, e = zero - i, min(zero + i + 1, n)
+            sl = hist[s:e]
+            p = sl.copy()
+            p[0] += hist[:s].sum()
+            p[-1] += hist[e:].sum()
+            nz = p != 0
+            m = sl.size // nq
+            q = np.zeros(p.size)
+            for b in range(nq):
+                a, z = b * m, ((b + 1) * m if b < nq - 1 else sl.size)
+                if nz[a:z].sum():
+                    q[a:z] = np.where(nz[a:z], sl[a:z].sum() / nz[a:z].sum(), 0)
+
+            def smooth(d):
+                zz = d == 0
+                return d + eps * zz - eps * zz.sum() / (d.size - zz.sum()) * ~zz
+
+            ps, qs = smooth(p), smooth(q)
+            ps, qs = ps / ps.sum(), qs / qs.sum()
+            kl = np.sum(ps * np.log(ps / qs))
+            if kl < best[0]:
+                best = (kl, (s, e))
+        s, e = best[1]
+        return max(np.float32(edges[s]), lo), min(np.float32(edges[e]), hi)
+
+    rng = np.random.default_rng(0)
+    for relu_like in (False, True):
+        x = np.concatenate([rng.normal(0.5, 1, 20000), rng.normal(0, 20, 20)]).astype(np.float32)
+        if relu_like:
+            x = np.maximum(x, -0.2)
+        t = max(abs(x.min()), abs(x.max()))
+        hist, edges = np.histogram(x, 512, range=(-t, t))
+        got = entropy_range(hist, edges.astype(np.float32), x.min(), x.max())
+        want = reference(hist, edges.astype(np.float32), np.float32(x.min()), np.float32(x.max()))
+        assert np.allclose([float(v) for v in got], [float(v) for v in want])
+        assert got[1] < 0.6 * x.max()  # clipped well below the outliers
+        if relu_like:
+            assert float(got[0]) == np.float32(-0.2)  # clipped to the observed minimum
