@@ -77,14 +77,15 @@ def _job(args: tuple) -> dict:
 
 
 def _coco(records: list[dict], imgsz: int) -> dict:
+    """COCO instances with the project's one id convention (docs/CONTRACTS.md): ids start at 1."""
     images, anns = [], []
     for r in records:
-        images.append({"id": r["index"], "file_name": r["file_name"], "width": imgsz, "height": imgsz})
+        images.append({"id": r["index"] + 1, "file_name": r["file_name"], "width": imgsz, "height": imgsz})
         for cid, (x1, y1, x2, y2), fully, occ, vis, guv in r["objects"]:
-            anns.append({"id": len(anns) + 1, "image_id": r["index"], "category_id": cid,
+            anns.append({"id": len(anns) + 1, "image_id": r["index"] + 1, "category_id": cid + 1,
                          "bbox": [x1, y1, x2 - x1, y2 - y1], "area": float(vis), "iscrowd": 0,
                          "fully_visible": fully, "occluded_fraction": occ, "grasp_uv": guv})
-    cats = [{"id": i, "name": n, "supercategory": s.value} for i, (n, s) in enumerate(zip(NAMES, SHAPES))]
+    cats = [{"id": i + 1, "name": n, "supercategory": s.value} for i, (n, s) in enumerate(zip(NAMES, SHAPES))]
     return {"info": {"description": "edgegrasp synthetic dish scenes"}, "images": images, "annotations": anns,
             "categories": cats}
 

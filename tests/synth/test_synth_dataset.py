@@ -67,7 +67,7 @@ def test_yolo_coco_truth_agree(ds):
                 assert 0 <= c < 20 and 0 < w <= 1 and 0 < h <= 1 and 0 <= cx <= 1 and 0 <= cy <= 1
                 x, y, bw, bh = a["bbox"]
                 W, H = im["width"], im["height"]
-                assert a["category_id"] == c == o["class_id"] and NAMES[c] == o["name"]
+                assert a["category_id"] - 1 == c == o["class_id"] and NAMES[c] == o["name"]
                 assert np.allclose([cx * W, cy * H, w * W, h * H], [x + bw / 2, y + bh / 2, bw, bh], atol=1e-3)
                 assert np.allclose(o["bbox"], [x, y, x + bw, y + bh])
                 for k in ("fully_visible", "occluded_fraction", "grasp_uv", "grasp_candidates_uv", "grasp_xyz",
