@@ -43,8 +43,6 @@ class GraspParams:
     (a (2 floor(support_px) + 1)-pixel square: 1.5 -> the 3 x 3 neighbourhood)..."""
     support_canny_scale: float = 0.35
     """Candidates are scored on a Canny map with the thresholds scaled by this (weaker edges count)."""
-    support_color_gradient: bool = False
-    """Orientation check on the colour gradient (strongest channel) rather than the gray one (slower)."""
     support_angle_deg: float = 25.0
     """...and the image gradient there must run within this angle of the outline's normal."""
     box_weight: float = 2.5
@@ -82,6 +80,9 @@ class GraspParams:
     """Ceiling of the automatic high threshold (a very bright neighbour in the crop must not hide the dish)."""
     blur_sigma: float = 1.2
     """Sigma of the Gaussian blur applied before thresholding / after Canny for Hough circles."""
+    blur_ksize: int = 7
+    """Kernel side of that blur (odd; 0 = OpenCV's choice from the sigma: 9 for 1.2, whose outer taps
+    round to 0 on 8-bit images, so 7 gives the same pixels, faster)."""
 
     # ---- circle ----------------------------------------------------------
     circle_dp: float = 1.0

@@ -79,6 +79,30 @@ class ShapeFit:
     outline: np.ndarray | None = None
 
 
+_KERNELS: dict = {}
+_LUT_BIN = (np.arange(256) >> 5).astype(np.uint8)  # 8 colour levels per channel
+_LUT_HI3 = (_LUT_BIN << 3).astype(np.uint8)
+_LUT_ONEHOT = (1 << _LUT_BIN.astype(np.int64)).astype(np.uint8)
+_BIT_WEIGHTS = (1 << np.arange(8)).astype(np.uint8)
+
+
+def _ellipse_kernel(k: int) -> np.ndarray:
+    key = ("e", k)
+    if key not in _KERNELS:
+        _KERNELS[key] = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (k, k))
+    return _KERNELS[key]
+
+
+def _disc_kernel(radius: float) -> np.ndarray:
+    """Pixels within `radius` of the centre (1.5 -> the 3 x 3 square)."""
+    key = ("d", float(radius))
+    if key not in _KERNELS:
+        r = int(np.floor(radius))
+        y, x = np.mgrid[-r : r + 1, -r : r + 1]
+        _KERNELS[key] = (x * x + y * y <= radius * radius + 1e-9).astype(np.uint8)
+    return _KERNELS[key]
+
+
 @dataclass
 class Crop:
     """A grayscale crop around one detection box, with cached edge maps.
@@ -101,23 +125,23 @@ class Crop:
     def box_center(self) -> np.ndarray:
         return np.array([(self.box[0] + self.box[2]) / 2.0, (self.box[1] + self.box[3]) / 2.0])
 
+    def _blur(self, img: np.ndarray) -> np.ndarray:
+        s, k = self.params.blur_sigma, self.params.blur_ksize
+        return cv2.GaussianBlur(img, (k, k) if k > 0 else (0, 0), s) if s > 0 else img
+
     @cached_property
     def blurred(self) -> np.ndarray:
         if self.color is not None:  # blur and gray conversion commute: reuse the blurred colour crop
             return cv2.cvtColor(self.blurred_color, cv2.COLOR_BGR2GRAY)
-        s = self.params.blur_sigma
-        return cv2.GaussianBlur(self.gray, (0, 0), s) if s > 0 else self.gray
+        return self._blur(self.gray)
 
     @cached_property
     def blurred_color(self) -> np.ndarray | None:
-        if self.color is None:
-            return None
-        s = self.params.blur_sigma
-        return cv2.GaussianBlur(self.color, (0, 0), s) if s > 0 else self.color
+        return None if self.color is None else self._blur(self.color)
 
     @property
     def edge_source(self) -> np.ndarray:
-        """What Canny and the support gradients run on: the blurred colour crop, or the blurred gray."""
+        """What Canny runs on: the blurred colour crop, or the blurred gray."""
         return self.blurred_color if (self.params.color_edges and self.color is not None) else self.blurred
 
     @cached_property
@@ -142,14 +166,21 @@ class Crop:
         box is the dish. The mask is cut to the box (the dish lies inside it).
         """
         t, m = self.otsu_raw
-        outside = self.box_mask == 0
-        ring = m[outside] if np.any(outside) else np.concatenate([m[0], m[-1], m[:, 0], m[:, -1]])
-        if ring.size and np.mean(ring > 0) > 0.5:
+        bm = self.box_mask
+        n_out = bm.size - cv2.countNonZero(bm)
+        if n_out > 0:
+            # share of the margin outside the box that is foreground: (all fg - fg inside the box) / outside
+            fg_out = cv2.countNonZero(m) - cv2.countNonZero(cv2.bitwise_and(m, bm))
+            flip = fg_out > 0.5 * n_out
+        else:
+            ring = np.concatenate([m[0], m[-1], m[:, 0], m[:, -1]])
+            flip = bool(ring.size and np.mean(ring > 0) > 0.5)
+        if flip:
             m = cv2.bitwise_not(m)
-        m = cv2.bitwise_and(m, self.box_mask)
+        m = cv2.bitwise_and(m, bm)
         p = self.params.polygon_open_px
         if p > 1:
-            m = cv2.morphologyEx(m, cv2.MORPH_OPEN, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (p, p)))
+            m = cv2.morphologyEx(m, cv2.MORPH_OPEN, _ellipse_kernel(p))
         return float(t), m
 
     @cached_property
@@ -161,20 +192,31 @@ class Crop:
         outside. Robust to textured tables (their colours fill the margin too); blind to dish colours
         that the table shares.
         """
-        src = self.blurred_color if self.color is not None else self.blurred[..., None]
-        q = (src >> 5).astype(np.int32)
-        idx = q[..., 0] if q.shape[-1] == 1 else q[..., 0] * 64 + q[..., 1] * 8 + q[..., 2]
-        inside = self.box_mask > 0
-        n_in, n_out = int(inside.sum()), int((~inside).sum())
+        bm = self.box_mask
+        n_in = cv2.countNonZero(bm)
+        n_out = bm.size - n_in
         if n_in == 0 or n_out < 8:
             return np.zeros(self.gray.shape, np.uint8)
-        h_in = np.bincount(idx[inside], minlength=512) / n_in
-        h_out = np.bincount(idx[~inside], minlength=512) / n_out
-        fg = (h_in > self.params.color_ratio * h_out + 0.002).astype(np.uint8) * 255
-        m = fg[idx] & self.box_mask
+        if self.color is not None:
+            src, ch, bins, rng = self.blurred_color, [0, 1, 2], [8, 8, 8], [0, 256] * 3
+        else:
+            src, ch, bins, rng = self.blurred, [0], [8], [0, 256]
+        h_all = cv2.calcHist([src], ch, None, bins, rng)
+        h_in = cv2.calcHist([src], ch, bm, bins, rng)
+        fg = (h_in / n_in) > self.params.color_ratio * ((h_all - h_in) / n_out) + 0.002
+        if self.color is None:
+            m = cv2.LUT(src, np.repeat(fg.astype(np.uint8) * 255, 32))
+        else:
+            # Per pixel: bin (c0, c1) -> a byte whose bit c2 says "dish colour" (LUTs only take 256 entries).
+            bits = np.zeros(256, np.uint8)
+            bits[:64] = fg.reshape(64, 8).astype(np.uint8) @ _BIT_WEIGHTS
+            c0, c1, c2 = cv2.split(src)
+            a = cv2.add(cv2.LUT(c0, _LUT_HI3), cv2.LUT(c1, _LUT_BIN))
+            m = cv2.compare(cv2.bitwise_and(cv2.LUT(a, bits), cv2.LUT(c2, _LUT_ONEHOT)), 0, cv2.CMP_GT)
+        m = cv2.bitwise_and(m, bm)
         p = self.params.polygon_open_px
         if p > 1:
-            m = cv2.morphologyEx(m, cv2.MORPH_OPEN, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (p, p)))
+            m = cv2.morphologyEx(m, cv2.MORPH_OPEN, _ellipse_kernel(p))
         return m
 
     @cached_property
@@ -183,27 +225,48 @@ class Crop:
         if not p.canny_auto:
             return p.canny_low, p.canny_high
         # The two Otsu classes' contrast sets the scale of the dish's outline gradient.
-        t = self.otsu_raw[0]
-        hist = np.bincount(self.blurred.ravel(), minlength=256).astype(np.float64)
-        lv = np.arange(256.0)
-        k = int(t) + 1
-        n_lo, n_hi = hist[:k].sum(), hist[k:].sum()
-        contrast = (hist[k:] @ lv[k:]) / n_hi - (hist[:k] @ lv[:k]) / n_lo if n_lo > 0 and n_hi > 0 else 0.0
+        t, m = self.otsu_raw
+        n_hi = cv2.countNonZero(m)
+        n_lo = m.size - n_hi
+        if n_lo > 0 and n_hi > 0:
+            total = float(cv2.sumElems(self.blurred)[0])
+            s_hi = float(cv2.mean(self.blurred, m)[0]) * n_hi
+            contrast = s_hi / n_hi - (total - s_hi) / n_lo
+        else:
+            contrast = 0.0
         # A step of height C gives a Sobel-3 gradient of about 4 C: keep edges above a fraction of it.
         high = float(np.clip(p.canny_auto_high * 4.0 * contrast, p.canny_min_high, p.canny_max_high))
         return high * p.canny_low_ratio, high
 
     @cached_property
+    def sobel(self) -> tuple[np.ndarray, np.ndarray]:
+        """Sobel-3 gradients (int16 dx, dy) of the edge source; on colour, at each pixel the strongest
+        channel's (largest magnitude), as OpenCV's Canny takes them on a colour image: a red bowl on
+        brown wood has colour contrast that its gray levels lack. Computed once, shared by both Canny
+        maps and the support's orientation check."""
+        src = self.edge_source
+        dx, dy = cv2.Sobel(src, cv2.CV_16S, 1, 0, ksize=3), cv2.Sobel(src, cv2.CV_16S, 0, 1, ksize=3)
+        if dx.ndim == 2:
+            return dx, dy
+        xs, ys = cv2.split(dx), cv2.split(dy)
+        bx, by = xs[0], ys[0]
+        best = cv2.magnitude(bx.astype(np.float32), by.astype(np.float32))
+        for c in range(1, len(xs)):
+            m = cv2.magnitude(xs[c].astype(np.float32), ys[c].astype(np.float32))
+            sel = cv2.compare(m, best, cv2.CMP_GT)
+            bx, by = cv2.copyTo(xs[c], sel, bx), cv2.copyTo(ys[c], sel, by)
+            best = cv2.max(best, m)
+        return bx, by
+
+    @cached_property
     def edges(self) -> np.ndarray:
         lo, hi = self.canny_thresholds
-        # On a colour crop OpenCV's Canny takes the strongest channel's gradient at each pixel:
-        # a red bowl on brown wood has colour contrast that its gray levels lack.
-        return cv2.Canny(self.edge_source, lo, hi, L2gradient=True)
+        return cv2.Canny(*self.sobel, lo, hi, L2gradient=True)
 
     @cached_property
     def edge_points(self) -> np.ndarray:
-        ys, xs = np.nonzero(self.edges)
-        return np.stack([xs, ys], axis=1).astype(np.float64)
+        nz = cv2.findNonZero(self.edges)
+        return np.zeros((0, 2)) if nz is None else nz.reshape(-1, 2).astype(np.float64)
 
     @cached_property
     def gradients(self) -> tuple[np.ndarray, np.ndarray]:
@@ -218,12 +281,7 @@ class Crop:
         if k == 1.0:
             return self.edges
         lo, hi = self.canny_thresholds
-        return cv2.Canny(self.edge_source, lo * k, hi * k, L2gradient=True)
-
-    @cached_property
-    def edge_dist(self) -> np.ndarray:
-        """Distance (px) from every pixel to the nearest support edge pixel."""
-        return cv2.distanceTransform(cv2.bitwise_not(self.support_edges), cv2.DIST_L2, 3)
+        return cv2.Canny(*self.sobel, lo * k, hi * k, L2gradient=True)
 
     @cached_property
     def wall_allow(self) -> np.ndarray:
@@ -247,15 +305,18 @@ class Crop:
     # ---------------------------------------------------------- scoring
 
     @cached_property
-    def _support_maps(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Padded (one 0 pixel all round) maps: near an edge (0/1), and the Sobel gradients
-        (HxW or HxWx3, float32) of the edge source."""
-        near = (self.edge_dist <= self.params.support_px).astype(np.float32)
-        src = self.edge_source
-        pad = lambda a: cv2.copyMakeBorder(a, 1, 1, 1, 1, cv2.BORDER_CONSTANT, value=0)  # noqa: E731
-        gx = pad(cv2.Sobel(src, cv2.CV_32F, 1, 0, ksize=3))
-        gy = pad(cv2.Sobel(src, cv2.CV_32F, 0, 1, ksize=3))
-        return pad(near), gx, gy
+    def _support_maps(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, int, np.ndarray]:
+        """Flattened padded (one 0 pixel all round) maps: near a support edge (0/1: within
+        `support_px`, a dilation by the disc of that radius), and the unit gradient direction (x, y)
+        of `sobel`; the padded width; the largest index per axis."""
+        near = cv2.dilate(self.support_edges, _disc_kernel(self.params.support_px))
+        dx, dy = self.sobel
+        gx, gy = dx.astype(np.float32), dy.astype(np.float32)
+        mag = cv2.magnitude(gx, gy)
+        mag += 1e-6
+        pad = lambda a: cv2.copyMakeBorder(a, 1, 1, 1, 1, cv2.BORDER_CONSTANT, value=0).ravel()  # noqa: E731
+        h, w = near.shape
+        return pad(near & 1), pad(gx / mag), pad(gy / mag), w + 2, np.array([w + 1, h + 1])
 
     def support(self, pts: np.ndarray, normals: np.ndarray | None = None) -> "float | np.ndarray":
         """Share of outline sample points within `support_px` of an edge pixel.
@@ -267,17 +328,15 @@ class Crop:
         """
         if pts.shape[-2] == 0:
             return 0.0
-        near, ux, uy = self._support_maps
-        h, w = near.shape
-        ix = np.clip(np.rint(pts[..., 0]).astype(np.int64) + 1, 0, w - 1)  # off-crop -> the 0 border
-        iy = np.clip(np.rint(pts[..., 1]).astype(np.int64) + 1, 0, h - 1)
-        flat = iy * w + ix
-        ok = near.ravel()[flat]
-        if normals is not None:
-            n = np.broadcast_to(normals, pts.shape)
-            dot = np.abs(ux.ravel()[flat] * n[..., 0] + uy.ravel()[flat] * n[..., 1])
-            ok = ok * (dot >= np.cos(np.radians(self.params.support_angle_deg)))
-        return ok.mean(axis=-1)
+        near, ux, uy, w, hi = self._support_maps
+        q = np.clip(np.rint(pts).astype(np.intp) + 1, 0, hi)  # off-crop -> the 0 border
+        flat = q[..., 1] * w + q[..., 0]
+        ok = near[flat]
+        if normals is None:
+            return ok.mean(axis=-1)
+        n = np.broadcast_to(normals, pts.shape)
+        dot = np.abs(ux[flat] * n[..., 0] + uy[flat] * n[..., 1])
+        return ((dot >= np.cos(np.radians(self.params.support_angle_deg))) & (ok > 0)).mean(axis=-1)
 
     def misfit(self, lo: np.ndarray, hi: np.ndarray, overhang_ok: float = 0.0) -> "float | np.ndarray":
         """Box misfit (px) of a candidate extent lo = (xmin, ymin), hi = (xmax, ymax) ((2,) or (M, 2))."""
