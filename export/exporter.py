@@ -495,12 +495,16 @@ def export_all(
     for key, m in models.items():
         paths[key] = save_model(m, out / f"{stem}_{key}.onnx")
         trt = check_tensorrt(m)
+        verdict = summarize(trt)
+        if trt and key == "int8":
+            verdict = "not for TensorRT (uint8 / int32 Q/DQ: onnxruntime CPU model" + (
+                f"; use {stem}_int8_trt.onnx" if tensorrt else "; export with --tensorrt for a TensorRT model") + "): " + verdict
         report.files.append(ModelFile(
             key=key, precision=key.split("_")[0], path=str(paths[key]),
             size_mb=paths[key].stat().st_size / 1e6, export_s=times.get(key.split("_")[0], 0.0),
-            tensorrt=summarize(trt), tensorrt_issues=[i.to_dict() for i in trt],
+            tensorrt=verdict, tensorrt_issues=[i.to_dict() for i in trt],
         ))
-        log(f"wrote {paths[key]} ({paths[key].stat().st_size / 1e6:.2f} MB); TensorRT check: {summarize(trt)}")
+        log(f"wrote {paths[key]} ({paths[key].stat().st_size / 1e6:.2f} MB); TensorRT check: {verdict[:200]}")
     if tensorrt:
         from edgegrasp.fileio import atomic_write_text
 

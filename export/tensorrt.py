@@ -112,11 +112,11 @@ def summarize(issues: list[TrtIssue]) -> str:
     """One line: 'ok', or per kind the count and the first example."""
     if not issues:
         return "ok"
-    groups: dict[tuple[str, str], list[TrtIssue]] = {}
+    groups: dict[tuple[str, str, str], list[TrtIssue]] = {}
     for i in issues:
-        groups.setdefault((i.severity, i.kind), []).append(i)
+        groups.setdefault((i.severity, i.kind, i.op + i.message), []).append(i)
     parts = []
-    for (sev, kind), items in sorted(groups.items()):
+    for (sev, kind, _), items in sorted(groups.items()):
         first = items[0]
         parts.append(f"{sev}: {len(items)} x {first.op} {first.message} (e.g. {first.node})")
     return "; ".join(parts)

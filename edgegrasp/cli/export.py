@@ -118,7 +118,8 @@ def _print_report(report, threads: int, as_json: bool) -> None:
     if report.accuracy_check:
         c = report.accuracy_check
         for key, ms in c["precisions"].items():
-            parts = [f"{m} -{d['drop_points']:.2f} pt" for m, d in ms.items()]
+            parts = [f"{m} {100 * d['fp32']:.2f} -> {100 * d[key]:.2f} (drop {d['drop_points']:.2f} pt)"
+                     for m, d in ms.items()]
             verdict = "ok" if all(d["ok"] for d in ms.values()) else "OVER THE LIMIT"
             typer.echo(f"mAP drop {key} vs fp32: {', '.join(parts)} (limit {c['limit_points']} pt): {verdict}")
     for n in report.notes:

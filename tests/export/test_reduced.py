@@ -7,7 +7,6 @@ import json
 import numpy as np
 import onnx
 import onnxruntime as ort
-import pytest
 
 from edgegrasp.export import find_head_tail, read_metadata
 from edgegrasp.export.calibration import calibration_set, iter_batches
