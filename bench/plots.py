@@ -44,18 +44,14 @@ def scatter(points: Sequence[Mapping[str, Any]], x: str, y: str, xlabel: str, yl
         seen.add(key)
         at.setdefault((round(float(p[x]), 6), round(float(p[y]), 6)), []).append(
             (str(p.get("family", p["label"])), str(prec)))
-    for (px, py), items in at.items():  # points on the same spot share one label: "family fp32/int8" per line
-        fams: dict[str, list[str]] = {}
-        for fam, prec in items:
-            fams.setdefault(fam, []).append(prec)
-        text = "\n".join(f"{fam} {'/'.join(precs)}" for fam, precs in fams.items())
-        ax.annotate(text, (px, py), textcoords="offset points", xytext=(5, 4), fontsize=7, va="bottom")
     if good:
         ax.margins(x=0.25, y=0.2)
+        if logx and min(p[x] for p in good) > 0:
+            ax.set_xscale("log")
+        ax.autoscale_view()
+    _label_points(ax, at, logx)
     if not good:
         ax.text(0.5, 0.5, "no data", ha="center", va="center", transform=ax.transAxes, color=_OTHER)
-    if logx and good and min(p[x] for p in good) > 0:
-        ax.set_xscale("log")
     ax.set_xlabel(xlabel)
     ax.set_ylabel(ylabel)
     ax.set_title(title, fontsize=11)
@@ -63,6 +59,34 @@ def scatter(points: Sequence[Mapping[str, Any]], x: str, y: str, xlabel: str, yl
     if seen:
         ax.legend(fontsize=8, loc="best")
     return _png(fig)
+
+
+def _label_points(ax, at: Mapping[tuple[float, float], list[tuple[str, str]]], logx: bool) -> None:
+    """One label per spot ("family fp32/int8" per line), nudged down where it would overlap an earlier one."""
+    (x0, x1), (y0, y1) = ax.get_xlim(), ax.get_ylim()
+
+    def frac(px: float, py: float) -> tuple[float, float]:
+        if logx and px > 0 and x0 > 0:
+            fx = (math.log(px) - math.log(x0)) / max(math.log(x1) - math.log(x0), 1e-12)
+        else:
+            fx = (px - x0) / max(x1 - x0, 1e-12)
+        return fx, (py - y0) / max(y1 - y0, 1e-12)
+
+    placed: list[tuple[float, float, int]] = []  # label anchor (axes fraction) and its line count
+    for (px, py), items in sorted(at.items(), key=lambda kv: (-kv[0][1], kv[0][0])):
+        fams: dict[str, list[str]] = {}
+        for fam, prec in items:
+            fams.setdefault(fam, []).append(prec)
+        lines = [f"{fam} {'/'.join(precs)}" for fam, precs in fams.items()]
+        fx, fy = frac(px, py)
+        line_h = 0.045  # one 7 pt line in axes fraction (about)
+        shift = 0
+        while any(abs(fx - ax_) < 0.3 and abs((fy - shift * line_h) - ay) < line_h * max(n, len(lines))
+                  for ax_, ay, n in placed) and shift < 12:
+            shift += 1
+        placed.append((fx, fy - shift * line_h, len(lines)))
+        ax.annotate("\n".join(lines), (px, py), textcoords="offset points", xytext=(6, 3 - shift * 10), fontsize=7,
+                    va="bottom", arrowprops={"arrowstyle": "-", "lw": 0.4, "color": _OTHER} if shift else None)
 
 
 def pr_curves(curves: Mapping[str, Mapping[str, Sequence[float]]], title: str, aps: Mapping[str, float] | None = None
