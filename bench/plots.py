@@ -124,7 +124,7 @@ def pr_curves(curves: Mapping[str, Mapping[str, Sequence[float]]], title: str, a
 def robustness_bars(conditions: Sequence[str], series: Mapping[str, Sequence[float | None]], ylabel: str,
                     title: str) -> bytes:
     """Grouped bars: one group per condition, one bar per model."""
-    fig = _figure(max(6.4, 0.55 * len(conditions) * max(1, len(series)) ** 0.5 + 2), 3.8)
+    fig = _figure(min(10.0, max(6.4, 0.5 * len(conditions) + 2.0)), 4.0)
     ax = fig.add_subplot()
     k = max(1, len(series))
     width = 0.8 / k
