@@ -4,7 +4,8 @@
 the embedded default of the demo, the daemon and the tests.
 `yolo-gs-tableware`: yolo-gs on the tableware-real photos (8 classes).
 Each ships as a checkpoint (`.pt`, needs the training extra) and as exported
-ONNX files (`-fp32.onnx`, `-fp16.onnx`, `-int8.onnx`) that need only onnxruntime.
+ONNX files (`_fp32.onnx`, `_fp16.onnx`, `_int8.onnx`, as `edgegrasp export` names
+them) that need only onnxruntime.
 """
 
 from __future__ import annotations
@@ -16,11 +17,16 @@ DEFAULT_MODEL = "yolo-gs-synth"
 PRECISIONS = ("fp32", "fp16", "int8")
 
 
-def shipped_model(name: str = DEFAULT_MODEL, precision: str = "int8") -> Path:
-    """Path of a shipped ONNX model (precision fp32|fp16|int8) or checkpoint (precision "pt")."""
+def model_path(name: str = DEFAULT_MODEL, precision: str = "int8") -> Path:
+    """Where a shipped ONNX model (precision fp32|fp16|int8) or checkpoint ("pt") lives, present or not."""
     if precision not in PRECISIONS + ("pt",):
         raise ValueError(f"precision must be one of {', '.join(PRECISIONS + ('pt',))}, got {precision!r}")
-    path = WEIGHTS_DIR / (f"{name}.pt" if precision == "pt" else f"{name}-{precision}.onnx")
+    return WEIGHTS_DIR / (f"{name}.pt" if precision == "pt" else f"{name}_{precision}.onnx")
+
+
+def shipped_model(name: str = DEFAULT_MODEL, precision: str = "int8") -> Path:
+    """Path of a shipped model; FileNotFoundError listing what is shipped when it is absent."""
+    path = model_path(name, precision)
     if not path.is_file():
         available = sorted(p.name for p in WEIGHTS_DIR.iterdir() if p.suffix in (".onnx", ".pt"))
         raise FileNotFoundError(f"no shipped model {path.name} in {WEIGHTS_DIR} (shipped: {', '.join(available) or 'none'})")

@@ -1,6 +1,6 @@
 """`edgegrasp demo`: the whole robot path on synthetic scenes rendered on the fly, checked against their truth.
 
-With no arguments it runs the shipped model (`weights/yolo-gs-synth-int8.onnx`)
+With no arguments it runs the shipped model (`weights/yolo-gs-synth_int8.onnx`)
 on 4 scenes from `edgegrasp.synth.render_scene`: detection, a grasp point per
 dish from the scene's depth and camera, camera and robot XYZ (the example
 transform of `edgegrasp.runtime.demo`: camera 0.6 m above the robot base,
@@ -152,14 +152,14 @@ def demo(
     from edgegrasp.runtime.model_info import ModelError
 
     if model is None:
-        from edgegrasp.weights import DEFAULT_MODEL, PRECISIONS, WEIGHTS_DIR, shipped_model
+        from edgegrasp.weights import DEFAULT_MODEL, PRECISIONS, model_path, shipped_model
 
         if precision not in PRECISIONS:
             raise fail(f"--precision must be one of {', '.join(PRECISIONS)}, got {precision!r}")
         try:
             model = shipped_model(DEFAULT_MODEL, precision)
         except FileNotFoundError:
-            raise fail(missing_model_message(WEIGHTS_DIR / f"{DEFAULT_MODEL}-{precision}.onnx", precision))
+            raise fail(missing_model_message(model_path(DEFAULT_MODEL, precision), precision))
     elif not model.is_file():
         raise fail(f"model file not found: {model}")
     if out.exists() and not out.is_dir():
