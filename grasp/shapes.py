@@ -117,17 +117,27 @@ class Crop:
     pp: np.ndarray | None = None
     color: np.ndarray | None = None  # uint8 HxWx3, same pixels as gray (for colour edges)
 
-    @property
+    @cached_property
     def side(self) -> float:
         return float(max(1.0, min(self.box[2] - self.box[0], self.box[3] - self.box[1])))
 
-    @property
+    @cached_property
     def box_center(self) -> np.ndarray:
-        return np.array([(self.box[0] + self.box[2]) / 2.0, (self.box[1] + self.box[3]) / 2.0])
+        c = np.array([(self.box[0] + self.box[2]) / 2.0, (self.box[1] + self.box[3]) / 2.0])
+        c.flags.writeable = False
+        return c
 
     def _blur(self, img: np.ndarray) -> np.ndarray:
-        s, k = self.params.blur_sigma, self.params.blur_ksize
-        return cv2.GaussianBlur(img, (k, k) if k > 0 else (0, 0), s) if s > 0 else img
+        return self._blur_sigma(img, self.params.blur_sigma)
+
+    def _blur_sigma(self, img: np.ndarray, s: float) -> np.ndarray:
+        """Gaussian blur of sigma s; the kernel is `blur_ksize` wide at the default sigma (scaled with s)."""
+        if s <= 0:
+            return img
+        k = self.params.blur_ksize
+        if k > 0 and s != self.params.blur_sigma:
+            k = 2 * int(round(k * s / self.params.blur_sigma / 2 - 0.5)) + 1 if self.params.blur_sigma > 0 else 0
+        return cv2.GaussianBlur(img, (k, k) if k > 0 else (0, 0), s)
 
     @cached_property
     def blurred(self) -> np.ndarray:
@@ -306,17 +316,22 @@ class Crop:
 
     @cached_property
     def _support_maps(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, int, np.ndarray]:
-        """Flattened padded (one 0 pixel all round) maps: near a support edge (0/1: within
-        `support_px`, a dilation by the disc of that radius), and the unit gradient direction (x, y)
-        of `sobel`; the padded width; the largest index per axis."""
-        near = cv2.dilate(self.support_edges, _disc_kernel(self.params.support_px))
+        """Flattened maps padded by one 0 pixel all round: near a support edge (0/1: within
+        `support_px`, a dilation by the disc of that radius); the unit gradient direction (x, y) of
+        `sobel` where near, 0 elsewhere; the padded width; the largest index per axis."""
+        near = cv2.dilate(self.support_edges, _disc_kernel(self.params.support_px)) & 1
         dx, dy = self.sobel
         gx, gy = dx.astype(np.float32), dy.astype(np.float32)
         mag = cv2.magnitude(gx, gy)
         mag += 1e-6
+        k = near.astype(np.float32) / mag
         pad = lambda a: cv2.copyMakeBorder(a, 1, 1, 1, 1, cv2.BORDER_CONSTANT, value=0).ravel()  # noqa: E731
         h, w = near.shape
-        return pad(near & 1), pad(gx / mag), pad(gy / mag), w + 2, np.array([w + 1, h + 1])
+        return pad(near), pad(gx * k), pad(gy * k), w + 2, np.array([w + 1, h + 1])
+
+    @cached_property
+    def _cos_support(self) -> float:
+        return float(np.cos(np.radians(self.params.support_angle_deg)))
 
     def support(self, pts: np.ndarray, normals: np.ndarray | None = None) -> "float | np.ndarray":
         """Share of outline sample points within `support_px` of an edge pixel.
@@ -329,29 +344,28 @@ class Crop:
         if pts.shape[-2] == 0:
             return 0.0
         near, ux, uy, w, hi = self._support_maps
-        q = np.clip(np.rint(pts).astype(np.intp) + 1, 0, hi)  # off-crop -> the 0 border
+        q = np.rint(pts).astype(np.intp)
+        q += 1
+        np.clip(q, 0, hi, out=q)  # off-crop -> the 0 border
         flat = q[..., 1] * w + q[..., 0]
-        ok = near[flat]
         if normals is None:
-            return ok.mean(axis=-1)
-        n = np.broadcast_to(normals, pts.shape)
-        dot = np.abs(ux[flat] * n[..., 0] + uy[flat] * n[..., 1])
-        return ((dot >= np.cos(np.radians(self.params.support_angle_deg))) & (ok > 0)).mean(axis=-1)
+            return near[flat].mean(axis=-1)
+        dot = ux[flat] * normals[..., 0] + uy[flat] * normals[..., 1]
+        return (np.abs(dot) >= self._cos_support).mean(axis=-1)
 
-    def misfit(self, lo: np.ndarray, hi: np.ndarray, overhang_ok: float = 0.0) -> "float | np.ndarray":
+    def misfit(self, lo: np.ndarray, hi: np.ndarray, overhang_ok: "float | np.ndarray" = 0.0) -> "float | np.ndarray":
         """Box misfit (px) of a candidate extent lo = (xmin, ymin), hi = (xmax, ymax) ((2,) or (M, 2))."""
         b = self.box
-        lo, hi = np.asarray(lo, np.float64), np.asarray(hi, np.float64)
-        gaps = np.stack([lo[..., 0] - b[0], lo[..., 1] - b[1], b[2] - hi[..., 0], b[3] - hi[..., 1]], axis=-1)
-        over = np.maximum(0.0, -gaps - overhang_ok)
-        short = np.maximum(0.0, gaps - self.wall_allow)
-        return (over + short).sum(axis=-1)
+        gaps = np.concatenate([np.asarray(lo, np.float64) - b[:2], b[2:] - np.asarray(hi, np.float64)], axis=-1)
+        over = np.maximum(-gaps - overhang_ok, 0.0)
+        over += np.maximum(gaps - self.wall_allow, 0.0)
+        return over.sum(axis=-1)
 
-    def score(self, pts: np.ndarray, lo=None, hi=None, overhang_ok: float = 0.0, normals=None) -> "float | np.ndarray":
+    def score(self, pts: np.ndarray, lo=None, hi=None, overhang_ok: "float | np.ndarray" = 0.0, normals=None) -> "float | np.ndarray":
         """support - box_weight * misfit / side, for (K, 2) points or (M, K, 2) batches."""
         if lo is None:
             lo, hi = pts.min(axis=-2), pts.max(axis=-2)
-        return self.support(pts, normals) - self.params.box_weight * self.misfit(lo, hi, overhang_ok) / self.side
+        return self.support(pts, normals) - (self.params.box_weight / self.side) * self.misfit(lo, hi, overhang_ok)
 
 
 # ---------------------------------------------------------------- helpers
@@ -383,16 +397,19 @@ def direction_deg(vec: np.ndarray) -> float:
 
 
 def fit_circle_lsq(points: np.ndarray) -> tuple[float, float, float] | None:
-    """Algebraic (Kasa) least-squares circle through (K, 2) points."""
+    """Algebraic (Kasa) least-squares circle through (K, 2) points (closed form of its normal equations)."""
     if len(points) < 3:
         return None
     m = points.mean(axis=0)
-    x, y = points[:, 0] - m[0], points[:, 1] - m[1]
-    A = np.stack([x, y, np.ones_like(x)], axis=1)
-    b = x * x + y * y
-    sol, *_ = np.linalg.lstsq(A, b, rcond=None)
-    xc, yc = sol[0] / 2.0, sol[1] / 2.0
-    r2 = sol[2] + xc * xc + yc * yc
+    q = points - m
+    z = np.einsum("ij,ij->i", q, q)
+    (sxx, sxy), (_, syy) = q.T @ q
+    sxz, syz = q.T @ z
+    det = sxx * syy - sxy * sxy
+    if not det > 1e-9 * max(sxx * syy, 1e-300):
+        return None
+    xc, yc = (syy * sxz - sxy * syz) / (2 * det), (sxx * syz - sxy * sxz) / (2 * det)
+    r2 = z.mean() + xc * xc + yc * yc
     if not np.isfinite(r2) or r2 <= 0:
         return None
     return float(xc + m[0]), float(yc + m[1]), float(np.sqrt(r2))
@@ -489,27 +506,33 @@ def _circle_score(crop: Crop, c: tuple[float, float, float]) -> float:
     return float(_circle_scores(crop, np.array([c]))[0])
 
 
-def _radial_peaks(crop: Crop, xc: float, yc: float, rmin: float, rmax: float) -> list[float]:
-    """Radii of concentric circles about (xc, yc) with strong edge support (radial edge profile peaks)."""
+def _radial_peaks(crop: Crop, centres: np.ndarray, rmin: float, rmax: float) -> tuple[np.ndarray, np.ndarray]:
+    """Concentric circles with strong edge support (peaks of the radial edge profile) about each of
+    (C, 2) centres: (index of the centre, radius) arrays."""
     pts = crop.edge_points
-    if len(pts) == 0 or rmax <= rmin:
-        return []
-    d = np.hypot(pts[:, 0] - xc, pts[:, 1] - yc)
-    d = d[(d >= rmin) & (d < rmax)]
-    if d.size == 0:
-        return []
+    C = len(centres)
+    if len(pts) == 0 or rmax <= rmin or C == 0:
+        return np.zeros(0, np.intp), np.zeros(0)
+    d = np.sqrt(((pts[None, :, :] - centres[:, None, :]) ** 2).sum(axis=-1))  # (C, N)
     r0 = int(np.floor(rmin))
-    hist = np.bincount((d - r0).astype(np.int64), minlength=int(np.ceil(rmax)) - r0 + 1).astype(np.float64)
-    sm = np.convolve(hist, [1, 1, 1], mode="same")
-    radii = r0 + np.arange(len(hist)) + 0.5
+    nb = int(np.ceil(rmax)) - r0 + 1
+    ok = (d >= rmin) & (d < rmax)
+    idx = (d - r0).astype(np.intp) + np.arange(C)[:, None] * nb
+    hist = np.bincount(idx[ok], minlength=C * nb).reshape(C, nb).astype(np.float64)
+    radii = r0 + np.arange(nb) + 0.5
+    sm = hist.copy()  # hist convolved with [1, 1, 1] ("same")
+    sm[:, 1:] += hist[:, :-1]
+    sm[:, :-1] += hist[:, 1:]
+    hr = hist * radii
+    wr = hr.copy()
+    wr[:, 1:] += hr[:, :-1]
+    wr[:, :-1] += hr[:, 1:]
     frac = sm / (2 * np.pi * np.maximum(radii, 1.0))
-    out = []
-    for i in range(1, len(sm) - 1):
-        if frac[i] >= crop.params.circle_peak_support and sm[i] >= sm[i - 1] and sm[i] > sm[i + 1]:
-            w = hist[max(0, i - 1) : i + 2]
-            rr = radii[max(0, i - 1) : i + 2]
-            out.append(float((w * rr).sum() / max(w.sum(), 1e-9)))
-    return out
+    mid = sm[:, 1:-1]
+    peak = (frac[:, 1:-1] >= crop.params.circle_peak_support) & (mid >= sm[:, :-2]) & (mid > sm[:, 2:])
+    ci, i = np.nonzero(peak)
+    i = i + 1
+    return ci, wr[ci, i] / np.maximum(sm[ci, i], 1e-9)
 
 
 def _refine_circle(crop: Crop, circ: tuple[float, float, float]) -> tuple[float, float, float]:
@@ -531,39 +554,49 @@ def _refine_circle(crop: Crop, circ: tuple[float, float, float]) -> tuple[float,
 
 def fit_circle(crop: Crop) -> ShapeFit:
     p = crop.params
-    bw, bh = crop.box[2] - crop.box[0], crop.box[3] - crop.box[1]
+    b = crop.box
+    bw, bh = b[2] - b[0], b[3] - b[1]
     side, big = crop.side, max(bw, bh)
     rmin, rmax = p.circle_r_min_frac * side, p.circle_r_max_frac * big
-    eb = cv2.GaussianBlur(crop.edges, (0, 0), max(p.blur_sigma, 0.8))  # the paper's Gaussian after Canny
+    eb = crop._blur_sigma(crop.edges, max(p.blur_sigma, 0.8))  # the paper's Gaussian after Canny
     circles = cvc.hough_circles(
         eb, cv2.HOUGH_GRADIENT, p.circle_dp, max(2.0, 0.1 * side), p.circle_param1, p.circle_param2,
         int(np.floor(rmin)), int(np.ceil(rmax)),
-    )[: p.circle_max_candidates]  # fmt: skip
-    cands: list[tuple[tuple[float, float, float], str | None]] = []
-    for xc, yc, r in circles:
-        if not (crop.box[0] - 2 <= xc <= crop.box[2] + 2 and crop.box[1] - 2 <= yc <= crop.box[3] + 2):
-            continue
-        cands.append(((float(xc), float(yc), float(r)), None))
-        for rr in _radial_peaks(crop, xc, yc, rmin, rmax):
-            if abs(rr - r) > 1.0:
-                cands.append(((float(xc), float(yc), rr), None))
-    early = bool(cands) and float(np.max(_circle_scores(crop, np.array([c for c, _ in cands])))) >= p.early_accept_score
+    )[: p.circle_max_candidates].astype(np.float64)  # fmt: skip
+    inb = (circles[:, 0] >= b[0] - 2) & (circles[:, 0] <= b[2] + 2) & (circles[:, 1] >= b[1] - 2) & (circles[:, 1] <= b[3] + 2)
+    circles = circles[inb]
+    # each Hough circle, then the concentric radii of its centre's radial edge profile
+    ci, rr = _radial_peaks(crop, circles[:, :2], rmin, rmax)
+    keep = np.abs(rr - circles[ci, 2]) > 1.0
+    order = np.argsort(np.concatenate([np.arange(len(circles)), ci[keep]]), kind="stable")
+    cands = np.concatenate([circles, np.column_stack([circles[ci[keep], :2], rr[keep]])])[order]
+    notes: list[str | None] = [None] * len(cands)
+    scores = _circle_scores(crop, cands) if len(cands) else np.zeros(0)
+    early = len(scores) > 0 and float(scores.max()) >= p.early_accept_score
     if p.use_fallbacks and not early:
+        extra, names = [], []
         for c, name in mask_contours(crop):
             if (fit := fit_circle_lsq(c)) is not None:
-                cands.append((fit, f"circle fitted to the {name} outline"))
+                extra.append(fit)
+                names.append(f"circle fitted to the {name} outline")
         bc = crop.box_center
-        cands.append(((float(bc[0]), float(bc[1]), (bw + bh) / 4.0), "circle inscribed in the box"))
-    if not cands:
+        extra.append((bc[0], bc[1], (bw + bh) / 4.0))
+        names.append("circle inscribed in the box")
+        extra = np.array(extra, np.float64)
+        cands = np.concatenate([cands, extra])
+        scores = np.concatenate([scores, _circle_scores(crop, extra)])
+        notes += names
+    if not len(cands):
         raise NoGrasp("no circle found")
-    scores = _circle_scores(crop, np.array([c for c, _ in cands]))
-    k = pick_best(scores, [n for _, n in cands], p.prefer_paper_margin)
-    best, note = cands[k]
+    k = pick_best(scores, notes, p.prefer_paper_margin)
+    best, note, s_best = tuple(cands[k]), notes[k], float(scores[k])
     ref = _refine_circle(crop, best)
-    if _circle_score(crop, ref) >= scores[k] - 0.05:
-        best = ref
+    if ref != best:
+        s_ref = _circle_score(crop, ref)
+        if s_ref >= s_best - 0.05:
+            best, s_best = ref, s_ref
     xc, yc, r = best
-    if _circle_score(crop, best) < p.min_score or not (rmin * 0.8 <= r <= rmax * 1.1):
+    if s_best < p.min_score or not (rmin * 0.8 <= r <= rmax * 1.1):
         raise NoGrasp("no plausible circle in the box")
     return ShapeFit(
         point=np.array([xc, yc - r]), yaw_deg=-90.0, center=np.array([xc, yc]),
