@@ -101,3 +101,15 @@ def file_sha256(path: str | Path) -> str:
         for chunk in iter(lambda: fh.read(1 << 20), b""):
             h.update(chunk)
     return h.hexdigest()
+
+
+#: what a deployed checkpoint keeps besides the weights: provenance, not resumable state
+PROVENANCE_KEYS = ("epoch", "metrics", "history", "train_args", "best_fitness")
+
+
+def strip_training_state(ckpt: Checkpoint) -> Checkpoint:
+    """A copy without the optimiser, raw (non-EMA) weights and RNG state: a quarter of the size, not resumable."""
+    return Checkpoint(
+        model=ckpt.model, config=ckpt.config, names=list(ckpt.names), shapes=list(ckpt.shapes), imgsz=ckpt.imgsz,
+        state_dict=ckpt.state_dict, extra={k: ckpt.extra[k] for k in PROVENANCE_KEYS if k in ckpt.extra},
+    )
