@@ -279,6 +279,12 @@ class Crop:
         return np.zeros((0, 2)) if nz is None else nz.reshape(-1, 2).astype(np.float64)
 
     @cached_property
+    def edge_points_in_box(self) -> np.ndarray:
+        """`edge_points` inside the box grown by 2 px."""
+        pts, b = self.edge_points, self.box
+        return pts[(pts[:, 0] >= b[0] - 2) & (pts[:, 0] <= b[2] + 2) & (pts[:, 1] >= b[1] - 2) & (pts[:, 1] <= b[3] + 2)]
+
+    @cached_property
     def gradients(self) -> tuple[np.ndarray, np.ndarray]:
         """Sobel gradients (float32) of the blurred gray crop."""
         return cv2.Sobel(self.blurred, cv2.CV_32F, 1, 0, ksize=3), cv2.Sobel(self.blurred, cv2.CV_32F, 0, 1, ksize=3)
@@ -473,20 +479,46 @@ def _polyline_samples(poly: np.ndarray, n: int = 96, smooth: int = 2) -> tuple[n
 
     Normals come from the chord over +- `smooth` samples (pixel contours zig-zag).
     """
-    p = np.asarray(poly, np.float64).reshape(-1, 2)
-    seg = np.roll(p, -1, axis=0) - p
+    q, nrm = _polylines_samples([poly], n, smooth)
+    return q[0], nrm[0]
+
+
+def _polylines_samples(polys: list[np.ndarray], n: int = 96, smooth: int = 2) -> tuple[np.ndarray, np.ndarray]:
+    """`_polyline_samples` of M closed polygons at once: (M, n, 2) points and unit normals."""
+    sizes = np.array([len(p) for p in polys])
+    P = np.concatenate([np.asarray(p, np.float64).reshape(-1, 2) for p in polys])
+    ends = np.cumsum(sizes)
+    starts = ends - sizes
+    nxt = np.arange(1, len(P) + 1)
+    nxt[ends - 1] = starts  # each polygon closes on itself
+    seg = P[nxt] - P
     L = np.hypot(seg[:, 0], seg[:, 1])
-    total = L.sum()
-    if total <= 0:
-        return p, np.zeros_like(p)
-    s = np.linspace(0, total, n, endpoint=False)
-    cum = np.concatenate([[0], np.cumsum(L)])
-    i = np.clip(np.searchsorted(cum, s, side="right") - 1, 0, len(p) - 1)
+    cum = np.concatenate([[0.0], np.cumsum(L)])
+    c0 = cum[starts]
+    total = cum[ends] - c0
+    s = c0[:, None] + total[:, None] * (np.arange(n) / n)
+    i = np.searchsorted(cum, s, side="right") - 1
+    np.clip(i, starts[:, None], (ends - 1)[:, None], out=i)
     t = (s - cum[i]) / np.maximum(L[i], 1e-12)
-    q = p[i] + seg[i] * t[:, None]
-    d = np.roll(q, -smooth, axis=0) - np.roll(q, smooth, axis=0)
-    nrm = np.stack([-d[:, 1], d[:, 0]], axis=1) / np.maximum(np.hypot(d[:, 0], d[:, 1]), 1e-9)[:, None]
+    q = P[i] + seg[i] * t[..., None]
+    if smooth > 0:
+        d = np.concatenate([q[:, smooth:], q[:, :smooth]], axis=1) - np.concatenate([q[:, -smooth:], q[:, :-smooth]], axis=1)
+    else:
+        d = np.zeros_like(q)
+    nn = np.maximum(np.hypot(d[..., 0], d[..., 1]), 1e-9)
+    nrm = np.stack([-d[..., 1] / nn, d[..., 0] / nn], axis=-1)
+    nrm[total <= 0] = 0.0
     return q, nrm
+
+
+def _contour_scores(crop: Crop, polys: list[np.ndarray], n: int = 96) -> np.ndarray:
+    """Scores of closed outlines (each (K, 2)); the box misfit uses their vertices' extent."""
+    if not polys:
+        return np.zeros(0)
+    q, nrm = _polylines_samples(polys, n)
+    lo = np.array([c.min(axis=0) for c in polys])
+    hi = np.array([c.max(axis=0) for c in polys])
+    return crop.score(q, lo, hi, normals=nrm)
 
 
 # ---------------------------------------------------------------- circle
@@ -646,55 +678,68 @@ def _rect_score(crop: Crop, rect: cvc.Rect) -> float:
     return float(_rect_scores(crop, [rect])[0])
 
 
+def _fit_line(pts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Total least-squares line through (K, 2) points: (point, unit direction)."""
+    m = pts.mean(axis=0)
+    q = pts - m
+    (sxx, sxy), (_, syy) = q.T @ q
+    th = 0.5 * np.arctan2(2 * sxy, sxx - syy)
+    return m, np.array([np.cos(th), np.sin(th)])
+
+
 def _snap_sides(crop: Crop, rect: cvc.Rect) -> cvc.Rect:
-    """Move each side to the outermost straight edge parallel to it (inside the box), refit by line fits."""
+    """Move each side to the outermost straight edge parallel to it (inside the box), refit by line fits
+    (least squares, then again without the points more than 1 px off the first fit)."""
     p = crop.params
-    pts = crop.edge_points
+    pts = crop.edge_points_in_box
     c = rect.corners
-    center = c.mean(axis=0)
-    b = crop.box
-    lines = []
-    lens = rect.side_lengths
-    for k in range(4):
-        a, e = c[k], c[(k + 1) % 4] - c[k]
-        L = float(np.hypot(*e))
-        if L < 4:
-            return rect
-        e = e / L
-        nrm = np.array([-e[1], e[0]])
-        if np.dot(nrm, a - center) < 0:
-            nrm = -nrm
-        other = lens[(k + 1) % 2]
-        rel = pts - a
-        along, off = rel @ e, rel @ nrm
-        reach = p.square_snap_frac * other
-        sel = (along >= 0.15 * L) & (along <= 0.85 * L) & (off >= -reach) & (off <= reach)
-        # keep edge pixels inside the box (+2 px)
-        sel &= (pts[:, 0] >= b[0] - 2) & (pts[:, 0] <= b[2] + 2) & (pts[:, 1] >= b[1] - 2) & (pts[:, 1] <= b[3] + 2)
-        chosen = None
-        if np.count_nonzero(sel) >= 8:
-            o = off[sel]
-            lo = int(np.floor(o.min()))
-            hist = np.bincount((o - lo).astype(np.int64)).astype(np.float64)
-            sm = np.convolve(hist, [1, 1, 1], mode="same")
-            need = p.square_snap_support * 0.7 * L
-            peaks = [i for i in range(len(sm)) if sm[i] >= need and (i == 0 or sm[i] >= sm[i - 1]) and (i == len(sm) - 1 or sm[i] >= sm[i + 1])]
-            if peaks:
-                t0 = lo + peaks[-1] + 0.5  # the outermost strong parallel edge
-                near = sel & (np.abs(off - t0) <= p.square_refine_band_px)
-                if np.count_nonzero(near) >= 8:
-                    vx, vy, x0, y0 = cv2.fitLine(pts[near].astype(np.float32), cv2.DIST_HUBER, 0, 0.01, 0.01).ravel()
-                    d = np.array([vx, vy], np.float64)
-                    if abs(np.dot(d, e)) >= np.cos(np.radians(8)):
-                        chosen = (np.array([x0, y0], np.float64), d)
-        lines.append(chosen if chosen is not None else (a, e))
-    corners = []
-    for k in range(4):
-        q = _intersect_lines(*lines[k - 1], *lines[k])
-        if q is None:
-            return rect
-        corners.append(q)
-    corners = np.array(corners)
+    e = np.concatenate([c[1:], c[:1]]) - c
+    L = np.hypot(e[:, 0], e[:, 1])
+    if L.min() < 4 or len(pts) < 8:
+        return rect
+    e = e / L[:, None]
+    nrm = np.stack([-e[:, 1], e[:, 0]], axis=1)
+    out = np.einsum("ij,ij->i", nrm, c - c.mean(axis=0)) < 0
+    nrm[out] = -nrm[out]
+    reach = p.square_snap_frac * np.concatenate([L[1:], L[:1]])  # the other side's length
+    rel = pts[None, :, :] - c[:, None, :]  # (4, N, 2)
+    along = np.einsum("knj,kj->kn", rel, e)
+    off = np.einsum("knj,kj->kn", rel, nrm)
+    sel = (along >= 0.15 * L[:, None]) & (along <= 0.85 * L[:, None]) & (np.abs(off) <= reach[:, None])
+    cos8 = np.cos(np.radians(8))
+    P0, D = c.copy(), e.copy()
+    for k in np.nonzero(np.count_nonzero(sel, axis=1) >= 8)[0]:
+        o = off[k, sel[k]]
+        lo = int(np.floor(o.min()))
+        hist = np.bincount((o - lo).astype(np.int64)).astype(np.float64)
+        sm = hist.copy()
+        sm[1:] += hist[:-1]
+        sm[:-1] += hist[1:]
+        pk = sm >= p.square_snap_support * 0.7 * L[k]
+        pk[1:] &= sm[1:] >= sm[:-1]
+        pk[:-1] &= sm[:-1] >= sm[1:]
+        peaks = np.flatnonzero(pk)
+        if not len(peaks):
+            continue
+        t0 = lo + peaks[-1] + 0.5  # the outermost strong parallel edge
+        near = sel[k] & (np.abs(off[k] - t0) <= p.square_refine_band_px)
+        if np.count_nonzero(near) < 8:
+            continue
+        q = pts[near]
+        m, d = _fit_line(q)
+        r = np.abs((q - m) @ np.array([-d[1], d[0]]))
+        if np.count_nonzero(r <= 1.0) >= 8:
+            m, d = _fit_line(q[r <= 1.0])
+        if abs(d @ e[k]) >= cos8:
+            P0[k], D[k] = m, d
+    # corner k is where side k - 1 meets side k
+    P1, D1 = np.roll(P0, 1, axis=0), np.roll(D, 1, axis=0)
+    cross = D1[:, 0] * D[:, 1] - D1[:, 1] * D[:, 0]
+    if np.any(np.abs(cross) < 1e-9):
+        return rect
+    w = P0 - P1
+    s_ = (w[:, 0] * D[:, 1] - w[:, 1] * D[:, 0]) / cross
+    corners = P1 + s_[:, None] * D1
     new = cvc.Rect(center=corners.mean(axis=0), corners=corners)
     if min(new.side_lengths) < 0.3 * crop.side:
         return rect
@@ -796,17 +841,18 @@ def _oriented_rects(crop: Crop, theta_deg: float) -> list[cvc.Rect]:
     return rects
 
 
+_RECT_T = np.linspace(0.15, 0.85, 20)
+
+
 def _rect_scores(crop: Crop, rects: list[cvc.Rect]) -> np.ndarray:
     if not rects:
         return np.zeros(0)
     c = np.stack([r.corners for r in rects])  # (M, 4, 2)
-    t = np.linspace(0.15, 0.85, 20)
-    nxt = np.roll(c, -1, axis=1)
-    samples = (c[:, :, None, :] + (nxt - c)[:, :, None, :] * t[None, None, :, None]).reshape(len(rects), -1, 2)
-    e = nxt - c
+    e = np.concatenate([c[:, 1:], c[:, :1]], axis=1) - c
+    samples = (c[:, :, None, :] + e[:, :, None, :] * _RECT_T[:, None]).reshape(len(rects), -1, 2)
     lens = np.hypot(e[..., 0], e[..., 1])  # (M, 4)
     nrm = np.stack([-e[..., 1], e[..., 0]], axis=-1) / np.maximum(lens, 1e-9)[..., None]
-    nrm = np.repeat(nrm, len(t), axis=1)  # (M, 4 * 20, 2)
+    nrm = np.repeat(nrm, len(_RECT_T), axis=1)  # (M, 4 * 20, 2)
     # rounded corners stop short of the sharp corners: allow the rectangle to overhang the box a little
     return crop.score(samples, c.min(axis=1), c.max(axis=1), overhang_ok=0.08 * lens.max(axis=1)[:, None], normals=nrm)
 
@@ -836,35 +882,54 @@ def _inscribed_rect(crop: Crop, theta_deg: float) -> cvc.Rect | None:
 
 def fit_square(crop: Crop) -> ShapeFit:
     p = crop.params
-    cands: list[tuple[cvc.Rect, str | None]] = []
+    cands: list[cvc.Rect] = []
+    notes: list[str | None] = []
+    snapped: dict[int, tuple[cvc.Rect, float]] = {}
     lines = _square_lines(crop)
     r = _hough_rect(crop, lines)
+    scores = np.zeros(0)
     early = False
     if r is not None:
-        cands.append((r, None))
-        early = max(_rect_score(crop, r), _rect_score(crop, _snap_sides(crop, r)) if p.square_refine else 0.0) >= p.early_accept_score
+        cands.append(r)
+        notes.append(None)
+        if p.square_refine:
+            sn = _snap_sides(crop, r)
+            s2 = _rect_scores(crop, [r, sn])
+            scores, snapped[0] = s2[:1], (sn, float(s2[1]))
+            early = float(s2.max()) >= p.early_accept_score
+        else:
+            scores = _rect_scores(crop, cands)
+            early = float(scores[0]) >= p.early_accept_score
     if p.use_fallbacks and not early:
+        extra: list[cvc.Rect] = []
         for c, name in mask_contours(crop):
-            cands.append((cvc.min_area_rect(c), f"rectangle of the {name} outline"))
+            extra.append(cvc.min_area_rect(c))
+            notes.append(f"rectangle of the {name} outline")
         for th in _dominant_orientations(lines):
             for rr in _oriented_rects(crop, th):
-                cands.append((rr, "rectangle on the outer straight edges"))
+                extra.append(rr)
+                notes.append("rectangle on the outer straight edges")
             ri = _inscribed_rect(crop, th)
             if ri is not None:
-                cands.append((ri, "rectangle inscribed in the box"))
+                extra.append(ri)
+                notes.append("rectangle inscribed in the box")
+        cands += extra
+        scores = np.concatenate([scores, _rect_scores(crop, extra)])
     if not cands:
         raise NoGrasp("no square outline found in the box")
-    scores = _rect_scores(crop, [c for c, _ in cands])
-    order = list(np.argsort(-scores)[:3])
-    if cands[0][1] is None and 0 not in order:
+    order = list(np.argsort(-scores, kind="stable")[:3])
+    if notes[0] is None and 0 not in order:
         order.append(0)  # the paper's candidate is always refined and compared
+    if p.square_refine:
+        todo = [i for i in order if i not in snapped]
+        sns = [_snap_sides(crop, cands[i]) for i in todo]
+        for i, sn, sc in zip(todo, sns, _rect_scores(crop, sns)):
+            snapped[i] = (sn, float(sc))
     tried: list[tuple[cvc.Rect, float, str | None]] = []
     for i in order:
-        rect, nt = cands[i]
-        tried.append((rect, float(scores[i]), nt))
+        tried.append((cands[i], float(scores[i]), notes[i]))
         if p.square_refine:
-            sn = _snap_sides(crop, rect)
-            tried.append((sn, float(_rect_scores(crop, [sn])[0]), nt))
+            tried.append((*snapped[i], notes[i]))
     k = pick_best([t[1] for t in tried], [t[2] for t in tried], p.prefer_paper_margin)
     best, best_s, note = tried[k]
     if best_s < p.min_score:
@@ -883,30 +948,33 @@ def fit_square(crop: Crop) -> ShapeFit:
 
 
 def _contour_score(crop: Crop, c: np.ndarray) -> float:
-    q, nrm = _polyline_samples(c, 96)
-    return float(crop.score(q, c.min(axis=0), c.max(axis=0), normals=nrm))
+    return float(_contour_scores(crop, [c])[0])
 
 
 def fit_polygon(crop: Crop) -> ShapeFit:
     p = crop.params
-    cands: list[tuple[np.ndarray, str | None]] = []
+    cands: list[np.ndarray] = []
+    notes: list[str | None] = []
     c = otsu_contour(crop)
+    scores = np.zeros(0)
     if c is not None:
-        cands.append((c, None))
-    if p.use_fallbacks and not (c is not None and _contour_score(crop, c) >= p.early_accept_score):
-        c2 = closed_edge_contour(crop)
-        if c2 is not None:
-            cands.append((c2, "closed Canny outline"))
-        c3 = color_contour(crop)
-        if c3 is not None:
-            cands.append((c3, "colour outline"))
+        cands.append(c)
+        notes.append(None)
+        scores = _contour_scores(crop, cands)
+    if p.use_fallbacks and not (c is not None and scores[0] >= p.early_accept_score):
+        extra = []
+        for cc, name in ((closed_edge_contour(crop), "closed Canny outline"), (color_contour(crop), "colour outline")):
+            if cc is not None:
+                extra.append(cc)
+                notes.append(name)
+        cands += extra
+        scores = np.concatenate([scores, _contour_scores(crop, extra)])
     if not cands:
         raise NoGrasp("no dish outline found in the box")
-    scores = [_contour_score(crop, c) for c, _ in cands]
-    k = pick_best(scores, [n for _, n in cands], p.prefer_paper_margin)
+    k = pick_best(scores, notes, p.prefer_paper_margin)
     if scores[k] < p.min_score:
         raise NoGrasp("polygon outline does not match the box")
-    c, note = cands[k]
+    c, note = cands[k], notes[k]
     rect = cvc.min_area_rect(c)
     yaw = rect.short_side_direction_deg()
     l0, l1 = rect.side_lengths
@@ -926,6 +994,9 @@ def _ellipse_band(pts: np.ndarray, e: cvc.Ellipse, band: float) -> np.ndarray:
     return pts[dist <= band]
 
 
+_COS72, _SIN72 = _UNIT72[:, 0], _UNIT72[:, 1]
+
+
 def _ellipse_pts(e: cvc.Ellipse, n: int = 72) -> tuple[np.ndarray, np.ndarray]:
     """n points on the ellipse and the unit normals there."""
     t = np.linspace(0, 2 * np.pi, n, endpoint=False)
@@ -937,6 +1008,25 @@ def _ellipse_pts(e: cvc.Ellipse, n: int = 72) -> tuple[np.ndarray, np.ndarray]:
     pts = np.stack([e.center[0] + x * c - y * s_, e.center[1] + x * s_ + y * c], 1)
     nrm = np.stack([(nx * c - ny * s_) / nn, (nx * s_ + ny * c) / nn], 1)
     return pts, nrm
+
+
+def _ellipse_scores(crop: Crop, es: list[cvc.Ellipse]) -> np.ndarray:
+    """Scores of ellipses (72 outline points each; misfit of their exact extent)."""
+    if not es:
+        return np.zeros(0)
+    E = np.array([(e.center[0], e.center[1], e.a, e.b, e.major_deg) for e in es], np.float64)
+    th = np.radians(E[:, 4])
+    c, s_ = np.cos(th)[:, None], np.sin(th)[:, None]
+    a, b = E[:, 2:3], E[:, 3:4]
+    x, y = a * _COS72, b * _SIN72
+    pts = np.stack([E[:, 0:1] + x * c - y * s_, E[:, 1:2] + x * s_ + y * c], -1)
+    nx, ny = _COS72 / np.maximum(a, 1e-9), _SIN72 / np.maximum(b, 1e-9)
+    nn = np.hypot(nx, ny)
+    nrm = np.stack([(nx * c - ny * s_) / nn, (nx * s_ + ny * c) / nn], -1)
+    hx = np.sqrt((a * c) ** 2 + (b * s_) ** 2)[:, 0]
+    hy = np.sqrt((a * s_) ** 2 + (b * c) ** 2)[:, 0]
+    half = np.stack([hx, hy], -1)
+    return crop.score(pts, E[:, :2] - half, E[:, :2] + half, normals=nrm)
 
 
 def _ellipse_extent(e: cvc.Ellipse) -> tuple[np.ndarray, np.ndarray]:
@@ -952,9 +1042,7 @@ def _ellipse_ok(crop: Crop, e: cvc.Ellipse) -> bool:
 
 
 def _ellipse_score(crop: Crop, e: cvc.Ellipse) -> float:
-    lo, hi = _ellipse_extent(e)
-    pts, nrm = _ellipse_pts(e)
-    return float(crop.score(pts, lo, hi, normals=nrm))
+    return float(_ellipse_scores(crop, [e])[0])
 
 
 def _ellipse_scaled(crop: Crop, e: cvc.Ellipse) -> list[cvc.Ellipse]:
@@ -1026,7 +1114,7 @@ def fit_ellipse(crop: Crop) -> ShapeFit:
     cands = [(e, n) for e, n in cands if _ellipse_ok(crop, e)]
     if not cands:
         raise NoGrasp("no plausible ellipse in the box")
-    scores = [_ellipse_score(crop, e) for e, _ in cands]
+    scores = list(_ellipse_scores(crop, [e for e, _ in cands]))
     if p.use_fallbacks and not early:
         # Concentric copies of the best candidate at the outer edges (a rim outside a well / sauce),
         # and the ellipse of its orientation inscribed in the box.
@@ -1037,7 +1125,7 @@ def fit_ellipse(crop: Crop) -> ShapeFit:
             extra.append((ei, "ellipse inscribed in the box"))
         extra = [(e, n) for e, n in extra if _ellipse_ok(crop, e)]
         cands += extra
-        scores += [_ellipse_score(crop, e) for e, _ in extra]
+        scores += list(_ellipse_scores(crop, [e for e, _ in extra]))
     k = pick_best(scores, [n for _, n in cands], p.prefer_paper_margin)
     e, note = cands[k]
     s = scores[k]
@@ -1152,7 +1240,8 @@ def fit_irregular(crop: Crop) -> ShapeFit:
     # Background edges or pixels only ever add area to a hull: among equally supported hulls
     # that fit the box, prefer the smaller.
     ba = _box_area(crop)
-    scores = [_contour_score(crop, h) - p.irregular_area_weight * cv2.contourArea(h.astype(np.float32)) / ba for h, _ in cands]
+    areas = np.array([cv2.contourArea(h.astype(np.float32)) for h, _ in cands])
+    scores = _contour_scores(crop, [h for h, _ in cands]) - p.irregular_area_weight * areas / ba
     k = pick_best(scores, [n for _, n in cands], p.prefer_paper_margin)
     hull, note = cands[k]
     center, yaw = _hull_centroid_axes(hull)
