@@ -31,17 +31,15 @@ from __future__ import annotations
 import ast
 import json
 import os
-import time
 from pathlib import Path
 from typing import Any, Sequence
 
 import cv2
 import numpy as np
 
-from edgegrasp.results import Detections, ShapeType
-from edgegrasp.runtime.detector import Detector, Timing, select_providers, session_options
-from edgegrasp.runtime.model_info import ModelInfo, ModelMetadataError, Preprocess, create_session
-from edgegrasp.runtime.nms import postprocess
+from edgegrasp.results import ShapeType
+from edgegrasp.runtime.detector import Detector
+from edgegrasp.runtime.model_info import ModelInfo, ModelMetadataError, Preprocess
 from edgegrasp.runtime.preprocess import LetterboxTransform, letterbox, to_rgb
 
 
@@ -135,15 +133,7 @@ class PeerDetector(Detector):
         preprocess: Preprocess | None = None,
         strides: Sequence[int] = (8, 16, 32),
     ) -> None:
-        for label, v in (("conf", conf), ("iou", iou)):
-            if not 0.0 <= float(v) <= 1.0:
-                raise ValueError(f"{label} must be in [0, 1], got {v}")
-        self.model_path = os.fspath(model_path)
-        self.conf, self.iou, self.max_det, self.multi_label = conf, iou, int(max_det), multi_label
-        self.threads = threads
-        self.providers = select_providers(providers)
-        self.session = create_session(self.model_path, session_options(threads), self.providers)
-        self.last_timing = None
+        self._open_session(model_path, threads, providers, conf, iou, int(max_det), multi_label)
         path = Path(self.model_path)
         inputs, outputs = self.session.get_inputs(), self.session.get_outputs()
         if len(inputs) != 1:
@@ -231,39 +221,9 @@ class PeerDetector(Detector):
         out = self.session.run([self.info.output_name], {self.info.input_name: batch.astype(self._input_dtype, copy=False)})[0]
         return self.decode(np.asarray(out, np.float32))
 
-    def detect_batch_with_timing(
-        self,
-        images: Sequence[np.ndarray],
-        color: str = "bgr",
-        conf: float | None = None,
-        iou: float | None = None,
-        max_det: int | None = None,
-    ) -> tuple[list[Detections], Timing]:
-        conf = self.conf if conf is None else conf
-        iou = self.iou if iou is None else iou
-        max_det = self.max_det if max_det is None else max_det
-        images = list(images)
-        timing = Timing(frames=len(images))
-        if not images:
-            return [], timing
-        t0 = time.perf_counter()
-        prepared = [self.prepare(img, color) for img in images]
-        t1 = time.perf_counter()
-        timing.preprocess_ms = (t1 - t0) * 1e3
-        if self.info.dynamic_batch and len(prepared) > 1:
-            preds = self.infer(np.stack([chw for chw, _ in prepared]))
-        else:
-            preds = [self.infer(chw[None])[0] for chw, _ in prepared]
-        t2 = time.perf_counter()
-        timing.inference_ms = (t2 - t1) * 1e3
-        results = []
-        for pred, (_, t) in zip(preds, prepared):
-            xyxy, scores, cls = postprocess(pred, conf, iou, max_det, self.multi_label)
-            boxes = t.to_original(xyxy, clip=True)
-            ok = (boxes[:, 2] > boxes[:, 0]) & (boxes[:, 3] > boxes[:, 1])
-            results.append(Detections(boxes[ok], scores[ok], cls[ok], list(self.info.names)))
-        timing.nms_ms = (time.perf_counter() - t2) * 1e3
-        return results, timing
+    def _run(self, batch: np.ndarray) -> np.ndarray:
+        # the runtime Detector's inference hook: its detect loop (NMS, mapping back, timings) serves peers too
+        return self.infer(batch)
 
     def __repr__(self) -> str:
         return f"{type(self).__name__}({self.info.path.name!r}, imgsz={self.info.imgsz}, classes={self.info.num_classes})"

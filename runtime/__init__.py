@@ -2,8 +2,9 @@
 
 Public API
 ----------
-Detector(model_path, threads=None, providers=None, conf=0.25, iou=0.45, max_det=300)
-    .info (ModelInfo), .detect(image, color="bgr") / __call__ -> Detections,
+Detector(model_path, threads=None, providers=None, conf=0.25, iou=0.45, max_det=300, multi_label=False)
+    .info (ModelInfo), .detect(image, color="bgr") / __call__ -> Detections (conf= / iou= /
+    max_det= / multi_label= override the detector's NMS settings for one call),
     .detect_batch(images), .detect_with_timing(image) -> (Detections, Timing),
     .last_timing, Detector.from_preset(path, "paper") (conf 0.5, IoU 0.3).
 GraspPipeline(detector, camera=None, cam_to_robot=None, grasp_params=None, gripper=None)

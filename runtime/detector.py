@@ -105,14 +105,22 @@ class Detector:
         max_det: int = 300,
         multi_label: bool = False,
     ) -> None:
+        self._open_session(model_path, threads, providers, conf, iou, max_det, multi_label)
+        self.info: ModelInfo = ModelInfo.from_session(self.session, self.model_path)
+        self._input_dtype = np.float16 if self.info.input_dtype == "float16" else np.float32
+
+    def _open_session(self, model_path: str | os.PathLike, threads: int | None, providers: Sequence[Any] | None,
+                      conf: float, iou: float, max_det: int, multi_label: bool) -> None:
+        """Check and keep the NMS settings; open the onnxruntime session with the project's options.
+
+        Shared with subclasses that read their own metadata (the bench's peer adapters).
+        """
         _check_thresholds(conf, iou, max_det)
         self.model_path = os.fspath(model_path)
         self.conf, self.iou, self.max_det, self.multi_label = conf, iou, max_det, multi_label
         self.threads = threads
         self.providers = select_providers(providers)
         self.session = create_session(self.model_path, session_options(threads), self.providers)
-        self.info: ModelInfo = ModelInfo.from_session(self.session, self.model_path)
-        self._input_dtype = np.float16 if self.info.input_dtype == "float16" else np.float32
         self.last_timing: Timing | None = None
 
     @classmethod
@@ -157,8 +165,9 @@ class Detector:
             )
         return out
 
-    def _post(self, pred: np.ndarray, t: LetterboxTransform, conf: float, iou: float, max_det: int) -> Detections:
-        xyxy, scores, cls = postprocess(pred, conf, iou, max_det, self.multi_label)
+    def _post(self, pred: np.ndarray, t: LetterboxTransform, conf: float, iou: float, max_det: int,
+              multi_label: bool) -> Detections:
+        xyxy, scores, cls = postprocess(pred, conf, iou, max_det, multi_label)
         boxes = t.to_original(xyxy, clip=True)
         # A box lying wholly in the letterbox padding clips to nothing: drop it.
         ok = (boxes[:, 2] > boxes[:, 0]) & (boxes[:, 3] > boxes[:, 1])
@@ -171,11 +180,16 @@ class Detector:
         conf: float | None = None,
         iou: float | None = None,
         max_det: int | None = None,
+        multi_label: bool | None = None,
     ) -> tuple[list[Detections], Timing]:
-        """Detect in several images: one N-batch run if the model has a dynamic batch, else a loop."""
+        """Detect in several images: one N-batch run if the model has a dynamic batch, else a loop.
+
+        conf / iou / max_det / multi_label: this call's NMS settings (None: the detector's own).
+        """
         conf = self.conf if conf is None else conf
         iou = self.iou if iou is None else iou
         max_det = self.max_det if max_det is None else max_det
+        multi_label = self.multi_label if multi_label is None else multi_label
         _check_thresholds(conf, iou, max_det)
         images = list(images)
         timing = Timing(frames=len(images))
@@ -191,7 +205,7 @@ class Detector:
             preds = [self._run(chw[None])[0] for chw, _ in prepared]
         t2 = time.perf_counter()
         timing.inference_ms = (t2 - t1) * 1e3
-        results = [self._post(preds[i], t, conf, iou, max_det) for i, (_, t) in enumerate(prepared)]
+        results = [self._post(preds[i], t, conf, iou, max_det, multi_label) for i, (_, t) in enumerate(prepared)]
         timing.nms_ms = (time.perf_counter() - t2) * 1e3
         return results, timing
 
@@ -208,13 +222,15 @@ class Detector:
         conf: float | None = None,
         iou: float | None = None,
         max_det: int | None = None,
+        multi_label: bool | None = None,
     ) -> Detections:
         """Detections in original-image pixels (boxes clipped to the image); timings in `last_timing`.
 
         `image`: a cv2 frame (BGR, the default) or RGB with color="rgb"; gray,
         4-channel, uint16 and float images are accepted too (see `to_rgb`).
         """
-        dets, self.last_timing = self.detect_with_timing(image, color, conf=conf, iou=iou, max_det=max_det)
+        dets, self.last_timing = self.detect_with_timing(image, color, conf=conf, iou=iou, max_det=max_det,
+                                                         multi_label=multi_label)
         return dets
 
     __call__ = detect
@@ -226,8 +242,10 @@ class Detector:
         conf: float | None = None,
         iou: float | None = None,
         max_det: int | None = None,
+        multi_label: bool | None = None,
     ) -> list[Detections]:
-        dets, self.last_timing = self.detect_batch_with_timing(images, color, conf=conf, iou=iou, max_det=max_det)
+        dets, self.last_timing = self.detect_batch_with_timing(images, color, conf=conf, iou=iou, max_det=max_det,
+                                                               multi_label=multi_label)
         return dets
 
     def warmup(self, runs: int = 1) -> None:
