@@ -24,9 +24,9 @@ import numpy as np
 
 from edgegrasp.export.calibration import CalibrationSet, load_bgr, preprocess_image, synthetic_images
 from edgegrasp.export.errors import ExportError
+from edgegrasp.runtime.nms import MAP_CONF, MAP_IOU
 
 TOLERANCE = 1e-4
-MAP_CONF, MAP_IOU = 0.001, 0.6
 
 
 @dataclass

@@ -9,13 +9,12 @@ import torch
 
 from edgegrasp.datasets import DetectionDataset, load_image
 from edgegrasp.datasets.dataset import DatasetError
-from edgegrasp.runtime.nms import postprocess
+from edgegrasp.runtime.nms import MAP_CONF, MAP_IOU, MAP_MAX_DET, MAP_MULTI_LABEL, postprocess
 from edgegrasp.runtime.preprocess import letterbox
 
-#: mAP is computed over nearly all detections, as COCO does; the paper's P/R/F1
-#: operating point (conf 0.5, IoU 0.3) is applied by the evaluator.
-MAP_CONF = 0.001
-MAP_IOU = 0.6
+# mAP is computed over nearly all detections, as COCO does, with the NMS settings
+# `edgegrasp eval` uses for exported models (MAP_*, defined in runtime.nms); the
+# paper's P/R/F1 operating point is applied by the evaluator.
 
 
 @torch.no_grad()
@@ -52,7 +51,8 @@ def predict_dataset(
                 if not good:
                     results.append((np.zeros((0, 4), np.float32), np.zeros(0, np.float32), np.zeros(0, np.int64)))
                     continue
-                xyxy, scores, cls = postprocess(preds[j], conf=conf, iou=iou, multi_label=True)
+                xyxy, scores, cls = postprocess(preds[j], conf=conf, iou=iou, max_det=MAP_MAX_DET,
+                                                multi_label=MAP_MULTI_LABEL)
                 results.append((transforms[j].to_original(xyxy), scores, cls))
                 j += 1
             if progress:

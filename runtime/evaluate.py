@@ -7,17 +7,24 @@
 Every precision (FP32 / FP16 / INT8) is measured the way the robot runs it
 (letterbox, onnxruntime, numpy NMS, boxes mapped back to the original image)
 and the way `edgegrasp.model_zoo.validate.predict_dataset` measures a
-PyTorch checkpoint: mAP over nearly all detections (conf 0.001, NMS IoU 0.6,
-multi-label: one box may count for several classes, as COCO-style
-evaluators do). Precision / recall / F1 are then read at the paper's
-operating point (score >= 0.5, matched at IoU >= 0.5) by
+PyTorch checkpoint: mAP over nearly all detections (MAP_CONF 0.001, NMS
+MAP_IOU 0.6, up to MAP_MAX_DET 300 per image, multi-label: one box may count
+for several classes, as COCO-style evaluators do; defined once in
+`edgegrasp.runtime.nms`). Precision / recall / F1 are then read at the
+paper's operating point (score >= 0.5, matched at IoU >= 0.5) by
 `edgegrasp.evaluation.evaluate`. torch-free.
+
+`predict` is the one prediction loop for every such number (`edgegrasp eval`,
+`export --val`, `edgegrasp report` and its robustness sweep): it takes any
+detector with the runtime Detector's `detect(image, conf=, iou=, max_det=)`
+(the bench's peer adapters are Detectors too).
 """
 
 from __future__ import annotations
 
 import os
-from typing import Callable, Sequence
+from types import MappingProxyType
+from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
 
@@ -25,10 +32,12 @@ from edgegrasp.datasets import DetectionDataset, load_dataset, load_image
 from edgegrasp.datasets.dataset import DatasetError
 from edgegrasp.evaluation import EvalResult, evaluate
 from edgegrasp.runtime.detector import Detector
+from edgegrasp.runtime.nms import MAP_CONF, MAP_IOU, MAP_MAX_DET, MAP_MULTI_LABEL
 
-#: Thresholds for mAP (the same as model_zoo.validate's MAP_CONF / MAP_IOU).
-MAP_CONF = 0.001
-MAP_IOU = 0.6
+#: The mAP NMS settings as `predict` keywords: predict(det, data, **MAP_NMS).
+MAP_NMS: Mapping[str, Any] = MappingProxyType(
+    {"conf": MAP_CONF, "iou": MAP_IOU, "max_det": MAP_MAX_DET, "multi_label": MAP_MULTI_LABEL}
+)
 #: The P/R/F1 operating point: score >= 0.5, a match at IoU >= 0.5 (the paper's table).
 OPERATING_CONF = 0.5
 OPERATING_IOU = 0.5
@@ -67,27 +76,53 @@ def _empty() -> Prediction:
     return np.zeros((0, 4), np.float32), np.zeros(0, np.float32), np.zeros(0, np.int64)
 
 
-def predict_onnx(
-    detector: Detector,
-    data: DetectionDataset,
+def predict(
+    detector: Any,
+    data: DetectionDataset | Sequence[np.ndarray | None],
     batch: int = 8,
     progress: Callable[[int], None] | None = None,
+    *,
+    conf: float | None = None,
+    iou: float | None = None,
+    max_det: int | None = None,
+    multi_label: bool | None = None,
 ) -> list[Prediction]:
-    """Per image (xyxy original px, scores, class ids) with the detector's thresholds; unreadable images yield none."""
+    """Per image (xyxy original px, scores, class ids); an unreadable image (or None) yields none.
+
+    detector: a runtime `Detector`, a bench peer adapter, or anything with
+    `detect(image, conf=, iou=, max_det=)` taking a BGR image and returning
+    Detections (xyxy / confidence / class_id). conf / iou / max_det /
+    multi_label: the NMS settings (None: the detector's own; multi_label is
+    passed only when given). data: a dataset (its images are read here) or
+    BGR images in memory. A detector with `detect_batch` and a dynamic-batch
+    model gets `batch` images per run.
+    """
+    settings = {k: v for k, v in (("conf", conf), ("iou", iou), ("max_det", max_det), ("multi_label", multi_label))
+                if v is not None}
+    info = getattr(detector, "info", None)
+    batched = bool(getattr(info, "dynamic_batch", False)) and hasattr(detector, "detect_batch")
+    step = max(1, int(batch)) if batched else 1
+    in_memory = not isinstance(data, DetectionDataset)
+    items = list(data) if in_memory else data.samples
     out: list[Prediction] = []
-    step = max(1, int(batch)) if detector.info.dynamic_batch else 1
-    for start in range(0, len(data), step):
-        chunk = data.samples[start : start + step]
-        images, ok = [], []
-        for s in chunk:
+    for start in range(0, len(items), step):
+        chunk = items[start : start + step]
+        images: list[np.ndarray | None] = []
+        for item in chunk:
+            if in_memory:
+                images.append(item)
+                continue
             try:
-                images.append(load_image(s.image, rgb=True))
-                ok.append(True)
+                images.append(load_image(item.image))
             except DatasetError:
-                ok.append(False)
-        dets = iter(detector.detect_batch(images, color="rgb") if images else [])
-        for good in ok:
-            if not good:
+                images.append(None)
+        good = [img for img in images if img is not None]
+        if step > 1:
+            dets = iter(detector.detect_batch(good, **settings) if good else [])
+        else:
+            dets = (detector.detect(img, **settings) for img in good)
+        for img in images:
+            if img is None:
                 out.append(_empty())
                 continue
             d = next(dets)
@@ -95,6 +130,10 @@ def predict_onnx(
         if progress is not None:
             progress(len(chunk))
     return out
+
+
+#: The name `edgegrasp eval` and older callers use.
+predict_onnx = predict
 
 
 def evaluate_onnx(
@@ -106,37 +145,42 @@ def evaluate_onnx(
     progress: Callable[[int], None] | None = None,
     *,
     split: str = "val",
-    multi_label: bool = True,
-    max_det: int = 300,
+    multi_label: bool = MAP_MULTI_LABEL,
+    max_det: int = MAP_MAX_DET,
     allow_name_mismatch: bool = False,
     operating_conf: float = OPERATING_CONF,
     operating_iou: float = OPERATING_IOU,
 ) -> tuple[EvalResult, list[Prediction]]:
     """mAP etc. of an exported model on `data` (a DetectionDataset, or a data.yaml / COCO / VOC path + split).
 
-    conf / iou: the detector's score threshold and NMS IoU (mAP wants nearly
-    every box: 0.001 / 0.6). progress(n) is called after every n images.
-    Raises ModelError (bad model), DatasetError (bad data), NameMismatchError.
+    conf / iou / max_det / multi_label: the NMS settings (mAP wants nearly
+    every box: the MAP_* defaults). model_path may be an open Detector (or
+    peer adapter); it is run with these settings. progress(n) is called after
+    every n images. Raises ModelError (bad model), DatasetError (bad data),
+    NameMismatchError.
     """
     ds = data if isinstance(data, DetectionDataset) else load_dataset(data, split)
     if isinstance(model_path, Detector):
         det = model_path
-        det.conf, det.iou, det.max_det, det.multi_label = conf, iou, max_det, multi_label
     else:
         det = Detector(model_path, threads=threads, conf=conf, iou=iou, max_det=max_det, multi_label=multi_label)
     where = os.fspath(data) if not isinstance(data, DetectionDataset) else (str(ds.root) if ds.root else "the dataset")
     names = check_names(det.names, ds.names, allow_name_mismatch, f"model {det.info.path}", f"dataset {where}")
-    preds = predict_onnx(det, ds, progress=progress)
+    preds = predict(det, ds, conf=conf, iou=iou, max_det=max_det, multi_label=multi_label, progress=progress)
     return evaluate(ds, preds, names=names, conf=operating_conf, iou=operating_iou), preds
 
 
 __all__ = [
     "MAP_CONF",
     "MAP_IOU",
+    "MAP_MAX_DET",
+    "MAP_MULTI_LABEL",
+    "MAP_NMS",
     "OPERATING_CONF",
     "OPERATING_IOU",
     "NameMismatchError",
     "check_names",
     "evaluate_onnx",
+    "predict",
     "predict_onnx",
 ]

@@ -15,6 +15,14 @@ import numpy as np
 
 MAX_NMS_CANDIDATES = 30000
 
+#: NMS settings for mAP: the one definition behind `edgegrasp eval`, `edgegrasp export --val`,
+#: `edgegrasp report` and model_zoo's validation (runtime.evaluate re-exports them). Nearly every
+#: box, as COCO-style evaluators want; multi-label: one box may count for several classes.
+MAP_CONF = 0.001
+MAP_IOU = 0.6
+MAP_MAX_DET = 300
+MAP_MULTI_LABEL = True
+
 
 MATRIX_NMS_MAX = 1024
 """Up to this many candidates the pairwise IoU matrix is computed at once (fast, O(K^2) memory)."""

@@ -96,10 +96,11 @@ def _load_checkpoint(weights: Path, ds, imgsz: Optional[tuple[int, int]], thread
 
 def _open_onnx(weights: Path, imgsz: Optional[tuple[int, int]], conf: float, iou: float, threads: Optional[int]):
     from edgegrasp.runtime.detector import Detector
+    from edgegrasp.runtime.evaluate import MAP_MAX_DET, MAP_MULTI_LABEL
     from edgegrasp.runtime.model_info import ModelError
 
     try:
-        det = Detector(weights, threads=threads, conf=conf, iou=iou, multi_label=True)
+        det = Detector(weights, threads=threads, conf=conf, iou=iou, max_det=MAP_MAX_DET, multi_label=MAP_MULTI_LABEL)
     except (ModelError, ValueError) as e:
         raise fail(str(e))
     if imgsz and tuple(imgsz) != tuple(det.info.imgsz):
@@ -139,6 +140,7 @@ def eval_cmd(
     from edgegrasp.runtime.evaluate import (
         MAP_CONF,
         MAP_IOU,
+        MAP_MULTI_LABEL,
         OPERATING_CONF,
         OPERATING_IOU,
         NameMismatchError,
@@ -205,7 +207,7 @@ def eval_cmd(
         "data": {"path": str(data), "split": split, "format": ds.format, "images": len(ds), "boxes": ds.num_boxes,
                  "skipped_images": ds.dropped_images, "issues": len(ds.issues)},
         **result.to_dict(),
-        "nms": {"conf": conf_, "iou": iou_, "multi_label": True, "preset": "paper" if paper else "map"},
+        "nms": {"conf": conf_, "iou": iou_, "multi_label": MAP_MULTI_LABEL, "preset": "paper" if paper else "map"},
         "seconds": round(seconds, 3),
         "ms_per_image": round(1e3 * seconds / len(ds), 3),
     }
