@@ -11,11 +11,13 @@ writes into `out`:
   item, metric, value);
 - plots/*.png.
 
-Accuracy is `edgegrasp.evaluation.evaluate` on the runtime `Detector`'s
-output, as `edgegrasp eval` and `edgegrasp export --val` compute it: mAP
-from detections at conf 0.001, NMS IoU 0.6 (up to 300 per image); P / R /
-F1 at the paper's operating point (detections at conf 0.5 after NMS at IoU
-0.3, matched at IoU 0.5). Latency, load time and memory come from
+Accuracy is `edgegrasp.evaluation.evaluate` on the detections of
+`edgegrasp.runtime.evaluate.predict`, the prediction loop of `edgegrasp eval`
+and `edgegrasp export --val`: mAP from detections at their settings
+(`MAP_NMS`: conf 0.001, NMS IoU 0.6, up to 300 per image, multi-label), so
+a model's mAP here is `edgegrasp eval`'s; P / R / F1 at the paper's operating
+point (detections at conf 0.5 after NMS at IoU 0.3, one class per box as the
+robot runs it, matched at IoU 0.5). Latency, load time and memory come from
 `edgegrasp.bench.benchmark.run_benchmark` on every row at once (interleaved).
 """
 
@@ -28,6 +30,7 @@ import math
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
+from types import MappingProxyType
 from typing import Any, Callable, Sequence
 
 import numpy as np
@@ -44,9 +47,22 @@ from edgegrasp.bench.models import (
 )
 from edgegrasp.bench.peers import is_peer_spec
 from edgegrasp.bench.render import Figure, Section, Table, Text, to_html, to_markdown
+from edgegrasp.runtime.detector import PAPER_THRESHOLDS
+from edgegrasp.runtime.evaluate import (
+    MAP_CONF,
+    MAP_IOU,
+    MAP_MAX_DET,
+    MAP_MULTI_LABEL,
+    MAP_NMS,
+    OPERATING_CONF,
+    OPERATING_IOU,
+    predict,
+)
 
-MAP_CONF, MAP_IOU, MAX_DET = 0.001, 0.6, 300
-OP_CONF, OP_NMS_IOU, MATCH_IOU = 0.5, 0.3, 0.5
+#: The paper's operating point: the runtime's "paper" preset (conf 0.5, NMS IoU 0.3, one class per
+#: box as on the robot), matched at IoU 0.5 by the evaluator.
+OP_CONF, OP_NMS_IOU, MATCH_IOU = PAPER_THRESHOLDS.conf, PAPER_THRESHOLDS.iou, OPERATING_IOU
+OP_NMS = MappingProxyType({"conf": OP_CONF, "iou": OP_NMS_IOU, "max_det": MAP_MAX_DET, "multi_label": False})
 #: The paper's neck ablation (Table III): variant -> what its neck is made of.
 ABLATION = {
     "yolo-gs": "GSConv2D (GS bottlenecks, channel shuffle)",
@@ -211,7 +227,11 @@ def _calib_spec(data: Path, split: str) -> str:
 
 
 def evaluate_rows(rows: Sequence[Row], dataset: Any, threads: int | None = None, log: Log = _nolog) -> list[str]:
-    """Fill each row's accuracy, per-class metrics and curves; returns notes."""
+    """Fill each row's accuracy, per-class metrics and curves; returns notes.
+
+    Detections come from `edgegrasp.runtime.evaluate.predict` (mAP: at `MAP_NMS`, as `edgegrasp eval`
+    runs it; P / R / F1: at `OP_NMS`), scored by `edgegrasp.evaluation.evaluate` as `evaluate_onnx` does.
+    """
     from edgegrasp.datasets import DatasetError, load_image
     from edgegrasp.evaluation import evaluate
 
@@ -226,22 +246,16 @@ def evaluate_rows(rows: Sequence[Row], dataset: Any, threads: int | None = None,
     names = list(dataset.names)
     for row in rows:
         log(f"evaluating {row.label} on {len(images)} images ...")
-        det = row.spec.open(threads=threads, conf=MAP_CONF, iou=MAP_IOU, max_det=MAX_DET)
+        det = row.spec.open(threads=threads, conf=MAP_CONF, iou=MAP_IOU, max_det=MAP_MAX_DET)
         if len(det.names) != len(names):
             raise BenchError(f"{row.spec.path}: the model has {len(det.names)} classes ({', '.join(det.names[:5])}...) "
                              f"but the dataset has {len(names)} ({', '.join(names[:5])}...)")
         if list(det.names) != names:
             notes.append(f"{row.label}: class names differ from the dataset's; matched by class id")
-        pm, po = [], []
-        for img in images:
-            if img is None:
-                pm.append(None)
-                po.append(None)
-                continue
-            pm.append(det.detect(img, conf=MAP_CONF, iou=MAP_IOU, max_det=MAX_DET))
-            po.append(det.detect(img, conf=OP_CONF, iou=OP_NMS_IOU, max_det=MAX_DET))
-        ev = evaluate(dataset, pm, names, conf=OP_CONF, iou=MATCH_IOU)
-        op = evaluate(dataset, po, names, conf=OP_CONF, iou=MATCH_IOU)
+        pm = predict(det, images, **MAP_NMS)
+        po = predict(det, images, **OP_NMS)
+        ev = evaluate(dataset, pm, names, conf=OPERATING_CONF, iou=OPERATING_IOU)
+        op = evaluate(dataset, po, names, conf=OPERATING_CONF, iou=OPERATING_IOU)
         row.accuracy = {
             "map50_95": _num(ev.map50_95), "map50": _num(ev.map50), "map75": _num(ev.map75),
             "precision": _num(op.precision), "recall": _num(op.recall), "f1": _num(op.f1),
@@ -254,8 +268,8 @@ def evaluate_rows(rows: Sequence[Row], dataset: Any, threads: int | None = None,
                                 "precision": _num(o.precision), "recall": _num(o.recall), "f1": _num(o.f1),
                                 "n_gt": o.n_gt, "n_pred": o.n_pred, "tp": o.tp, "fp": o.fp, "fn": o.fn}
         row.curves = {n: c.to_dict() for n, c in ev.curves.items()}
-        row.eval_counts = {"images": len(images), "detections_map": int(sum(len(p) for p in pm if p is not None)),
-                           "detections_op": int(sum(len(p) for p in po if p is not None))}
+        row.eval_counts = {"images": len(images), "detections_map": int(sum(len(scores) for _, scores, _ in pm)),
+                           "detections_op": int(sum(len(scores) for _, scores, _ in po))}
     return notes
 
 
@@ -343,7 +357,8 @@ def build_report(
     settings = {
         "data": str(data), "split": split, "images": len(ds.samples), "classes": list(ds.names),
         "precisions": list(precisions), "threads": threads, "platforms": platforms, "reference_platform": ref_platform,
-        "map": {"conf": MAP_CONF, "nms_iou": MAP_IOU, "max_det": MAX_DET, "evaluator": "edgegrasp.evaluation.evaluate"},
+        "map": {"conf": MAP_CONF, "nms_iou": MAP_IOU, "max_det": MAP_MAX_DET, "multi_label": MAP_MULTI_LABEL,
+                "evaluator": "edgegrasp.evaluation.evaluate"},
         "operating_point": {"conf": OP_CONF, "nms_iou": OP_NMS_IOU, "match_iou": MATCH_IOU},
         "bench": bres.settings, "export": export,
     }
@@ -399,7 +414,7 @@ def _robustness(rows, n, all_rows, threads, size, notes, log) -> dict | None:
         if list(r.spec.names or []) != list(NAMES):
             notes.append(f"robustness: {r.label} left out: its classes are not the synthetic catalogue's 20")
             continue
-        dets[r.label] = r.spec.open(threads=threads, conf=MAP_CONF, iou=MAP_IOU, max_det=MAX_DET)
+        dets[r.label] = r.spec.open(threads=threads, conf=MAP_CONF, iou=MAP_IOU, max_det=MAP_MAX_DET)
     if not dets:
         notes.append("robustness skipped: no model row has the synthetic catalogue's classes")
         return None

@@ -18,8 +18,9 @@ so those are applied to rendered scenes here, with the truth moved along:
   and the radius; the other shapes' candidates (edge midpoints, axis ends,
   centres, hull centroids) rotate with the dish.
 
-Per condition and model: mAP@0.5 (the runtime Detector at conf 0.001, NMS
-IoU 0.6, `edgegrasp.evaluation.evaluate`) and grasp success: at the paper's
+Per condition and model: mAP@0.5 (`edgegrasp.runtime.evaluate.predict` at
+the mAP settings of `edgegrasp eval`: conf 0.001, NMS IoU 0.6, multi-label;
+`edgegrasp.evaluation.evaluate`) and grasp success: at the paper's
 operating point (conf 0.5, NMS IoU 0.3) detections are matched to the truth
 by IoU >= 0.5 (greedy by confidence, one detection per dish), grasps are
 extracted with `edgegrasp.grasp.extract_grasps` on the matched boxes, and a
@@ -38,11 +39,13 @@ from typing import Any, Callable, Sequence
 import cv2
 import numpy as np
 
+from edgegrasp.runtime.detector import PAPER_THRESHOLDS
+from edgegrasp.runtime.evaluate import MAP_CONF, MAP_IOU, MAP_NMS, OPERATING_CONF, OPERATING_IOU, predict
+
 GRASP_TOL_PX = 6.0
 MATCH_IOU = 0.5
 MAX_OCCLUDED = 0.05
-MAP_CONF, MAP_IOU = 0.001, 0.6
-OP_CONF, OP_IOU = 0.5, 0.3
+OP_CONF, OP_IOU = PAPER_THRESHOLDS.conf, PAPER_THRESHOLDS.iou
 
 
 @dataclass(frozen=True)
@@ -319,8 +322,8 @@ def run_robustness(
         for label, det in detectors.items():
             if log:
                 log(f"robustness: {label} on '{c.name}' ...")
-            preds = [det.detect(s.bgr, conf=MAP_CONF, iou=MAP_IOU) for s in scenes]
-            ev = evaluate(gts, preds, names_of[label], conf=OP_CONF, iou=0.5)
+            preds = predict(det, [s.bgr for s in scenes], **MAP_NMS)
+            ev = evaluate(gts, preds, names_of[label], conf=OPERATING_CONF, iou=OPERATING_IOU)
             tot = {"graspable": 0, "matched": 0, "ok": 0, "success": 0}
             errs: list[float] = []
             for s in scenes:

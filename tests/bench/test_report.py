@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 from typer.testing import CliRunner
 
-from edgegrasp.bench.report import build_report
+from edgegrasp.bench.report import build_report, evaluate_rows, resolve_rows
 from edgegrasp.cli import app
 
 
@@ -102,6 +102,30 @@ def test_numbers_equal_the_evaluator(report, tiny_data, neck_models):
     assert data["models"][-1]["kind"] == "peer"
     # GFLOPs come from the graph: the toys have no convolutions; params n/a, recorded as such
     assert ("complexity", "neck-gs", "fp32", "", "gflops") not in got
+
+
+def test_report_map_is_edgegrasp_evals(make_toy, truth_preds, tiny_data, bench_dir):
+    """The report's mAP equals `edgegrasp eval MODEL.onnx`'s exactly, on a model where the NMS settings matter."""
+    from edgegrasp.datasets import load_dataset
+    from edgegrasp.runtime.evaluate import evaluate_onnx
+
+    p = truth_preds.copy()
+    c = int(np.argmax(p[0, 0, 5:]))
+    p[0, 0, 5 + c] = 0.5  # the first dish's true class comes second, behind a wrong one: multi-label NMS keeps both
+    p[0, 0, 5 + (c + 1) % (p.shape[2] - 5)] = 0.9
+    model = make_toy("yolo-gs", preds=p, name="multilabel-fp32.onnx", folder=bench_dir / "multilabel")
+    r = CliRunner().invoke(app, ["eval", str(model), "--data", str(tiny_data), "--threads", "1", "--json"])
+    assert r.exit_code == 0, r.output
+    ev = json.loads(r.stdout)
+    ds = load_dataset(tiny_data, "val")
+    rows, _ = resolve_rows([str(model)], ["fp32"], bench_dir / "multilabel-report", tiny_data)
+    evaluate_rows(rows, ds, threads=1)
+    acc = rows[0].accuracy
+    assert (acc["map50_95"], acc["map50"], acc["map75"]) == (ev["map50_95"], ev["map50"], ev["map75"])
+    assert {n: m["ap50_95"] for n, m in rows[0].per_class.items()} == {n: m["ap50_95"]
+                                                                       for n, m in ev["per_class"].items()}
+    one_class, _ = evaluate_onnx(model, ds, threads=1, multi_label=False)
+    assert one_class.map50_95 != ev["map50_95"]  # the model tells the settings apart
 
 
 def test_ablation_and_environment(report):
