@@ -78,7 +78,7 @@ def top_surface_depth(
     farther surfaces that share the region (the table beside a rim, the well
     floor inside it) and to a few too-near outliers: anchor = the
     `depth_near_percentile` percentile of the valid depths, then the median
-    of the depths within `depth_near_tol_m` of the anchor.
+    of the depths closer than `depth_near_tol_m` to the anchor.
     """
     p = params or GraspParams()
     if depth is None:
@@ -104,11 +104,18 @@ def top_surface_depth(
         if cx1 <= cx0 or cy1 <= cy0:
             return None, "depth: grasp point outside the depth frame"
         vals = d[cy0:cy1, cx0:cx1].ravel()
-    m = depth_to_metres(vals, depth_scale)
-    m = m[np.isfinite(m)]
+    if np.issubdtype(vals.dtype, np.integer) and depth_scale > 0:
+        # integer depth units: work on the valid raw values (same order statistics, no float copies)
+        m = vals[vals > 0]
+        unit, tol = float(depth_scale), p.depth_near_tol_m / float(depth_scale)
+    else:
+        m = depth_to_metres(vals, depth_scale)
+        m = m[np.isfinite(m)]
+        unit, tol = 1.0, p.depth_near_tol_m
     if m.size < max(1, p.depth_min_valid):
         return None, "depth: no valid depth at the grasp point (holes)"
     k = int(np.clip(round(p.depth_near_percentile / 100.0 * (m.size - 1)), 0, m.size - 1))
     anchor = float(np.partition(m, k)[k])
-    near = m[np.abs(m - anchor) <= p.depth_near_tol_m]
-    return (float(np.median(near)) if near.size else anchor), None
+    near = m[np.abs(m - anchor) < tol]
+    z = float(np.median(near)) if near.size else anchor
+    return z * unit, None

@@ -155,8 +155,10 @@ def extract_grasp_geometry(
             scale = np.array([nw / w0, nh / h0])
             crop_box = (crop_box + 0.5) * np.tile(scale, 2) - 0.5
             pp = (pp + 0.5) * scale - 0.5
-        gray = cv2.cvtColor(col, cv2.COLOR_BGR2GRAY) if col.ndim == 3 else col
-        crop = _shapes.Crop(gray=gray, box=crop_box, params=p, pp=pp, color=col if col.ndim == 3 else None)
+        if col.ndim == 3:
+            crop = _shapes.Crop(gray=None, box=crop_box, params=p, pp=pp, color=col)
+        else:
+            crop = _shapes.Crop(gray=col, box=crop_box, params=p, pp=pp)
         fit = _shapes.FITTERS[shape.value](crop)
         if np.any(scale != 1):
             back = lambda q: (np.asarray(q, np.float64) + 0.5) / scale - 0.5  # noqa: E731

@@ -169,7 +169,7 @@ class GraspParams:
     depth_near_percentile: float = 10.0
     """"surface" mode: anchor percentile of the valid depths (low = near; not 0, to skip stray near pixels)."""
     depth_near_tol_m: float = 0.004
-    """"surface" mode: depths within this of the anchor form the top surface (their median is the result)."""
+    """"surface" mode: depths closer than this to the anchor form the top surface (their median is the result)."""
     rim_depth_window_px: int = 9
     """"surface" mode, rim grasps: side of the window."""
     rim_depth_inset_px: float = 2.0

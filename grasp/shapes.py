@@ -111,11 +111,25 @@ class Crop:
     coordinates). pp: the camera's principal point in crop pixels.
     """
 
-    gray: np.ndarray  # uint8 HxW
+    gray: np.ndarray | None  # uint8 HxW (None: the gray of `color`, computed when needed)
     box: np.ndarray
     params: GraspParams = field(default_factory=GraspParams)
     pp: np.ndarray | None = None
     color: np.ndarray | None = None  # uint8 HxWx3, same pixels as gray (for colour edges)
+
+    def __post_init__(self) -> None:
+        if self.gray is None:
+            if self.color is None:
+                raise ValueError("a crop needs gray or colour pixels")
+            self.__dict__.pop("gray", None)
+        self.hw = (self.gray if self.color is None else self.color).shape[:2]
+
+    def __getattr__(self, name: str):
+        if name == "gray":  # gray levels of the colour crop, on first use
+            g = cv2.cvtColor(self.__dict__["color"], cv2.COLOR_BGR2GRAY)
+            self.__dict__["gray"] = g
+            return g
+        raise AttributeError(name)
 
     @cached_property
     def side(self) -> float:
@@ -157,7 +171,7 @@ class Crop:
     @cached_property
     def box_mask(self) -> np.ndarray:
         """255 inside the box (grown by 1 px), 0 outside."""
-        m = np.zeros(self.gray.shape, np.uint8)
+        m = np.zeros(self.hw, np.uint8)
         b = self.box
         x0, y0 = int(max(0, np.floor(b[0] - 1))), int(max(0, np.floor(b[1] - 1)))
         x1, y1 = int(np.ceil(b[2] + 1)) + 1, int(np.ceil(b[3] + 1)) + 1
@@ -206,7 +220,7 @@ class Crop:
         n_in = cv2.countNonZero(bm)
         n_out = bm.size - n_in
         if n_in == 0 or n_out < 8:
-            return np.zeros(self.gray.shape, np.uint8)
+            return np.zeros(self.hw, np.uint8)
         if self.color is not None:
             src, ch, bins, rng = self.blurred_color, [0, 1, 2], [8, 8, 8], [0, 256] * 3
         else:
