@@ -1,6 +1,6 @@
 """Fixtures for the eval and demo CLI tests.
 
-Toy ONNX models built with onnx.helper, as tests/runtime/conftest.py does:
+Toy ONNX models from tests/conftest.py's `toy_models` (onnx.helper):
 predictions = P + 0 * ReduceMean(images), so the output is the constant P
 (known boxes and scores) whatever the image. A tiny YOLO dataset whose
 labels equal those boxes gives known metrics. A real (untrained) yolo-gs
@@ -9,7 +9,6 @@ model exported to ONNX and a tiny checkpoint cover the torch paths.
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import cv2
@@ -24,61 +23,10 @@ IMGSZ = (64, 64)
 TOY_ROWS = [(32, 32, 20, 10, 0.9, 0, 1.0), (16, 20, 8, 8, 0.8, 1, 0.9)]
 
 
-def contract_metadata(names, shapes, imgsz, model="toy") -> dict[str, str]:
-    return {
-        "names": json.dumps(list(names)),
-        "imgsz": json.dumps(list(imgsz)),
-        "strides": json.dumps([8, 16, 32]),
-        "preprocess": json.dumps({"letterbox_pad": 114, "channel_order": "RGB", "scale": 1 / 255, "center": True}),
-        "shapes": json.dumps(list(shapes)),
-        "precision": "fp32",
-        "model": model,
-        "source_sha256": "0" * 64,
-        "edgegrasp_version": "0.1.0",
-        "dynamic_batch": "false",
-    }
-
-
-def pred_rows(rows, num_classes: int, anchors: int | None = None) -> np.ndarray:
-    """rows of (cx, cy, w, h, obj, class_id, class_prob) -> [A, 5 + C]; padding anchors score 0."""
-    p = np.zeros((anchors or max(len(rows), 1), 5 + num_classes), np.float32)
-    p[:, :4] = [10, 10, 4, 4]
-    for i, (cx, cy, w, h, obj, cid, cp) in enumerate(rows):
-        p[i, :5] = [cx, cy, w, h, obj]
-        p[i, 5 + cid] = cp
-    return p
-
-
-def build_toy_model(path: Path, preds: np.ndarray, names=NAMES, shapes=SHAPES, imgsz=IMGSZ) -> Path:
-    import onnx
-    from onnx import TensorProto, helper, numpy_helper
-
-    preds = np.asarray(preds, np.float32)[None]
-    h, w = imgsz
-    nodes = [
-        helper.make_node("ReduceMean", ["images"], ["m"], axes=[1, 2, 3], keepdims=1),
-        helper.make_node("Reshape", ["m", "shape3"], ["m3"]),
-        helper.make_node("Mul", ["m3", "zero"], ["z"]),
-        helper.make_node("Add", ["P", "z"], ["predictions"]),
-    ]
-    inits = [
-        numpy_helper.from_array(preds, "P"),
-        numpy_helper.from_array(np.array([-1, 1, 1], np.int64), "shape3"),
-        numpy_helper.from_array(np.zeros(1, np.float32), "zero"),
-    ]
-    graph = helper.make_graph(
-        nodes, "toy",
-        [helper.make_tensor_value_info("images", TensorProto.FLOAT, [1, 3, h, w])],
-        [helper.make_tensor_value_info("predictions", TensorProto.FLOAT, [1, preds.shape[1], preds.shape[2]])],
-        inits,
-    )
-    model = helper.make_model(graph, opset_imports=[helper.make_opsetid("", 17)])
-    model.ir_version = 8
-    helper.set_model_props(model, contract_metadata(names, shapes, imgsz))
-    onnx.checker.check_model(model)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    onnx.save(model, str(path))
-    return path
+def _build(toy, path: Path, rows=TOY_ROWS, names=NAMES, shapes=SHAPES, imgsz=IMGSZ, anchors: int | None = 8) -> Path:
+    """A contract model predicting `rows` (see TOY_ROWS); `toy`: the toy_models fixture."""
+    preds = toy.pred_rows(rows, len(names), anchors)[None]
+    return toy.constant_onnx(path, preds, imgsz, toy.contract_metadata(names, shapes, imgsz))
 
 
 def yolo_row(cid: int, cx: float, cy: float, w: float, h: float, size=IMGSZ) -> str:
@@ -87,22 +35,22 @@ def yolo_row(cid: int, cx: float, cy: float, w: float, h: float, size=IMGSZ) -> 
 
 
 @pytest.fixture
-def make_toy_model(tmp_path):
+def make_toy_model(tmp_path, toy_models):
     """make_toy_model(rows, names=NAMES, shapes=None, imgsz=IMGSZ, anchors=8, file="toyN.onnx") -> path."""
     counter = iter(range(10_000))
 
     def make(rows=TOY_ROWS, names=NAMES, shapes=None, imgsz=IMGSZ, anchors=8, file=None) -> Path:
         shapes = list(shapes) if shapes is not None else ["irregular"] * len(names)
         path = tmp_path / (file or f"toy{next(counter)}.onnx")
-        return build_toy_model(path, pred_rows(rows, len(names), anchors), names, shapes, imgsz)
+        return _build(toy_models, path, rows, names, shapes, imgsz, anchors)
 
     return make
 
 
 @pytest.fixture
-def toy_onnx(tmp_path) -> Path:
+def toy_onnx(tmp_path, toy_models) -> Path:
     """3-class toy model: a plate at (32, 32, 20, 10) score 0.9 and a bowl at (16, 20, 8, 8) score 0.72."""
-    return build_toy_model(tmp_path / "toy.onnx", pred_rows(TOY_ROWS, len(NAMES), anchors=8))
+    return _build(toy_models, tmp_path / "toy.onnx")
 
 
 @pytest.fixture
@@ -144,7 +92,7 @@ def tiny_checkpoint(tmp_path_factory) -> Path:
 
 
 @pytest.fixture(scope="session")
-def synth_onnx(tmp_path_factory) -> Path:
+def synth_onnx(tmp_path_factory, toy_models) -> Path:
     """yolo-gs for the 20 synthetic classes, untrained, exported to ONNX at 128x128 (needs torch and onnx).
 
     Through edgegrasp.export.export_onnx when that is importable, else
@@ -178,7 +126,7 @@ def synth_onnx(tmp_path_factory) -> Path:
     torch.onnx.export(model, torch.zeros(1, 3, *size), str(path), input_names=["images"], output_names=["predictions"],
                       opset_version=17, dynamo=False)
     m = onnx.load(str(path))
-    meta = contract_metadata(SYNTH_NAMES, shapes, size, model="yolo-gs")
+    meta = toy_models.contract_metadata(SYNTH_NAMES, shapes, size, model="yolo-gs")
     del m.metadata_props[:]
     for k, v in meta.items():
         m.metadata_props.add(key=k, value=v)
