@@ -96,6 +96,9 @@ class GraspParams:
     """Largest plausible radius (fraction of the box's longer side)."""
     circle_max_candidates: int = 6
     """Hough circles (strongest first) used as candidate centres."""
+    circle_peak_centres: int = -1
+    """Concentric candidates come from the radial edge profiles of this many of the best-scoring Hough
+    centres (-1: all)."""
     circle_peak_support: float = 0.25
     """A concentric radius is a candidate when this share of its circumference has edge pixels."""
     circle_refine_band_px: float = 3.0

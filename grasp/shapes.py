@@ -163,6 +163,11 @@ class Crop:
     def blurred_color(self) -> np.ndarray | None:
         return None if self.color is None else self._blur(self.color)
 
+    @cached_property
+    def blurred_channels(self) -> tuple[np.ndarray, ...]:
+        """The blurred colour crop's channels (shared by the Sobel gradients and the colour mask)."""
+        return tuple(cv2.split(self.blurred_color))
+
     @property
     def edge_source(self) -> np.ndarray:
         """What Canny runs on: the blurred colour crop, or the blurred gray."""
@@ -234,7 +239,7 @@ class Crop:
             # Per pixel: bin (c0, c1) -> a byte whose bit c2 says "dish colour" (LUTs only take 256 entries).
             bits = np.zeros(256, np.uint8)
             bits[:64] = fg.reshape(64, 8).astype(np.uint8) @ _BIT_WEIGHTS
-            c0, c1, c2 = cv2.split(src)
+            c0, c1, c2 = self.blurred_channels
             a = cv2.add(cv2.LUT(c0, _LUT_HI3), cv2.LUT(c1, _LUT_BIN))
             m = cv2.compare(cv2.bitwise_and(cv2.LUT(a, bits), cv2.LUT(c2, _LUT_ONEHOT)), 0, cv2.CMP_GT)
         m = cv2.bitwise_and(m, bm)
@@ -269,16 +274,17 @@ class Crop:
         brown wood has colour contrast that its gray levels lack. Computed once, shared by both Canny
         maps and the support's orientation check."""
         src = self.edge_source
-        dx, dy = cv2.Sobel(src, cv2.CV_16S, 1, 0, ksize=3), cv2.Sobel(src, cv2.CV_16S, 0, 1, ksize=3)
-        if dx.ndim == 2:
-            return dx, dy
-        xs, ys = cv2.split(dx), cv2.split(dy)
-        bx, by = xs[0], ys[0]
-        best = cv2.magnitude(bx.astype(np.float32), by.astype(np.float32))
-        for c in range(1, len(xs)):
-            m = cv2.magnitude(xs[c].astype(np.float32), ys[c].astype(np.float32))
+        if src.ndim == 2:
+            return cv2.Sobel(src, cv2.CV_16S, 1, 0, ksize=3), cv2.Sobel(src, cv2.CV_16S, 0, 1, ksize=3)
+        bx = by = best = None
+        for ch in self.blurred_channels:
+            x, y = cv2.Sobel(ch, cv2.CV_16S, 1, 0, ksize=3), cv2.Sobel(ch, cv2.CV_16S, 0, 1, ksize=3)
+            m = cv2.magnitude(x.astype(np.float32), y.astype(np.float32))
+            if best is None:
+                bx, by, best = x, y, m
+                continue
             sel = cv2.compare(m, best, cv2.CMP_GT)
-            bx, by = cv2.copyTo(xs[c], sel, bx), cv2.copyTo(ys[c], sel, by)
+            bx, by = cv2.copyTo(x, sel, bx), cv2.copyTo(y, sel, by)
             best = cv2.max(best, m)
         return bx, by
 
@@ -368,15 +374,17 @@ class Crop:
         q += 1
         np.clip(q, 0, hi, out=q)  # off-crop -> the 0 border
         flat = q[..., 1] * w + q[..., 0]
+        n = pts.shape[-2]
         if normals is None:
-            return near[flat].mean(axis=-1)
-        dot = ux[flat] * normals[..., 0] + uy[flat] * normals[..., 1]
-        return (np.abs(dot) >= self._cos_support).mean(axis=-1)
+            return near[flat].sum(axis=-1) / n
+        dot = ux[flat] * normals[..., 0]
+        dot += uy[flat] * normals[..., 1]
+        return np.count_nonzero(np.abs(dot) >= self._cos_support, axis=-1) / n
 
     def misfit(self, lo: np.ndarray, hi: np.ndarray, overhang_ok: "float | np.ndarray" = 0.0) -> "float | np.ndarray":
         """Box misfit (px) of a candidate extent lo = (xmin, ymin), hi = (xmax, ymax) ((2,) or (M, 2))."""
         b = self.box
-        gaps = np.concatenate([np.asarray(lo, np.float64) - b[:2], b[2:] - np.asarray(hi, np.float64)], axis=-1)
+        gaps = np.concatenate([lo - b[:2], b[2:] - hi], axis=-1)
         over = np.maximum(-gaps - overhang_ok, 0.0)
         over += np.maximum(gaps - self.wall_allow, 0.0)
         return over.sum(axis=-1)
@@ -420,7 +428,7 @@ def fit_circle_lsq(points: np.ndarray) -> tuple[float, float, float] | None:
     """Algebraic (Kasa) least-squares circle through (K, 2) points (closed form of its normal equations)."""
     if len(points) < 3:
         return None
-    m = points.mean(axis=0)
+    m = points.sum(axis=0) / len(points)
     q = points - m
     z = np.einsum("ij,ij->i", q, q)
     (sxx, sxy), (_, syy) = q.T @ q
@@ -429,7 +437,7 @@ def fit_circle_lsq(points: np.ndarray) -> tuple[float, float, float] | None:
     if not det > 1e-9 * max(sxx * syy, 1e-300):
         return None
     xc, yc = (syy * sxz - sxy * syz) / (2 * det), (sxx * syz - sxy * sxz) / (2 * det)
-    r2 = z.mean() + xc * xc + yc * yc
+    r2 = z.sum() / len(z) + xc * xc + yc * yc
     if not np.isfinite(r2) or r2 <= 0:
         return None
     return float(xc + m[0]), float(yc + m[1]), float(np.sqrt(r2))
@@ -559,7 +567,7 @@ def _radial_peaks(crop: Crop, centres: np.ndarray, rmin: float, rmax: float) -> 
     C = len(centres)
     if len(pts) == 0 or rmax <= rmin or C == 0:
         return np.zeros(0, np.intp), np.zeros(0)
-    d = np.sqrt(((pts[None, :, :] - centres[:, None, :]) ** 2).sum(axis=-1))  # (C, N)
+    d = np.hypot(pts[:, 0] - centres[:, :1], pts[:, 1] - centres[:, 1:])  # (C, N)
     r0 = int(np.floor(rmin))
     nb = int(np.ceil(rmax)) - r0 + 1
     ok = (d >= rmin) & (d < rmax)
@@ -610,28 +618,37 @@ def fit_circle(crop: Crop) -> ShapeFit:
         int(np.floor(rmin)), int(np.ceil(rmax)),
     )[: p.circle_max_candidates].astype(np.float64)  # fmt: skip
     inb = (circles[:, 0] >= b[0] - 2) & (circles[:, 0] <= b[2] + 2) & (circles[:, 1] >= b[1] - 2) & (circles[:, 1] <= b[3] + 2)
-    circles = circles[inb]
-    # each Hough circle, then the concentric radii of its centre's radial edge profile
-    ci, rr = _radial_peaks(crop, circles[:, :2], rmin, rmax)
-    keep = np.abs(rr - circles[ci, 2]) > 1.0
-    order = np.argsort(np.concatenate([np.arange(len(circles)), ci[keep]]), kind="stable")
-    cands = np.concatenate([circles, np.column_stack([circles[ci[keep], :2], rr[keep]])])[order]
+    cands = circles[inb]
     notes: list[str | None] = [None] * len(cands)
+    if p.use_fallbacks:  # the circle inscribed in the box costs nothing to build: score it with them
+        bc = crop.box_center
+        cands = np.concatenate([cands, [[bc[0], bc[1], (bw + bh) / 4.0]]])
+        notes.append("circle inscribed in the box")
     scores = _circle_scores(crop, cands) if len(cands) else np.zeros(0)
-    early = len(scores) > 0 and float(scores.max()) >= p.early_accept_score
+    nh = len(cands) - (1 if p.use_fallbacks else 0)
+    if nh > 0 and p.circle_peak_centres != 0:
+        # the concentric radii of the best Hough centres' radial edge profiles (a rim around a well)
+        top = np.argsort(-scores[:nh], kind="stable")[: p.circle_peak_centres if p.circle_peak_centres > 0 else nh]
+        ci, rr = _radial_peaks(crop, cands[top, :2], rmin, rmax)
+        keep = np.abs(rr - cands[top[ci], 2]) > 1.0
+        if np.any(keep):
+            extra = np.column_stack([cands[top[ci[keep]], :2], rr[keep]])
+            cands = np.concatenate([cands, extra])
+            scores = np.concatenate([scores, _circle_scores(crop, extra)])
+            notes += [None] * len(extra)
+    paper = [i for i, n in enumerate(notes) if n is None]
+    early = bool(paper) and float(scores[paper].max()) >= p.early_accept_score
     if p.use_fallbacks and not early:
         extra, names = [], []
         for c, name in mask_contours(crop):
             if (fit := fit_circle_lsq(c)) is not None:
                 extra.append(fit)
                 names.append(f"circle fitted to the {name} outline")
-        bc = crop.box_center
-        extra.append((bc[0], bc[1], (bw + bh) / 4.0))
-        names.append("circle inscribed in the box")
-        extra = np.array(extra, np.float64)
-        cands = np.concatenate([cands, extra])
-        scores = np.concatenate([scores, _circle_scores(crop, extra)])
-        notes += names
+        if extra:
+            extra = np.array(extra, np.float64)
+            cands = np.concatenate([cands, extra])
+            scores = np.concatenate([scores, _circle_scores(crop, extra)])
+            notes += names
     if not len(cands):
         raise NoGrasp("no circle found")
     k = pick_best(scores, notes, p.prefer_paper_margin)
@@ -694,7 +711,7 @@ def _rect_score(crop: Crop, rect: cvc.Rect) -> float:
 
 def _fit_line(pts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Total least-squares line through (K, 2) points: (point, unit direction)."""
-    m = pts.mean(axis=0)
+    m = pts.sum(axis=0) / len(pts)
     q = pts - m
     (sxx, sxy), (_, syy) = q.T @ q
     th = 0.5 * np.arctan2(2 * sxy, sxx - syy)
