@@ -23,6 +23,16 @@ def depth_to_metres(values: np.ndarray, depth_scale: float = 0.001) -> np.ndarra
     return m
 
 
+def _median(a: np.ndarray) -> float:
+    """Median of a non-empty 1-D array (as np.median, on partial sorts only)."""
+    n = a.size
+    h = n // 2
+    if n % 2:
+        return float(np.partition(a, h)[h])
+    q = np.partition(a, (h - 1, h))
+    return (float(q[h - 1]) + float(q[h])) / 2.0
+
+
 def depth_at(
     depth: np.ndarray | None,
     u: float,
@@ -104,7 +114,7 @@ def top_surface_depth(
         if cx1 <= cx0 or cy1 <= cy0:
             return None, "depth: grasp point outside the depth frame"
         vals = d[cy0:cy1, cx0:cx1].ravel()
-    if np.issubdtype(vals.dtype, np.integer) and depth_scale > 0:
+    if vals.dtype.kind in "iu" and depth_scale > 0:
         # integer depth units: work on the valid raw values (same order statistics, no float copies)
         m = vals[vals > 0]
         unit, tol = float(depth_scale), p.depth_near_tol_m / float(depth_scale)
@@ -112,10 +122,11 @@ def top_surface_depth(
         m = depth_to_metres(vals, depth_scale)
         m = m[np.isfinite(m)]
         unit, tol = 1.0, p.depth_near_tol_m
-    if m.size < max(1, p.depth_min_valid):
+    n = m.size
+    if n < max(1, p.depth_min_valid):
         return None, "depth: no valid depth at the grasp point (holes)"
-    k = int(np.clip(round(p.depth_near_percentile / 100.0 * (m.size - 1)), 0, m.size - 1))
+    k = min(max(int(round(p.depth_near_percentile / 100.0 * (n - 1))), 0), n - 1)
     anchor = float(np.partition(m, k)[k])
     near = m[np.abs(m - anchor) < tol]
-    z = float(np.median(near)) if near.size else anchor
+    z = _median(near) if near.size else anchor
     return z * unit, None

@@ -51,6 +51,7 @@ the distance to the nearest valid grasp point, all shapes):
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Sequence
 
@@ -124,9 +125,11 @@ def extract_grasp_geometry(
             return Grasp.failed(shape, f"invalid image of shape {img.shape}"), None
         H, W = img.shape[:2]
         box = np.asarray(box_xyxy, dtype=np.float64).reshape(-1)
-        if box.size != 4 or not np.all(np.isfinite(box)):
+        if box.size != 4:
             return Grasp.failed(shape, "invalid box (not four finite numbers)"), None
-        x1, y1, x2, y2 = box
+        x1, y1, x2, y2 = box.tolist()
+        if not (math.isfinite(x1) and math.isfinite(y1) and math.isfinite(x2) and math.isfinite(y2)):
+            return Grasp.failed(shape, "invalid box (not four finite numbers)"), None
         if x2 <= x1 or y2 <= y1:
             return Grasp.failed(shape, "degenerate box"), None
         if x2 <= 0 or y2 <= 0 or x1 >= W - 1 or y1 >= H - 1:
@@ -138,31 +141,37 @@ def extract_grasp_geometry(
         if min(bx2 - bx1, by2 - by1) < p.min_box_px:
             return Grasp.failed(shape, "box too small"), None
         margin = max(p.crop_margin_min_px, p.crop_margin_frac * min(bx2 - bx1, by2 - by1))
-        cx0, cy0 = int(max(0, np.floor(bx1 - margin))), int(max(0, np.floor(by1 - margin)))
-        cx1, cy1 = int(min(W, np.ceil(bx2 + margin) + 1)), int(min(H, np.ceil(by2 + margin) + 1))
+        cx0, cy0 = max(0, math.floor(bx1 - margin)), max(0, math.floor(by1 - margin))
+        cx1, cy1 = min(W, math.ceil(bx2 + margin) + 1), min(H, math.ceil(by2 + margin) + 1)
         col = _to_u8(img[cy0:cy1, cx0:cx1])
         half = 0.5 if p.box_pixel_edges else 0.0
-        crop_box = np.array([bx1 - cx0, by1 - cy0, bx2 - cx0, by2 - cy0]) - half
-        pp = np.array((camera.cx, camera.cy) if camera is not None else ((W - 1) / 2.0, (H - 1) / 2.0))
-        pp = pp - (cx0, cy0)
+        crop_box = [bx1 - cx0 - half, by1 - cy0 - half, bx2 - cx0 - half, by2 - cy0 - half]
+        if camera is not None:
+            ppx, ppy = camera.cx - cx0, camera.cy - cy0
+        else:
+            ppx, ppy = (W - 1) / 2.0 - cx0, (H - 1) / 2.0 - cy0
         # Work at reduced resolution on big boxes (speed); coordinates map by pixel centres.
-        scale = np.ones(2)
+        sx = sy = 1.0
         big = max(bx2 - bx1, by2 - by1)
         if p.work_px > 0 and big > p.work_px:
             h0, w0 = col.shape[:2]
-            nw, nh = max(1, int(round(w0 * p.work_px / big))), max(1, int(round(h0 * p.work_px / big)))
+            nw, nh = max(1, round(w0 * p.work_px / big)), max(1, round(h0 * p.work_px / big))
             col = cv2.resize(col, (nw, nh), interpolation=cv2.INTER_AREA)
-            scale = np.array([nw / w0, nh / h0])
-            crop_box = (crop_box + 0.5) * np.tile(scale, 2) - 0.5
-            pp = (pp + 0.5) * scale - 0.5
+            sx, sy = nw / w0, nh / h0
+            crop_box = [(crop_box[0] + 0.5) * sx - 0.5, (crop_box[1] + 0.5) * sy - 0.5,
+                        (crop_box[2] + 0.5) * sx - 0.5, (crop_box[3] + 0.5) * sy - 0.5]  # fmt: skip
+            ppx, ppy = (ppx + 0.5) * sx - 0.5, (ppy + 0.5) * sy - 0.5
+        crop_box = np.array(crop_box)
+        pp = np.array([ppx, ppy])
         if col.ndim == 3:
             crop = _shapes.Crop(gray=None, box=crop_box, params=p, pp=pp, color=col)
         else:
             crop = _shapes.Crop(gray=col, box=crop_box, params=p, pp=pp)
         fit = _shapes.FITTERS[shape.value](crop)
-        if np.any(scale != 1):
+        if sx != 1.0 or sy != 1.0:
+            scale = np.array([sx, sy])
             back = lambda q: (np.asarray(q, np.float64) + 0.5) / scale - 0.5  # noqa: E731
-            inv = 1.0 / float(np.sqrt(scale[0] * scale[1]))
+            inv = 1.0 / math.sqrt(sx * sy)
             fit.point, fit.center = back(fit.point), back(fit.center)
             fit.outline = None if fit.outline is None else back(fit.outline)
             fit.extent_closing *= inv
@@ -172,10 +181,10 @@ def extract_grasp_geometry(
     except (cv2.error, ValueError, FloatingPointError, np.linalg.LinAlgError, ZeroDivisionError) as e:
         return Grasp.failed(shape, f"grasp extraction error: {type(e).__name__}: {str(e).strip()[:120]}"), None
 
-    u, v = float(fit.point[0] + cx0), float(fit.point[1] + cy0)
-    if not (np.isfinite(u) and np.isfinite(v) and np.isfinite(fit.yaw_deg)) or not (-1 <= u <= W and -1 <= v <= H):
+    u, v = float(fit.point[0]) + cx0, float(fit.point[1]) + cy0
+    if not (math.isfinite(u) and math.isfinite(v) and math.isfinite(fit.yaw_deg)) or not (-1 <= u <= W and -1 <= v <= H):
         return Grasp.failed(shape, "grasp point outside the image"), None
-    center = (float(fit.center[0] + cx0), float(fit.center[1] + cy0))
+    center = (float(fit.center[0]) + cx0, float(fit.center[1]) + cy0)
     geom = GraspGeometry(center, float(fit.extent_closing), float(fit.extent_across), fit.rim)
 
     outline = None if fit.outline is None else fit.outline + (cx0, cy0)
@@ -196,11 +205,11 @@ def _grasp_depth(depth, u, v, center, rim, outline, scale, p: GraspParams):
     if rim or outline is None or len(outline) < 3:
         du, dv = u, v
         if rim and p.rim_depth_inset_px > 0:
-            vec = np.array([center[0] - u, center[1] - v])
-            n = float(np.hypot(*vec))
+            vx, vy = center[0] - u, center[1] - v
+            n = math.hypot(vx, vy)
             if n > 1e-6:
                 step = min(p.rim_depth_inset_px, 0.5 * n)
-                du, dv = u + vec[0] / n * step, v + vec[1] / n * step
+                du, dv = u + vx / n * step, v + vy / n * step
         r = max(0, int(p.rim_depth_window_px) // 2)
         iu, iv = int(round(du)), int(round(dv))
         return top_surface_depth(depth, np.array([iu - r, iv - r, iu + r + 1, iv + r + 1]), depth_scale=scale, params=p)

@@ -85,6 +85,8 @@ class GraspParams:
     round to 0 on 8-bit images, so 7 gives the same pixels, faster)."""
 
     # ---- circle ----------------------------------------------------------
+    circle_hough_px: int = 0
+    """HoughCircles runs on the blurred edge map downscaled to this long side (speed; 0 = work size)."""
     circle_dp: float = 1.0
     circle_param1: float = 100.0
     """HoughCircles' internal Canny high threshold (it runs on the blurred Canny map, so edges are strong)."""
@@ -126,6 +128,8 @@ class GraspParams:
     irregular_min_line_px: float = 4.0
     """Minimum segment length for irregular outlines (short: curves break into short segments)."""
     irregular_threshold: int = 6
+    irregular_theta_deg: float = 0.5
+    """Angle step of that Hough (irregular outlines; squares use hough_theta_deg)."""
     irregular_long_frac: float = 0.5
     """Long-edge hull candidate: straight edges at least this fraction of the box diagonal."""
     irregular_area_weight: float = 0.6

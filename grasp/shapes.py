@@ -606,17 +606,40 @@ def _refine_circle(crop: Crop, circ: tuple[float, float, float]) -> tuple[float,
     return xc, yc, r
 
 
+def _hough_circles(crop: Crop, rmin: float, rmax: float) -> np.ndarray:
+    """The paper's circles: Canny -> Gaussian -> HoughCircles, strongest first, (N, 3) xc, yc, r in crop
+    pixels. On crops larger than `circle_hough_px` the blurred edge map is downscaled to it first
+    (HoughCircles' cost grows with the edge count and the radius range; the candidates are refined
+    on the full-size edges afterwards)."""
+    p = crop.params
+    edges = crop.edges
+    h, w = edges.shape
+    k = 1.0
+    if p.circle_hough_px > 0 and max(h, w) > p.circle_hough_px:
+        k = p.circle_hough_px / max(h, w)
+        edges = cv2.resize(edges, (max(1, round(w * k)), max(1, round(h * k))), interpolation=cv2.INTER_AREA)
+        kx, ky = edges.shape[1] / w, edges.shape[0] / h
+    sigma = max(p.blur_sigma * k, 0.6)
+    eb = crop._blur_sigma(edges, sigma)  # the paper's Gaussian after Canny
+    side = crop.side * k
+    c = cvc.hough_circles(
+        eb, cv2.HOUGH_GRADIENT, p.circle_dp, max(2.0, 0.1 * side), p.circle_param1, p.circle_param2,
+        int(np.floor(rmin * k)), int(np.ceil(rmax * k)),
+    )[: p.circle_max_candidates].astype(np.float64)  # fmt: skip
+    if k != 1.0:
+        c[:, 0] = (c[:, 0] + 0.5) / kx - 0.5
+        c[:, 1] = (c[:, 1] + 0.5) / ky - 0.5
+        c[:, 2] /= k
+    return c
+
+
 def fit_circle(crop: Crop) -> ShapeFit:
     p = crop.params
     b = crop.box
     bw, bh = b[2] - b[0], b[3] - b[1]
     side, big = crop.side, max(bw, bh)
     rmin, rmax = p.circle_r_min_frac * side, p.circle_r_max_frac * big
-    eb = crop._blur_sigma(crop.edges, max(p.blur_sigma, 0.8))  # the paper's Gaussian after Canny
-    circles = cvc.hough_circles(
-        eb, cv2.HOUGH_GRADIENT, p.circle_dp, max(2.0, 0.1 * side), p.circle_param1, p.circle_param2,
-        int(np.floor(rmin)), int(np.ceil(rmax)),
-    )[: p.circle_max_candidates].astype(np.float64)  # fmt: skip
+    circles = _hough_circles(crop, rmin, rmax)
     inb = (circles[:, 0] >= b[0] - 2) & (circles[:, 0] <= b[2] + 2) & (circles[:, 1] >= b[1] - 2) & (circles[:, 1] <= b[3] + 2)
     cands = circles[inb]
     notes: list[str | None] = [None] * len(cands)
@@ -1240,7 +1263,7 @@ def _long_line_hull(crop: Crop) -> np.ndarray | None:
 def fit_irregular(crop: Crop) -> ShapeFit:
     p = crop.params
     lines = cvc.hough_lines_p(
-        crop.edges, p.hough_rho, np.radians(p.hough_theta_deg), p.irregular_threshold,
+        crop.edges, p.hough_rho, np.radians(p.irregular_theta_deg), p.irregular_threshold,
         p.irregular_min_line_px, p.hough_max_gap_px,
     )  # fmt: skip
     pts = lines.reshape(-1, 2).astype(np.float64)
