@@ -25,6 +25,7 @@ what this module turns into one form):
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import cv2
@@ -36,7 +37,7 @@ CV_MAJOR = int(cv2.__version__.split(".")[0])
 def fold_deg(angle: float, period: float = 180.0) -> float:
     """Fold an angle in degrees into [-period/2, period/2)."""
     half = period / 2.0
-    return float((angle + half) % period - half)
+    return float((float(angle) + half) % period - half)
 
 
 @dataclass(frozen=True)
@@ -148,10 +149,12 @@ def fit_ellipse(points: np.ndarray) -> Ellipse:
     else:
         a, b, major = h / 2.0, w / 2.0, ang + 90.0
     if a - b > 0.02 * a and len(pts) >= 5:
-        t = np.radians(major)
-        rel = pts.astype(np.float64) - (cx, cy)
-        along = rel @ np.array([np.cos(t), np.sin(t)])
-        across = rel @ np.array([-np.sin(t), np.cos(t)])
-        if np.mean(along**2) < np.mean(across**2):
+        t = math.radians(major)
+        c, s = math.cos(t), math.sin(t)
+        rel = pts - np.array([cx, cy], np.float32)
+        (sxx, sxy), (_, syy) = (rel.T @ rel).tolist()  # second moments (times K)
+        along = c * c * sxx + 2 * c * s * sxy + s * s * syy
+        across = s * s * sxx - 2 * c * s * sxy + c * c * syy
+        if along < across:
             major += 90.0  # the version's convention disagrees with the data: trust the data
     return Ellipse(center=np.array([cx, cy], np.float64), a=float(a), b=float(b), major_deg=fold_deg(major))

@@ -42,6 +42,7 @@ within 1 px go to the smaller u.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from functools import cached_property
 
@@ -305,6 +306,12 @@ class Crop:
         return pts[(pts[:, 0] >= b[0] - 2) & (pts[:, 0] <= b[2] + 2) & (pts[:, 1] >= b[1] - 2) & (pts[:, 1] <= b[3] + 2)]
 
     @cached_property
+    def edge_features_in_box(self) -> np.ndarray:
+        """(N, 5) x, y, x^2, y^2, xy of `edge_points_in_box` (moment sums of any subset by one product)."""
+        x, y = self.edge_points_in_box[:, 0], self.edge_points_in_box[:, 1]
+        return np.stack([x, y, x * x, y * y, x * y], axis=1)
+
+    @cached_property
     def gradients(self) -> tuple[np.ndarray, np.ndarray]:
         """Sobel gradients (float32) of the blurred gray crop."""
         return cv2.Sobel(self.blurred, cv2.CV_32F, 1, 0, ksize=3), cv2.Sobel(self.blurred, cv2.CV_32F, 0, 1, ksize=3)
@@ -401,27 +408,26 @@ class Crop:
 
 def choose_candidate(points: np.ndarray, tie_px: float = 1.0) -> int:
     """CONTRACTS rule: the candidate with the smallest v; ties within `tie_px` go to the smaller u."""
-    pts = np.asarray(points, np.float64).reshape(-1, 2)
-    vmin = pts[:, 1].min()
-    near = np.nonzero(pts[:, 1] <= vmin + tie_px)[0]
-    return int(near[np.argmin(pts[near, 0])])
+    pts = np.asarray(points, np.float64).reshape(-1, 2).tolist()
+    vmin = min(q[1] for q in pts)
+    return min((i for i, q in enumerate(pts) if q[1] <= vmin + tie_px), key=lambda i: pts[i][0])
 
 
 def pick_best(scores, notes, margin: float) -> int:
     """Index of the best candidate; the paper's candidates (note None) win within `margin` of it."""
-    scores = np.asarray(scores, np.float64)
-    k = int(np.argmax(scores))
+    sc = np.asarray(scores, np.float64).tolist()
+    k = max(range(len(sc)), key=sc.__getitem__)
     paper = [i for i, n in enumerate(notes) if n is None]
     if paper:
-        j = max(paper, key=lambda i: scores[i])
-        if scores[j] >= scores[k] - margin:
+        j = max(paper, key=sc.__getitem__)
+        if sc[j] >= sc[k] - margin:
             return j
     return k
 
 
 def direction_deg(vec: np.ndarray) -> float:
     """Direction of a 2-D vector (from +u towards +v), folded to [-90, 90)."""
-    return cvc.fold_deg(np.degrees(np.arctan2(vec[1], vec[0])))
+    return cvc.fold_deg(math.degrees(math.atan2(vec[1], vec[0])))
 
 
 def fit_circle_lsq(points: np.ndarray) -> tuple[float, float, float] | None:
@@ -732,13 +738,19 @@ def _rect_score(crop: Crop, rect: cvc.Rect) -> float:
     return float(_rect_scores(crop, [rect])[0])
 
 
-def _fit_line(pts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Total least-squares line through (K, 2) points: (point, unit direction)."""
-    m = pts.sum(axis=0) / len(pts)
-    q = pts - m
-    (sxx, sxy), (_, syy) = q.T @ q
+def _fit_lines(feat: np.ndarray, w: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Total least-squares lines through K weighted point sets at once.
+
+    feat: (N, 5) columns x, y, x^2, y^2, xy of N points; w: (K, N) 0/1 weights. Returns the (K, 2)
+    centroids, (K, 2) unit directions and (K,) point counts.
+    """
+    S = w @ feat
+    n = w.sum(axis=1)
+    nn = np.maximum(n, 1)
+    mx, my = S[:, 0] / nn, S[:, 1] / nn
+    sxx, syy, sxy = S[:, 2] / nn - mx * mx, S[:, 3] / nn - my * my, S[:, 4] / nn - mx * my
     th = 0.5 * np.arctan2(2 * sxy, sxx - syy)
-    return m, np.array([np.cos(th), np.sin(th)])
+    return np.stack([mx, my], 1), np.stack([np.cos(th), np.sin(th)], 1), n
 
 
 def _snap_sides(crop: Crop, rect: cvc.Rect) -> cvc.Rect:
@@ -756,36 +768,38 @@ def _snap_sides(crop: Crop, rect: cvc.Rect) -> cvc.Rect:
     out = np.einsum("ij,ij->i", nrm, c - c.mean(axis=0)) < 0
     nrm[out] = -nrm[out]
     reach = p.square_snap_frac * np.concatenate([L[1:], L[:1]])  # the other side's length
-    rel = pts[None, :, :] - c[:, None, :]  # (4, N, 2)
-    along = np.einsum("knj,kj->kn", rel, e)
-    off = np.einsum("knj,kj->kn", rel, nrm)
-    sel = (along >= 0.15 * L[:, None]) & (along <= 0.85 * L[:, None]) & (np.abs(off) <= reach[:, None])
-    cos8 = np.cos(np.radians(8))
-    P0, D = c.copy(), e.copy()
-    for k in np.nonzero(np.count_nonzero(sel, axis=1) >= 8)[0]:
-        o = off[k, sel[k]]
-        lo = int(np.floor(o.min()))
-        hist = np.bincount((o - lo).astype(np.int64)).astype(np.float64)
-        sm = hist.copy()
-        sm[1:] += hist[:-1]
-        sm[:-1] += hist[1:]
-        pk = sm >= p.square_snap_support * 0.7 * L[k]
-        pk[1:] &= sm[1:] >= sm[:-1]
-        pk[:-1] &= sm[:-1] >= sm[1:]
-        peaks = np.flatnonzero(pk)
-        if not len(peaks):
-            continue
-        t0 = lo + peaks[-1] + 0.5  # the outermost strong parallel edge
-        near = sel[k] & (np.abs(off[k] - t0) <= p.square_refine_band_px)
-        if np.count_nonzero(near) < 8:
-            continue
-        q = pts[near]
-        m, d = _fit_line(q)
-        r = np.abs((q - m) @ np.array([-d[1], d[0]]))
-        if np.count_nonzero(r <= 1.0) >= 8:
-            m, d = _fit_line(q[r <= 1.0])
-        if abs(d @ e[k]) >= cos8:
-            P0[k], D[k] = m, d
+    along = pts @ e.T - np.einsum("ij,ij->i", c, e)  # (N, 4)
+    off = pts @ nrm.T - np.einsum("ij,ij->i", c, nrm)
+    sel = (along >= 0.15 * L) & (along <= 0.85 * L) & (np.abs(off) <= reach)  # (N, 4)
+    cnt = np.count_nonzero(sel, axis=0)
+    if cnt.max() < 8:
+        return rect
+    # 1-px offset histograms of all four sides on one integer grid (zero bins outside each side's range)
+    fo = np.floor(off)
+    g0 = int(fo[sel].min())
+    nb = int(fo[sel].max()) - g0 + 1
+    idx = (fo - g0).astype(np.intp) + np.arange(4) * nb
+    hist = np.bincount(idx[sel], minlength=4 * nb).reshape(4, nb).astype(np.float64)
+    sm = hist.copy()
+    sm[:, 1:] += hist[:, :-1]
+    sm[:, :-1] += hist[:, 1:]
+    pk = sm >= (p.square_snap_support * 0.7 * L)[:, None]
+    pk[:, 1:] &= sm[:, 1:] >= sm[:, :-1]
+    pk[:, :-1] &= sm[:, :-1] >= sm[:, 1:]
+    has = pk.any(axis=1) & (cnt >= 8)
+    last = nb - 1 - np.argmax(pk[:, ::-1], axis=1)
+    t0 = g0 + last + 0.5  # the outermost strong parallel edge
+    near = sel & (np.abs(off - t0) <= p.square_refine_band_px) & has
+    feat = crop.edge_features_in_box
+    m, d, n = _fit_lines(feat, near.T.astype(np.float64))
+    r = np.abs((pts[:, 0:1] - m[:, 0]) * -d[:, 1] + (pts[:, 1:2] - m[:, 1]) * d[:, 0])  # (N, 4)
+    near2 = near & (r <= 1.0)
+    m2, d2, n2 = _fit_lines(feat, near2.T.astype(np.float64))
+    again = n2 >= 8
+    m[again], d[again] = m2[again], d2[again]
+    ok = (n >= 8) & (np.abs(np.einsum("ij,ij->i", d, e)) >= math.cos(math.radians(8)))
+    P0 = np.where(ok[:, None], m, c)
+    D = np.where(ok[:, None], d, e)
     # corner k is where side k - 1 meets side k
     P1, D1 = np.roll(P0, 1, axis=0), np.roll(D, 1, axis=0)
     cross = D1[:, 0] * D[:, 1] - D1[:, 1] * D[:, 0]
@@ -1039,13 +1053,15 @@ def fit_polygon(crop: Crop) -> ShapeFit:
 
 
 def _ellipse_band(pts: np.ndarray, e: cvc.Ellipse, band: float) -> np.ndarray:
-    t = np.radians(e.major_deg)
-    rel = pts - e.center
-    x = rel @ np.array([np.cos(t), np.sin(t)])
-    y = rel @ np.array([-np.sin(t), np.cos(t)])
-    k = np.sqrt((x / e.a) ** 2 + (y / e.b) ** 2)
-    dist = np.abs(1.0 - 1.0 / np.maximum(k, 1e-9)) * np.hypot(x, y)
-    return pts[dist <= band]
+    """The points within `band` px (along the ray from the centre) of the ellipse."""
+    t = math.radians(e.major_deg)
+    c, s_ = math.cos(t), math.sin(t)
+    rx, ry = pts[:, 0] - e.center[0], pts[:, 1] - e.center[1]
+    x, y = rx * c + ry * s_, ry * c - rx * s_
+    r = np.hypot(x, y)
+    k = np.hypot(x / e.a, y / e.b)
+    np.maximum(k, 1e-9, out=k)
+    return pts[np.abs(r - r / k) <= band]
 
 
 _COS72, _SIN72 = _UNIT72[:, 0], _UNIT72[:, 1]
@@ -1091,8 +1107,10 @@ def _ellipse_extent(e: cvc.Ellipse) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _ellipse_ok(crop: Crop, e: cvc.Ellipse) -> bool:
-    big = max(crop.box[2] - crop.box[0], crop.box[3] - crop.box[1])
-    return bool(np.isfinite(e.a) and np.isfinite(e.b) and np.all(np.isfinite(e.center)) and 0.1 * crop.side < e.b <= e.a < 0.75 * big)
+    b = crop.box
+    big = max(b[2] - b[0], b[3] - b[1])
+    cx, cy = e.center
+    return math.isfinite(e.a) and math.isfinite(e.b) and math.isfinite(cx) and math.isfinite(cy) and 0.1 * crop.side < e.b <= e.a < 0.75 * big
 
 
 def _ellipse_score(crop: Crop, e: cvc.Ellipse) -> float:
@@ -1154,10 +1172,13 @@ def fit_ellipse(crop: Crop) -> ShapeFit:
     cands: list[tuple[cvc.Ellipse, str | None]] = []
     c = closed_edge_contour(crop)
     early = False
+    s_paper = None
     if c is not None:
         e_paper = cvc.fit_ellipse(c)
         cands.append((e_paper, None))
-        early = _ellipse_ok(crop, e_paper) and _ellipse_score(crop, e_paper) >= p.early_accept_score
+        if _ellipse_ok(crop, e_paper):
+            s_paper = _ellipse_score(crop, e_paper)
+            early = s_paper >= p.early_accept_score
     if p.use_fallbacks and not early:
         per = np.pi * (crop.box[2] - crop.box[0] + crop.box[3] - crop.box[1]) / 2
         chains = sorted(_edge_chains(crop, int(0.2 * per)), key=len, reverse=True)[:6]
@@ -1168,7 +1189,10 @@ def fit_ellipse(crop: Crop) -> ShapeFit:
     cands = [(e, n) for e, n in cands if _ellipse_ok(crop, e)]
     if not cands:
         raise NoGrasp("no plausible ellipse in the box")
-    scores = list(_ellipse_scores(crop, [e for e, _ in cands]))
+    if s_paper is not None:  # cands[0] is the paper's ellipse, already scored
+        scores = [s_paper] + list(_ellipse_scores(crop, [e for e, _ in cands[1:]]))
+    else:
+        scores = list(_ellipse_scores(crop, [e for e, _ in cands]))
     if p.use_fallbacks and not early:
         # Concentric copies of the best candidate at the outer edges (a rim outside a well / sauce),
         # and the ellipse of its orientation inscribed in the box.
