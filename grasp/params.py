@@ -85,7 +85,7 @@ class GraspParams:
     round to 0 on 8-bit images, so 7 gives the same pixels, faster)."""
 
     # ---- circle ----------------------------------------------------------
-    circle_hough_px: int = 0
+    circle_hough_px: int = 48
     """HoughCircles runs on the blurred edge map downscaled to this long side (speed; 0 = work size)."""
     circle_dp: float = 1.0
     circle_param1: float = 100.0
