@@ -132,6 +132,14 @@ class GraspParams:
     """Angle step of that Hough (irregular outlines; squares use hough_theta_deg)."""
     irregular_long_frac: float = 0.5
     """Long-edge hull candidate: straight edges at least this fraction of the box diagonal."""
+    irregular_long_theta_deg: float = 1.0
+    """Angle step of the long-edge Hough."""
+    irregular_stick_score: float = 0.1
+    """When no irregular candidate scores this much (none fits the box: sticks across textured dishes,
+    parts in shadow), the grasp is the best of the bands along the box diagonals: the box centre, with
+    the yaw across that diagonal (seeds 5000-5299: irregular p95 11.1 -> 6.1 px; -1 = never)."""
+    irregular_stick_widths: tuple = (0.05, 0.08, 0.12)
+    """Widths (fractions of the box diagonal) of those bands."""
     irregular_area_weight: float = 0.6
     """Irregular hulls: score penalty per box area of hull (background only ever adds area)."""
 

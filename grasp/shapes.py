@@ -1271,7 +1271,7 @@ def _long_line_hull(crop: Crop) -> np.ndarray | None:
     b = crop.box
     diag = float(np.hypot(b[2] - b[0], b[3] - b[1]))
     L = p.irregular_long_frac * diag
-    lines = cvc.hough_lines_p(crop.edges, 1.0, np.radians(1.0), max(8, int(0.5 * L)), L, max(3.0, 0.05 * diag))
+    lines = cvc.hough_lines_p(crop.edges, 1.0, np.radians(p.irregular_long_theta_deg), max(8, int(0.5 * L)), L, max(3.0, 0.05 * diag))
     if len(lines) < 2:
         return None
     d = lines[:, 2:] - lines[:, :2]
@@ -1282,6 +1282,26 @@ def _long_line_hull(crop: Crop) -> np.ndarray | None:
     if np.count_nonzero(sel) < 2:
         return None
     return _hull(lines[sel].reshape(-1, 2).astype(np.float64))
+
+
+def _diagonal_bands(crop: Crop) -> list[np.ndarray]:
+    """Straight sticks lying along a box diagonal: the box cut to a band about each diagonal, for the
+    widths `irregular_stick_widths` (fractions of the diagonal). A band's centroid is the box centre."""
+    b = crop.box
+    W, H = b[2] - b[0], b[3] - b[1]
+    D = math.hypot(W, H)
+    c = crop.box_center
+    box = np.array([[b[0], b[1]], [b[2], b[1]], [b[2], b[3]], [b[0], b[3]]], np.float32)
+    out = []
+    for d in (np.array([W, H]) / D, np.array([W, -H]) / D):
+        n = np.array([-d[1], d[0]])
+        for f in crop.params.irregular_stick_widths:
+            hw = 0.5 * f * D
+            band = np.array([c - D * d - hw * n, c + D * d - hw * n, c + D * d + hw * n, c - D * d + hw * n], np.float32)
+            area, poly = cv2.intersectConvexConvex(box, band)
+            if poly is not None and area > 0 and len(poly) >= 3:
+                out.append(poly.reshape(-1, 2).astype(np.float64))
+    return out
 
 
 def fit_irregular(crop: Crop) -> ShapeFit:
@@ -1322,6 +1342,13 @@ def fit_irregular(crop: Crop) -> ShapeFit:
     scores = _contour_scores(crop, [h for h, _ in cands]) - p.irregular_area_weight * areas / ba
     k = pick_best(scores, [n for _, n in cands], p.prefer_paper_margin)
     hull, note = cands[k]
+    if p.use_fallbacks and float(scores[k]) < p.irregular_stick_score:
+        # Nothing fits the box: the best straight band along a box diagonal (centroid: the box centre).
+        bands = _diagonal_bands(crop)
+        if bands:
+            areas = np.array([cv2.contourArea(h.astype(np.float32)) for h in bands])
+            sb = _contour_scores(crop, bands) - p.irregular_area_weight * areas / ba
+            hull, note = bands[int(np.argmax(sb))], "band along the box diagonal (no outline fits)"
     center, yaw = _hull_centroid_axes(hull)
     ec, ea = _extents(hull, yaw)
     return ShapeFit(center, yaw, center.copy(), ec, ea, rim=False, note=note, outline=hull)
