@@ -134,6 +134,9 @@ class GraspParams:
     """Long-edge hull candidate: straight edges at least this fraction of the box diagonal."""
     irregular_long_theta_deg: float = 1.0
     """Angle step of the long-edge Hough."""
+    irregular_long_precheck: float = 0.75
+    """The long-edge Hough runs only when the short-segment Hough found a segment this fraction of the
+    long-edge length (speed; on seeds 5000-5299 it skipped 40 % of them and lost no long-edge hull; 0 = always)."""
     irregular_stick_score: float = 0.1
     """When no irregular candidate scores this much (none fits the box: sticks across textured dishes,
     parts in shadow), the grasp is the best of the bands along the box diagonals: the box centre, with

@@ -1262,15 +1262,21 @@ def _mask_hull(crop: Crop, mask: np.ndarray) -> np.ndarray | None:
     return _hull(np.concatenate([c.reshape(-1, 2) for c in cs]).astype(np.float64)) if cs else None
 
 
-def _long_line_hull(crop: Crop) -> np.ndarray | None:
+def _long_line_hull(crop: Crop, short_lines: np.ndarray | None = None) -> np.ndarray | None:
     """Hull of the long straight edges that run along the box's diagonal extent (sticks, handles).
 
     Segments at least `irregular_long_frac` of the box diagonal, parallel (10 deg) to the longest one.
+    With the short segments of the paper's Hough given, the long-edge Hough only runs when one of them
+    is at least `irregular_long_precheck` of that length already (long edges always showed so).
     """
     p = crop.params
     b = crop.box
     diag = float(np.hypot(b[2] - b[0], b[3] - b[1]))
     L = p.irregular_long_frac * diag
+    if short_lines is not None and p.irregular_long_precheck > 0:
+        d = short_lines[:, 2:] - short_lines[:, :2]
+        if not len(d) or float(np.max(d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1])) < (p.irregular_long_precheck * L) ** 2:
+            return None
     lines = cvc.hough_lines_p(crop.edges, 1.0, np.radians(p.irregular_long_theta_deg), max(8, int(0.5 * L)), L, max(3.0, 0.05 * diag))
     if len(lines) < 2:
         return None
@@ -1321,7 +1327,7 @@ def fit_irregular(crop: Crop) -> ShapeFit:
     if h is not None and cv2.contourArea(h.astype(np.float32)) >= min_area:
         cands.append((h, None))
     if p.use_fallbacks:
-        h4 = _long_line_hull(crop)
+        h4 = _long_line_hull(crop, lines)
         if h4 is not None:
             cands.append((h4, "hull of the long parallel edges"))
         for mask, note in ((crop.otsu[1], "hull of the Otsu mask"), (crop.color_mask, "hull of the colour mask")):
