@@ -213,13 +213,21 @@ def _grasp_depth(depth, u, v, center, rim, outline, scale, p: GraspParams):
         r = max(0, int(p.rim_depth_window_px) // 2)
         iu, iv = int(round(du)), int(round(dv))
         return top_surface_depth(depth, np.array([iu - r, iv - r, iu + r + 1, iv + r + 1]), depth_scale=scale, params=p)
-    lo = np.floor(outline.min(axis=0)).astype(int)
-    hi = np.ceil(outline.max(axis=0)).astype(int) + 1
-    mask = np.zeros((hi[1] - lo[1], hi[0] - lo[0]), np.uint8)
-    cv2.fillPoly(mask, [np.round((outline - lo) * 4).astype(np.int32).reshape(-1, 1, 2)], 1, cv2.LINE_8, 2)
+    dd = np.asarray(depth)
+    if dd.ndim < 2:
+        return top_surface_depth(dd, np.zeros((1, 1), bool), (0, 0), scale, p)  # the frame's error note
+    H, W = dd.shape[:2]
+    x0, y0 = max(math.floor(float(outline[:, 0].min())), 0), max(math.floor(float(outline[:, 1].min())), 0)
+    x1, y1 = min(math.ceil(float(outline[:, 0].max())) + 1, W), min(math.ceil(float(outline[:, 1].max())) + 1, H)
+    if x1 <= x0 or y1 <= y0:
+        return None, "depth: grasp region outside the depth frame"
+    # Big outlines: every `st`-th pixel in both directions (the statistics are robust; 4x fewer pixels).
+    st = 2 if (x1 - x0) * (y1 - y0) > p.depth_stride_px else 1
+    mask = np.zeros(((y1 - y0 + st - 1) // st, (x1 - x0 + st - 1) // st), np.uint8)
+    cv2.fillPoly(mask, [np.round((outline - (x0, y0)) * (4.0 / st)).astype(np.int32).reshape(-1, 1, 2)], 1, cv2.LINE_8, 2)
     if min(mask.shape) > 6:  # keep off the outline itself (mixed and dropped-out depth)
         mask = cv2.erode(mask, np.ones((3, 3), np.uint8))
-    return top_surface_depth(depth, mask.astype(bool), (int(lo[0]), int(lo[1])), scale, p)
+    return top_surface_depth(dd[y0:y1:st, x0:x1:st], mask.view(bool), (0, 0), scale, p)
 
 
 def _depth_and_frames(depth, u, v, center, rim, outline, camera, cam_to_robot, p: GraspParams):

@@ -188,6 +188,9 @@ class GraspParams:
     """"surface" mode: anchor percentile of the valid depths (low = near; not 0, to skip stray near pixels)."""
     depth_near_tol_m: float = 0.004
     """"surface" mode: depths closer than this to the anchor form the top surface (their median is the result)."""
+    depth_stride_px: int = 3000
+    """"surface" mode, centre grasps: outlines whose bounding box has more pixels than this are sampled on
+    every second pixel in both directions (speed; 0 = always)."""
     rim_depth_window_px: int = 9
     """"surface" mode, rim grasps: side of the window."""
     rim_depth_inset_px: float = 2.0

@@ -349,18 +349,20 @@ class Crop:
 
     @cached_property
     def _support_maps(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, int, np.ndarray]:
-        """Flattened maps padded by one 0 pixel all round: near a support edge (0/1: within
-        `support_px`, a dilation by the disc of that radius); the unit gradient direction (x, y) of
-        `sobel` where near, 0 elsewhere; the padded width; the largest index per axis."""
+        """Flattened maps: near a support edge (0/1: within `support_px`, a dilation by the disc of
+        that radius); the unit gradient direction (x, y) of `sobel` where near, 0 elsewhere; the
+        width; the largest index per axis. The outermost pixel ring counts as not near, so points
+        off the crop (clamped onto it) find no support."""
         near = cv2.dilate(self.support_edges, _disc_kernel(self.params.support_px)) & 1
+        near[0, :] = near[-1, :] = 0
+        near[:, 0] = near[:, -1] = 0
         dx, dy = self.sobel
         gx, gy = dx.astype(np.float32), dy.astype(np.float32)
         mag = cv2.magnitude(gx, gy)
         mag += 1e-6
         k = near.astype(np.float32) / mag
-        pad = lambda a: cv2.copyMakeBorder(a, 1, 1, 1, 1, cv2.BORDER_CONSTANT, value=0).ravel()  # noqa: E731
         h, w = near.shape
-        return pad(near), pad(gx * k), pad(gy * k), w + 2, np.array([w + 1, h + 1])
+        return near.ravel(), (gx * k).ravel(), (gy * k).ravel(), w, np.array([w - 1, h - 1])
 
     @cached_property
     def _cos_support(self) -> float:
@@ -378,8 +380,7 @@ class Crop:
             return 0.0
         near, ux, uy, w, hi = self._support_maps
         q = np.rint(pts).astype(np.intp)
-        q += 1
-        np.clip(q, 0, hi, out=q)  # off-crop -> the 0 border
+        np.clip(q, 0, hi, out=q)  # off-crop -> the outermost ring, which is never near
         flat = q[..., 1] * w + q[..., 0]
         n = pts.shape[-2]
         if normals is None:
