@@ -649,23 +649,27 @@ def fit_circle(crop: Crop) -> ShapeFit:
     circles = _hough_circles(crop, rmin, rmax)
     inb = (circles[:, 0] >= b[0] - 2) & (circles[:, 0] <= b[2] + 2) & (circles[:, 1] >= b[1] - 2) & (circles[:, 1] <= b[3] + 2)
     cands = circles[inb]
-    notes: list[str | None] = [None] * len(cands)
-    if p.use_fallbacks:  # the circle inscribed in the box costs nothing to build: score it with them
-        bc = crop.box_center
-        cands = np.concatenate([cands, [[bc[0], bc[1], (bw + bh) / 4.0]]])
-        notes.append("circle inscribed in the box")
-    scores = _circle_scores(crop, cands) if len(cands) else np.zeros(0)
-    nh = len(cands) - (1 if p.use_fallbacks else 0)
+    nh = len(cands)
+    scores = np.zeros(0)
+    if nh > 0 and p.circle_peak_centres > 0:  # concentric radii of the best-scoring centres only
+        scores = _circle_scores(crop, cands)
+        top = np.argsort(-scores, kind="stable")[: p.circle_peak_centres]
+    else:
+        top = np.arange(nh)
+    # the concentric radii of the Hough centres' radial edge profiles (a rim around a well)
+    extra = np.zeros((0, 3))
     if nh > 0 and p.circle_peak_centres != 0:
-        # the concentric radii of the best Hough centres' radial edge profiles (a rim around a well)
-        top = np.argsort(-scores[:nh], kind="stable")[: p.circle_peak_centres if p.circle_peak_centres > 0 else nh]
         ci, rr = _radial_peaks(crop, cands[top, :2], rmin, rmax)
         keep = np.abs(rr - cands[top[ci], 2]) > 1.0
-        if np.any(keep):
-            extra = np.column_stack([cands[top[ci[keep]], :2], rr[keep]])
-            cands = np.concatenate([cands, extra])
-            scores = np.concatenate([scores, _circle_scores(crop, extra)])
-            notes += [None] * len(extra)
+        extra = np.column_stack([cands[top[ci[keep]], :2], rr[keep]])
+    notes: list[str | None] = [None] * (nh + len(extra))
+    if p.use_fallbacks:  # the circle inscribed in the box costs nothing to build: score it with them
+        bc = crop.box_center
+        extra = np.concatenate([extra, [[bc[0], bc[1], (bw + bh) / 4.0]]])
+        notes.append("circle inscribed in the box")
+    cands = np.concatenate([cands, extra])
+    if len(scores) < len(cands):  # one batch for whatever is not scored yet
+        scores = np.concatenate([scores, _circle_scores(crop, cands[len(scores) :])])
     paper = [i for i, n in enumerate(notes) if n is None]
     early = bool(paper) and float(scores[paper].max()) >= p.early_accept_score
     if p.use_fallbacks and not early:
