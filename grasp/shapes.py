@@ -759,32 +759,44 @@ def _fit_lines(feat: np.ndarray, w: np.ndarray) -> tuple[np.ndarray, np.ndarray,
 
 
 def _snap_sides(crop: Crop, rect: cvc.Rect) -> cvc.Rect:
+    return _snap_sides_many(crop, [rect])[0]
+
+
+def _snap_sides_many(crop: Crop, rects: list[cvc.Rect]) -> list[cvc.Rect]:
     """Move each side to the outermost straight edge parallel to it (inside the box), refit by line fits
-    (least squares, then again without the points more than 1 px off the first fit)."""
+    (least squares, then again without the points more than 1 px off the first fit). All sides of all
+    rectangles at once; a rectangle that cannot be snapped is returned as it is."""
     p = crop.params
     pts = crop.edge_points_in_box
-    c = rect.corners
-    e = np.concatenate([c[1:], c[:1]]) - c
+    M = len(rects)
+    if M == 0:
+        return []
+    if len(pts) < 8:
+        return list(rects)
+    c = np.concatenate([r.corners for r in rects])  # (4M, 2): side j runs from corner j to corner j+1
+    nxt = np.arange(4 * M) + 1
+    nxt[3::4] -= 4
+    e = c[nxt] - c
     L = np.hypot(e[:, 0], e[:, 1])
-    if L.min() < 4 or len(pts) < 8:
-        return rect
-    e = e / L[:, None]
+    e = e / np.maximum(L, 1e-9)[:, None]
     nrm = np.stack([-e[:, 1], e[:, 0]], axis=1)
-    out = np.einsum("ij,ij->i", nrm, c - c.mean(axis=0)) < 0
-    nrm[out] = -nrm[out]
-    reach = p.square_snap_frac * np.concatenate([L[1:], L[:1]])  # the other side's length
-    along = pts @ e.T - np.einsum("ij,ij->i", c, e)  # (N, 4)
+    ctr = np.repeat(c.reshape(M, 4, 2).mean(axis=1), 4, axis=0)
+    flip = np.einsum("ij,ij->i", nrm, c - ctr) < 0
+    nrm[flip] = -nrm[flip]
+    reach = p.square_snap_frac * L[nxt]  # the other side's length
+    along = pts @ e.T - np.einsum("ij,ij->i", c, e)  # (N, 4M)
     off = pts @ nrm.T - np.einsum("ij,ij->i", c, nrm)
-    sel = (along >= 0.15 * L) & (along <= 0.85 * L) & (np.abs(off) <= reach)  # (N, 4)
+    sel = (along >= 0.15 * L) & (along <= 0.85 * L) & (np.abs(off) <= reach)
     cnt = np.count_nonzero(sel, axis=0)
     if cnt.max() < 8:
-        return rect
-    # 1-px offset histograms of all four sides on one integer grid (zero bins outside each side's range)
+        return list(rects)
+    # 1-px offset histograms of all sides on one integer grid (zero bins outside each side's range)
     fo = np.floor(off)
-    g0 = int(fo[sel].min())
-    nb = int(fo[sel].max()) - g0 + 1
-    idx = (fo - g0).astype(np.intp) + np.arange(4) * nb
-    hist = np.bincount(idx[sel], minlength=4 * nb).reshape(4, nb).astype(np.float64)
+    fs = fo[sel]
+    g0 = int(fs.min())
+    nb = int(fs.max()) - g0 + 1
+    idx = (fo - g0).astype(np.intp) + np.arange(4 * M) * nb
+    hist = np.bincount(idx[sel], minlength=4 * M * nb).reshape(4 * M, nb).astype(np.float64)
     sm = hist.copy()
     sm[:, 1:] += hist[:, :-1]
     sm[:, :-1] += hist[:, 1:]
@@ -792,31 +804,34 @@ def _snap_sides(crop: Crop, rect: cvc.Rect) -> cvc.Rect:
     pk[:, 1:] &= sm[:, 1:] >= sm[:, :-1]
     pk[:, :-1] &= sm[:, :-1] >= sm[:, 1:]
     has = pk.any(axis=1) & (cnt >= 8)
-    last = nb - 1 - np.argmax(pk[:, ::-1], axis=1)
-    t0 = g0 + last + 0.5  # the outermost strong parallel edge
+    t0 = g0 + (nb - 1 - np.argmax(pk[:, ::-1], axis=1)) + 0.5  # the outermost strong parallel edge
     near = sel & (np.abs(off - t0) <= p.square_refine_band_px) & has
     feat = crop.edge_features_in_box
     m, d, n = _fit_lines(feat, near.T.astype(np.float64))
-    r = np.abs((pts[:, 0:1] - m[:, 0]) * -d[:, 1] + (pts[:, 1:2] - m[:, 1]) * d[:, 0])  # (N, 4)
-    near2 = near & (r <= 1.0)
-    m2, d2, n2 = _fit_lines(feat, near2.T.astype(np.float64))
+    r = np.abs((pts[:, 0:1] - m[:, 0]) * -d[:, 1] + (pts[:, 1:2] - m[:, 1]) * d[:, 0])  # (N, 4M)
+    m2, d2, n2 = _fit_lines(feat, (near & (r <= 1.0)).T.astype(np.float64))
     again = n2 >= 8
     m[again], d[again] = m2[again], d2[again]
     ok = (n >= 8) & (np.abs(np.einsum("ij,ij->i", d, e)) >= math.cos(math.radians(8)))
     P0 = np.where(ok[:, None], m, c)
     D = np.where(ok[:, None], d, e)
-    # corner k is where side k - 1 meets side k
-    P1, D1 = np.roll(P0, 1, axis=0), np.roll(D, 1, axis=0)
+    # corner j is where side j - 1 meets side j
+    prv = np.arange(4 * M) - 1
+    prv[0::4] += 4
+    P1, D1 = P0[prv], D[prv]
     cross = D1[:, 0] * D[:, 1] - D1[:, 1] * D[:, 0]
-    if np.any(np.abs(cross) < 1e-9):
-        return rect
+    bad = np.abs(cross) < 1e-9
     w = P0 - P1
-    s_ = (w[:, 0] * D[:, 1] - w[:, 1] * D[:, 0]) / cross
-    corners = P1 + s_[:, None] * D1
-    new = cvc.Rect(center=corners.mean(axis=0), corners=corners)
-    if min(new.side_lengths) < 0.3 * crop.side:
-        return rect
-    return new
+    s_ = (w[:, 0] * D[:, 1] - w[:, 1] * D[:, 0]) / np.where(bad, 1.0, cross)
+    corners = (P1 + s_[:, None] * D1).reshape(M, 4, 2)
+    out = []
+    for k, rect in enumerate(rects):
+        if L[4 * k : 4 * k + 4].min() < 4 or bad[4 * k : 4 * k + 4].any():
+            out.append(rect)
+            continue
+        new = cvc.Rect(center=corners[k].mean(axis=0), corners=corners[k])
+        out.append(rect if min(new.side_lengths) < 0.3 * crop.side else new)
+    return out
 
 
 def _square_lines(crop: Crop) -> np.ndarray:
@@ -995,7 +1010,7 @@ def fit_square(crop: Crop) -> ShapeFit:
         order.append(0)  # the paper's candidate is always refined and compared
     if p.square_refine:
         todo = [i for i in order if i not in snapped]
-        sns = [_snap_sides(crop, cands[i]) for i in todo]
+        sns = _snap_sides_many(crop, [cands[i] for i in todo])
         for i, sn, sc in zip(todo, sns, _rect_scores(crop, sns)):
             snapped[i] = (sn, float(sc))
     tried: list[tuple[cvc.Rect, float, str | None]] = []
