@@ -109,7 +109,9 @@ class GraspParams:
 
     # ---- lines (square, irregular) ---------------------------------------
     hough_rho: float = 1.0
-    hough_theta_deg: float = 0.5
+    hough_theta_deg: float = 1.0
+    """Angle step of the squares' HoughLinesP (the side snapping refits the angles; 0.5 -> 1.0: half the
+    Hough time, square p95 3.8 / 5.3 -> 4.2 / 4.4 px on seeds 5000 / 1000)."""
     hough_threshold: int = 15
     hough_min_line_frac: float = 0.15
     """Minimum segment length for squares (fraction of the box's shorter side)."""
