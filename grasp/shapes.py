@@ -348,11 +348,10 @@ class Crop:
     # ---------------------------------------------------------- scoring
 
     @cached_property
-    def _support_maps(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, int, np.ndarray]:
+    def _support_maps(self) -> tuple[np.ndarray, np.ndarray, tuple[int, int]]:
         """Flattened maps: near a support edge (0/1: within `support_px`, a dilation by the disc of
-        that radius); the unit gradient direction (x, y) of `sobel` where near, 0 elsewhere; the
-        width; the largest index per axis. The outermost pixel ring counts as not near, so points
-        off the crop (clamped onto it) find no support."""
+        that radius); the unit gradient direction x + iy of `sobel` where near, 0 elsewhere; the map
+        shape. The outermost pixel ring counts as not near, so points off the crop find no support."""
         near = cv2.dilate(self.support_edges, _disc_kernel(self.params.support_px)) & 1
         near[0, :] = near[-1, :] = 0
         near[:, 0] = near[:, -1] = 0
@@ -361,8 +360,9 @@ class Crop:
         mag = cv2.magnitude(gx, gy)
         mag += 1e-6
         k = near.astype(np.float32) / mag
-        h, w = near.shape
-        return near.ravel(), (gx * k).ravel(), (gy * k).ravel(), w, np.array([w - 1, h - 1])
+        u = np.empty(near.shape, np.complex64)  # unit gradient x + i y (0 where not near)
+        u.real, u.imag = gx * k, gy * k
+        return near.ravel(), u.ravel(), near.shape
 
     @cached_property
     def _cos_support(self) -> float:
@@ -378,15 +378,14 @@ class Crop:
         """
         if pts.shape[-2] == 0:
             return 0.0
-        near, ux, uy, w, hi = self._support_maps
+        near, u, hw = self._support_maps
         q = np.rint(pts).astype(np.intp)
-        np.clip(q, 0, hi, out=q)  # off-crop -> the outermost ring, which is never near
-        flat = q[..., 1] * w + q[..., 0]
+        # off-crop points are clipped onto the outermost ring, which is never near
+        flat = np.ravel_multi_index((q[..., 1], q[..., 0]), hw, mode="clip")
         n = pts.shape[-2]
         if normals is None:
             return near[flat].sum(axis=-1) / n
-        dot = ux[flat] * normals[..., 0]
-        dot += uy[flat] * normals[..., 1]
+        dot = (u[flat] * (normals[..., 0] - 1j * normals[..., 1])).real
         return np.count_nonzero(np.abs(dot) >= self._cos_support, axis=-1) / n
 
     def misfit(self, lo: np.ndarray, hi: np.ndarray, overhang_ok: "float | np.ndarray" = 0.0) -> "float | np.ndarray":
@@ -512,20 +511,22 @@ def _polyline_samples(poly: np.ndarray, n: int = 96, smooth: int = 2) -> tuple[n
     return q[0], nrm[0]
 
 
-def _polylines_samples(polys: list[np.ndarray], n: int = 96, smooth: int = 2) -> tuple[np.ndarray, np.ndarray]:
-    """`_polyline_samples` of M closed polygons at once: (M, n, 2) points and unit normals."""
-    sizes = np.array([len(p) for p in polys])
-    P = np.concatenate([np.asarray(p, np.float64).reshape(-1, 2) for p in polys])
+def _polylines_samples(polys: list[np.ndarray], n: int = 96, smooth: int = 2, extra: bool = False):
+    """`_polyline_samples` of M closed polygons at once: (M, n, 2) points and unit normals; with
+    `extra` also each polygon's vertex extent lo, hi (M, 2) and its area (M,)."""
+    sizes = [len(p) for p in polys]
+    P = np.concatenate(polys).reshape(-1, 2).astype(np.float64, copy=False)
     ends = np.cumsum(sizes)
     starts = ends - sizes
     nxt = np.arange(1, len(P) + 1)
     nxt[ends - 1] = starts  # each polygon closes on itself
-    seg = P[nxt] - P
+    Pn = P[nxt]
+    seg = Pn - P
     L = np.hypot(seg[:, 0], seg[:, 1])
     cum = np.concatenate([[0.0], np.cumsum(L)])
     c0 = cum[starts]
     total = cum[ends] - c0
-    s = c0[:, None] + total[:, None] * (np.arange(n) / n)
+    s = c0[:, None] + total[:, None] * _frac(n)
     i = np.searchsorted(cum, s, side="right") - 1
     np.clip(i, starts[:, None], (ends - 1)[:, None], out=i)
     t = (s - cum[i]) / np.maximum(L[i], 1e-12)
@@ -537,17 +538,32 @@ def _polylines_samples(polys: list[np.ndarray], n: int = 96, smooth: int = 2) ->
     nn = np.maximum(np.hypot(d[..., 0], d[..., 1]), 1e-9)
     nrm = np.stack([-d[..., 1] / nn, d[..., 0] / nn], axis=-1)
     nrm[total <= 0] = 0.0
-    return q, nrm
+    if not extra:
+        return q, nrm
+    lo, hi = np.minimum.reduceat(P, starts), np.maximum.reduceat(P, starts)
+    area = 0.5 * np.abs(np.add.reduceat(P[:, 0] * Pn[:, 1] - Pn[:, 0] * P[:, 1], starts))
+    return q, nrm, lo, hi, area
 
 
-def _contour_scores(crop: Crop, polys: list[np.ndarray], n: int = 96) -> np.ndarray:
-    """Scores of closed outlines (each (K, 2)); the box misfit uses their vertices' extent."""
+_FRAC: dict = {}
+
+
+def _frac(n: int) -> np.ndarray:
+    if n not in _FRAC:
+        _FRAC[n] = np.arange(n) / n
+    return _FRAC[n]
+
+
+def _contour_scores(crop: Crop, polys: list[np.ndarray], n: int = 96, area_weight: float = 0.0) -> np.ndarray:
+    """Scores of closed outlines (each (K, 2)); the box misfit uses their vertices' extent. With
+    `area_weight`, minus that times the outline's area in box areas."""
     if not polys:
         return np.zeros(0)
-    q, nrm = _polylines_samples(polys, n)
-    lo = np.array([c.min(axis=0) for c in polys])
-    hi = np.array([c.max(axis=0) for c in polys])
-    return crop.score(q, lo, hi, normals=nrm)
+    q, nrm, lo, hi, area = _polylines_samples(polys, n, extra=True)
+    sc = crop.score(q, lo, hi, normals=nrm)
+    if area_weight:
+        sc = sc - area_weight * area / _box_area(crop)
+    return sc
 
 
 # ---------------------------------------------------------------- circle
@@ -1363,17 +1379,14 @@ def fit_irregular(crop: Crop) -> ShapeFit:
         raise NoGrasp("no outline found in the box")
     # Background edges or pixels only ever add area to a hull: among equally supported hulls
     # that fit the box, prefer the smaller.
-    ba = _box_area(crop)
-    areas = np.array([cv2.contourArea(h.astype(np.float32)) for h, _ in cands])
-    scores = _contour_scores(crop, [h for h, _ in cands]) - p.irregular_area_weight * areas / ba
+    scores = _contour_scores(crop, [h for h, _ in cands], area_weight=p.irregular_area_weight)
     k = pick_best(scores, [n for _, n in cands], p.prefer_paper_margin)
     hull, note = cands[k]
     if p.use_fallbacks and float(scores[k]) < p.irregular_stick_score:
         # Nothing fits the box: the best straight band along a box diagonal (centroid: the box centre).
         bands = _diagonal_bands(crop)
         if bands:
-            areas = np.array([cv2.contourArea(h.astype(np.float32)) for h in bands])
-            sb = _contour_scores(crop, bands) - p.irregular_area_weight * areas / ba
+            sb = _contour_scores(crop, bands, area_weight=p.irregular_area_weight)
             hull, note = bands[int(np.argmax(sb))], "band along the box diagonal (no outline fits)"
     center, yaw = _hull_centroid_axes(hull)
     ec, ea = _extents(hull, yaw)
