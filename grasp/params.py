@@ -127,8 +127,13 @@ class GraspParams:
     square_snap_support: float = 0.4
     """A parallel edge must cover this share of the side's middle 70 % to be snapped to."""
     square_refine_band_px: float = 3.0
+    irregular_hull_source: str = "chains"
+    """The irregular outline's first candidate: "hough" (the paper: convex hull of the end points of short
+    HoughLinesP segments) or "chains" (hull of the Canny edge chains at least irregular_min_line_px long:
+    the same outline in practice, seeds 5000 / 1000 irregular px med 0.83 / 1.11 -> 0.89 / 1.09,
+    p95 6.1 / 6.8 -> 6.3 / 6.9, for a tenth of the time)."""
     irregular_min_line_px: float = 4.0
-    """Minimum segment length for irregular outlines (short: curves break into short segments)."""
+    """Minimum segment (or chain) length for irregular outlines (short: curves break into short segments)."""
     irregular_threshold: int = 6
     irregular_theta_deg: float = 0.5
     """Angle step of that Hough (irregular outlines; squares use hough_theta_deg)."""
@@ -137,8 +142,9 @@ class GraspParams:
     irregular_long_theta_deg: float = 1.0
     """Angle step of the long-edge Hough."""
     irregular_long_precheck: float = 0.75
-    """The long-edge Hough runs only when the short-segment Hough found a segment this fraction of the
-    long-edge length (speed; on seeds 5000-5299 it skipped 40 % of them and lost no long-edge hull; 0 = always)."""
+    """The long-edge Hough runs only when the longest edge chain (or short Hough segment) is this fraction
+    of the long-edge length (speed; on seeds 5000-5299 it skipped 40 % of them and lost no long-edge hull;
+    0 = always)."""
     irregular_stick_score: float = 0.1
     """When no irregular candidate scores this much (none fits the box: sticks across textured dishes,
     parts in shadow), the grasp is the best of the bands along the box diagonals: the box centre, with

@@ -1298,21 +1298,19 @@ def _mask_hull(crop: Crop, mask: np.ndarray) -> np.ndarray | None:
     return _hull(np.concatenate([c.reshape(-1, 2) for c in cs]).astype(np.float64)) if cs else None
 
 
-def _long_line_hull(crop: Crop, short_lines: np.ndarray | None = None) -> np.ndarray | None:
+def _long_line_hull(crop: Crop, longest: float | None = None) -> np.ndarray | None:
     """Hull of the long straight edges that run along the box's diagonal extent (sticks, handles).
 
     Segments at least `irregular_long_frac` of the box diagonal, parallel (10 deg) to the longest one.
-    With the short segments of the paper's Hough given, the long-edge Hough only runs when one of them
-    is at least `irregular_long_precheck` of that length already (long edges always showed so).
+    Given the length of the longest edge chain (or short Hough segment), the long-edge Hough only runs
+    when that is at least `irregular_long_precheck` of the required length (long edges always showed so).
     """
     p = crop.params
     b = crop.box
     diag = float(np.hypot(b[2] - b[0], b[3] - b[1]))
     L = p.irregular_long_frac * diag
-    if short_lines is not None and p.irregular_long_precheck > 0:
-        d = short_lines[:, 2:] - short_lines[:, :2]
-        if not len(d) or float(np.max(d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1])) < (p.irregular_long_precheck * L) ** 2:
-            return None
+    if longest is not None and p.irregular_long_precheck > 0 and longest < p.irregular_long_precheck * L:
+        return None
     lines = cvc.hough_lines_p(crop.edges, 1.0, np.radians(p.irregular_long_theta_deg), max(8, int(0.5 * L)), L, max(3.0, 0.05 * diag))
     if len(lines) < 2:
         return None
@@ -1348,11 +1346,20 @@ def _diagonal_bands(crop: Crop) -> list[np.ndarray]:
 
 def fit_irregular(crop: Crop) -> ShapeFit:
     p = crop.params
-    lines = cvc.hough_lines_p(
-        crop.edges, p.hough_rho, np.radians(p.irregular_theta_deg), p.irregular_threshold,
-        p.irregular_min_line_px, p.hough_max_gap_px,
-    )  # fmt: skip
-    pts = lines.reshape(-1, 2).astype(np.float64)
+    longest = None
+    if p.irregular_hull_source == "hough":  # the paper: end points of short HoughLinesP segments
+        lines = cvc.hough_lines_p(
+            crop.edges, p.hough_rho, np.radians(p.irregular_theta_deg), p.irregular_threshold,
+            p.irregular_min_line_px, p.hough_max_gap_px,
+        )  # fmt: skip
+        pts = lines.reshape(-1, 2).astype(np.float64)
+        if len(lines):
+            d = lines[:, 2:] - lines[:, :2]
+            longest = float(np.sqrt(np.max(d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1])))
+    else:  # the pixels of the Canny edge chains at least irregular_min_line_px long
+        chains = [c for c in cvc.find_contours(crop.edges, cv2.RETR_LIST, cv2.CHAIN_APPROX_NONE) if len(c) >= 2 * p.irregular_min_line_px]
+        pts = np.concatenate(chains).reshape(-1, 2).astype(np.float64) if chains else np.zeros((0, 2))
+        longest = max((len(c) for c in chains), default=0) / 2.0  # a 1-px chain's contour runs along both sides
     b = crop.box
     if len(pts):  # end points inside the detection box (plus a little): the crop margin is background
         tol = 1.5
@@ -1363,7 +1370,7 @@ def fit_irregular(crop: Crop) -> ShapeFit:
     if h is not None and cv2.contourArea(h.astype(np.float32)) >= min_area:
         cands.append((h, None))
     if p.use_fallbacks:
-        h4 = _long_line_hull(crop, lines)
+        h4 = _long_line_hull(crop, longest)
         if h4 is not None:
             cands.append((h4, "hull of the long parallel edges"))
         for mask, note in ((crop.otsu[1], "hull of the Otsu mask"), (crop.color_mask, "hull of the colour mask")):
