@@ -83,8 +83,6 @@ class ShapeFit:
 _KERNELS: dict = {}
 _LUT_BIN = (np.arange(256) >> 5).astype(np.uint8)  # 8 colour levels per channel
 _LUT_HI3 = (_LUT_BIN << 3).astype(np.uint8)
-_LUT_ONEHOT = (1 << _LUT_BIN.astype(np.int64)).astype(np.uint8)
-_BIT_WEIGHTS = (1 << np.arange(8)).astype(np.uint8)
 
 
 def _ellipse_kernel(k: int) -> np.ndarray:
@@ -228,21 +226,16 @@ class Crop:
         if n_in == 0 or n_out < 8:
             return np.zeros(self.hw, np.uint8)
         if self.color is not None:
-            src, ch, bins, rng = self.blurred_color, [0, 1, 2], [8, 8, 8], [0, 256] * 3
-        else:
-            src, ch, bins, rng = self.blurred, [0], [8], [0, 256]
-        h_all = cv2.calcHist([src], ch, None, bins, rng)
-        h_in = cv2.calcHist([src], ch, bm, bins, rng)
-        fg = (h_in / n_in) > self.params.color_ratio * ((h_all - h_in) / n_out) + 0.002
-        if self.color is None:
-            m = cv2.LUT(src, np.repeat(fg.astype(np.uint8) * 255, 32))
-        else:
-            # Per pixel: bin (c0, c1) -> a byte whose bit c2 says "dish colour" (LUTs only take 256 entries).
-            bits = np.zeros(256, np.uint8)
-            bits[:64] = fg.reshape(64, 8).astype(np.uint8) @ _BIT_WEIGHTS
+            # per pixel: bin code (c0, c1) in 0..63 and c2's bin: a 64 x 8 histogram = 8 levels per channel
             c0, c1, c2 = self.blurred_channels
-            a = cv2.add(cv2.LUT(c0, _LUT_HI3), cv2.LUT(c1, _LUT_BIN))
-            m = cv2.compare(cv2.bitwise_and(cv2.LUT(a, bits), cv2.LUT(c2, _LUT_ONEHOT)), 0, cv2.CMP_GT)
+            code = cv2.add(cv2.LUT(c0, _LUT_HI3), cv2.LUT(c1, _LUT_BIN))
+            imgs, ch, bins, rng = [code, cv2.LUT(c2, _LUT_BIN)], [0, 1], [64, 8], [0, 64, 0, 8]
+        else:
+            imgs, ch, bins, rng = [self.blurred], [0], [8], [0, 256]
+        h_all = cv2.calcHist(imgs, ch, None, bins, rng)
+        h_in = cv2.calcHist(imgs, ch, bm, bins, rng)
+        fg = ((h_in / n_in) > self.params.color_ratio * ((h_all - h_in) / n_out) + 0.002).astype(np.float32) * 255
+        m = cv2.calcBackProject(imgs, ch, fg, rng, 1)
         m = cv2.bitwise_and(m, bm)
         p = self.params.polygon_open_px
         if p > 1:
