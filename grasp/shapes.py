@@ -305,11 +305,6 @@ class Crop:
         return np.stack([x, y, x * x, y * y, x * y], axis=1)
 
     @cached_property
-    def gradients(self) -> tuple[np.ndarray, np.ndarray]:
-        """Sobel gradients (float32) of the blurred gray crop."""
-        return cv2.Sobel(self.blurred, cv2.CV_32F, 1, 0, ksize=3), cv2.Sobel(self.blurred, cv2.CV_32F, 0, 1, ksize=3)
-
-    @cached_property
     def support_edges(self) -> np.ndarray:
         """Canny at `support_canny_scale` times the thresholds: the edge map candidates are scored on
         (weak outline edges count; texture edges that do not run along an outline do not, see support)."""
@@ -579,7 +574,7 @@ def _circle_score(crop: Crop, c: tuple[float, float, float]) -> float:
 def _radial_peaks(crop: Crop, centres: np.ndarray, rmin: float, rmax: float) -> tuple[np.ndarray, np.ndarray]:
     """Concentric circles with strong edge support (peaks of the radial edge profile) about each of
     (C, 2) centres: (index of the centre, radius) arrays."""
-    pts = crop.edge_points
+    pts = crop.edge_points_in_box
     C = len(centres)
     if len(pts) == 0 or rmax <= rmin or C == 0:
         return np.zeros(0, np.intp), np.zeros(0)
@@ -607,7 +602,7 @@ def _radial_peaks(crop: Crop, centres: np.ndarray, rmin: float, rmax: float) -> 
 
 def _refine_circle(crop: Crop, circ: tuple[float, float, float]) -> tuple[float, float, float]:
     p = crop.params
-    pts = crop.edge_points
+    pts = crop.edge_points_in_box
     xc, yc, r = circ
     band = p.circle_refine_band_px
     for it in range(max(0, p.circle_refine_iters)):
@@ -910,21 +905,19 @@ def _offset_peaks(t: np.ndarray, min_count: float, n_each: int = 2) -> tuple[lis
 
 def _oriented_rects(crop: Crop, theta_deg: float) -> list[cvc.Rect]:
     """Rectangles at orientation theta whose sides lie on the outer straight edges of that orientation."""
-    pts = crop.edge_points
+    pts = crop.edge_points_in_box
     if len(pts) < 8:
         return []
-    gx, gy = crop.gradients
-    ix, iy = pts[:, 0].astype(np.int64), pts[:, 1].astype(np.int64)
+    gx, gy = crop.sobel
+    ix, iy = pts[:, 0].astype(np.intp), pts[:, 1].astype(np.intp)
     gang = np.degrees(np.arctan2(gy[iy, ix], gx[iy, ix]))
-    b = crop.box
-    inb = (pts[:, 0] >= b[0] - 2) & (pts[:, 0] <= b[2] + 2) & (pts[:, 1] >= b[1] - 2) & (pts[:, 1] <= b[3] + 2)
     t = np.radians(theta_deg)
     n1 = np.array([np.cos(t), np.sin(t)])
     n2 = np.array([-np.sin(t), np.cos(t)])
     fam = []
     for k, n in enumerate((n1, n2)):
         a = theta_deg + 90.0 * k
-        sel = inb & (np.abs(((gang - a + 90.0) % 180.0) - 90.0) <= 12.0)
+        sel = np.abs(((gang - a + 90.0) % 180.0) - 90.0) <= 12.0
         fam.append(_offset_peaks(pts[sel] @ n, max(6.0, 0.15 * crop.side)))
     rects = []
     for lo1 in fam[0][0]:
@@ -1148,7 +1141,7 @@ def _ellipse_score(crop: Crop, e: cvc.Ellipse) -> float:
 
 def _ellipse_scaled(crop: Crop, e: cvc.Ellipse) -> list[cvc.Ellipse]:
     """Scaled copies of e (same centre, axes ratio, orientation) through concentric edge peaks."""
-    pts = crop.edge_points
+    pts = crop.edge_points_in_box
     if len(pts) == 0:
         return []
     t = np.radians(e.major_deg)
