@@ -1229,15 +1229,18 @@ def fit_ellipse(crop: Crop) -> ShapeFit:
     k = pick_best(scores, [n for _, n in cands], p.prefer_paper_margin)
     e, note = cands[k]
     s = scores[k]
-    # Refine: refit to the raw Canny pixels near the fit (a closed contour sits ~1 px outside the edge).
-    for it in range(2):
-        sel = _ellipse_band(crop.edge_points, e, p.ellipse_refine_band_px if it == 0 else max(1.5, 0.6 * p.ellipse_refine_band_px))
-        if len(sel) < max(20, 0.5 * (e.a + e.b)):
+    # Refine: refit to the raw Canny pixels near the fit (a closed contour sits ~1 px outside the edge),
+    # twice with a narrower band; both refits are built first and scored in one batch.
+    steps, cur = [], e
+    for band in (p.ellipse_refine_band_px, max(1.5, 0.6 * p.ellipse_refine_band_px)):
+        sel = _ellipse_band(crop.edge_points, cur, band)
+        if len(sel) < max(20, 0.5 * (cur.a + cur.b)):
             break
-        e2 = cvc.fit_ellipse(sel)
-        if not _ellipse_ok(crop, e2):
+        cur = cvc.fit_ellipse(sel)
+        if not _ellipse_ok(crop, cur):
             break
-        s2 = _ellipse_score(crop, e2)
+        steps.append(cur)
+    for e2, s2 in zip(steps, _ellipse_scores(crop, steps).tolist()):
         if s2 < s - 0.05:
             break
         e, s = e2, s2
