@@ -336,21 +336,18 @@ class Crop:
     # ---------------------------------------------------------- scoring
 
     @cached_property
-    def _support_maps(self) -> tuple[np.ndarray, np.ndarray, tuple[int, int]]:
-        """Flattened maps: near a support edge (0/1: within `support_px`, a dilation by the disc of
-        that radius); the unit gradient direction x + iy of `sobel` where near, 0 elsewhere; the map
-        shape. The outermost pixel ring counts as not near, so points off the crop find no support."""
+    def _support_maps(self) -> tuple[np.ndarray, np.ndarray]:
+        """Near a support edge (float32 0/1: within `support_px`, a dilation by the disc of that
+        radius), and the unit gradient direction of `sobel` where near, 0 elsewhere (HxWx2 float32),
+        both sampled with cv2.remap (nearest pixel; off the crop counts as no support)."""
         near = cv2.dilate(self.support_edges, _disc_kernel(self.params.support_px)) & 1
-        near[0, :] = near[-1, :] = 0
-        near[:, 0] = near[:, -1] = 0
         dx, dy = self.sobel
         gx, gy = dx.astype(np.float32), dy.astype(np.float32)
         mag = cv2.magnitude(gx, gy)
         mag += 1e-6
-        k = near.astype(np.float32) / mag
-        u = np.empty(near.shape, np.complex64)  # unit gradient x + i y (0 where not near)
-        u.real, u.imag = gx * k, gy * k
-        return near.ravel(), u.ravel(), near.shape
+        nf = near.astype(np.float32)
+        k = nf / mag
+        return nf, cv2.merge([gx * k, gy * k])
 
     @cached_property
     def _cos_support(self) -> float:
@@ -364,17 +361,19 @@ class Crop:
         image gradient there runs along the normal (within `support_angle_deg`), so texture edges
         that merely cross the outline do not support it.
         """
-        if pts.shape[-2] == 0:
-            return 0.0
-        near, u, hw = self._support_maps
-        q = np.rint(pts).astype(np.intp)
-        # off-crop points are clipped onto the outermost ring, which is never near
-        flat = np.ravel_multi_index((q[..., 1], q[..., 0]), hw, mode="clip")
         n = pts.shape[-2]
+        if n == 0:
+            return 0.0
+        near, u = self._support_maps
+        xy = pts.astype(np.float32).reshape(-1, n, 2)
         if normals is None:
-            return near[flat].sum(axis=-1) / n
-        dot = (u[flat] * (normals[..., 0] - 1j * normals[..., 1])).real
-        return np.count_nonzero(np.abs(dot) >= self._cos_support, axis=-1) / n
+            v = cv2.remap(near, xy, None, cv2.INTER_NEAREST, borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+            out = v.sum(axis=-1) / n
+        else:
+            g = cv2.remap(u, xy, None, cv2.INTER_NEAREST, borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+            dot = (g * normals.reshape(-1, n, 2) if normals.ndim == 3 else g * normals).sum(axis=-1)
+            out = np.count_nonzero(np.abs(dot) >= self._cos_support, axis=-1) / n
+        return out if pts.ndim == 3 else float(out[0])
 
     def misfit(self, lo: np.ndarray, hi: np.ndarray, overhang_ok: "float | np.ndarray" = 0.0) -> "float | np.ndarray":
         """Box misfit (px) of a candidate extent lo = (xmin, ymin), hi = (xmax, ymax) ((2,) or (M, 2))."""
