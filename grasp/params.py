@@ -103,6 +103,10 @@ class GraspParams:
     centres (-1: all)."""
     circle_peak_support: float = 0.25
     """A concentric radius is a candidate when this share of its circumference has edge pixels."""
+    circle_mask_candidates: bool = False
+    """Also fit circles to the Otsu and colour-mask outlines (when the paper's circles score below
+    early_accept_score). Off: on seeds 5000-5299 and 1000-1299 they never changed the circle px
+    median / p95 (another candidate was as good), and they cost about a tenth of a circle's time."""
     circle_refine_band_px: float = 3.0
     """Least-squares refinement uses the Canny pixels within this distance of the Hough circle."""
     circle_refine_iters: int = 2

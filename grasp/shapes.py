@@ -675,7 +675,7 @@ def fit_circle(crop: Crop) -> ShapeFit:
         scores = np.concatenate([scores, _circle_scores(crop, cands[len(scores) :])])
     paper = [i for i, n in enumerate(notes) if n is None]
     early = bool(paper) and float(scores[paper].max()) >= p.early_accept_score
-    if p.use_fallbacks and not early:
+    if p.use_fallbacks and p.circle_mask_candidates and not early:
         extra, names = [], []
         for c, name in mask_contours(crop):
             if (fit := fit_circle_lsq(c)) is not None:
