@@ -103,10 +103,10 @@ class GraspParams:
     centres (-1: all)."""
     circle_peak_support: float = 0.25
     """A concentric radius is a candidate when this share of its circumference has edge pixels."""
-    circle_mask_candidates: bool = False
-    """Also fit circles to the Otsu and colour-mask outlines (when the paper's circles score below
-    early_accept_score). Off: on seeds 5000-5299 and 1000-1299 they never changed the circle px
-    median / p95 (another candidate was as good), and they cost about a tenth of a circle's time."""
+    circle_mask_outlines: tuple = ()
+    """Mask outlines ("Otsu", "colour") that circles are also fitted to when the paper's circles score
+    below early_accept_score. None by default: on seeds 5000-5299 and 1000-1299 they never changed the
+    circle px median / p95 (another candidate was as good) and cost about a tenth of a circle's time."""
     circle_refine_band_px: float = 3.0
     """Least-squares refinement uses the Canny pixels within this distance of the Hough circle."""
     circle_refine_iters: int = 2
@@ -124,6 +124,9 @@ class GraspParams:
     """Line pairs crossing at 90 +- this many degrees give corners (the paper's 85..95)."""
     square_corner_reach_frac: float = 0.25
     """An intersection must lie within this distance of both segments (fraction of the box's shorter side)."""
+    square_mask_outlines: tuple = ("colour",)
+    """Mask outlines ("Otsu", "colour") whose minAreaRect is a square candidate (the Otsu one never won
+    on seeds 5000-5299 / 1000-1299)."""
     square_refine: bool = True
     """Also try each candidate with its sides moved to the outermost parallel straight edge (line fits)."""
     square_snap_frac: float = 0.3
@@ -169,6 +172,9 @@ class GraspParams:
     # ---- ellipse ---------------------------------------------------------
     ellipse_close_px: int = 5
     """Morphological closing kernel joining the Canny outline before the largest contour is taken."""
+    ellipse_mask_outlines: tuple = ("colour",)
+    """Mask outlines ("Otsu", "colour") an ellipse is fitted to as a candidate (the Otsu one never changed
+    the ellipse errors on seeds 5000-5299 / 1000-1299)."""
     ellipse_refine_band_px: float = 3.0
     """Refit the ellipse to the Canny pixels within this distance of the first fit."""
     ellipse_axis: str = "any"

@@ -460,13 +460,14 @@ def color_contour(crop: Crop) -> np.ndarray | None:
     return None if c is None else c.reshape(-1, 2).astype(np.float64)
 
 
-def mask_contours(crop: Crop) -> list[tuple[np.ndarray, str]]:
-    """The alternative outlines from masks: Otsu and colour."""
+def mask_contours(crop: Crop, which: "tuple[str, ...]" = ("Otsu", "colour")) -> list[tuple[np.ndarray, str]]:
+    """The alternative outlines from masks: Otsu and / or colour (`which`)."""
     out = []
     for fn, name in ((otsu_contour, "Otsu"), (color_contour, "colour")):
-        c = fn(crop)
-        if c is not None:
-            out.append((c, name))
+        if name in which:
+            c = fn(crop)
+            if c is not None:
+                out.append((c, name))
     return out
 
 
@@ -675,9 +676,9 @@ def fit_circle(crop: Crop) -> ShapeFit:
         scores = np.concatenate([scores, _circle_scores(crop, cands[len(scores) :])])
     paper = [i for i, n in enumerate(notes) if n is None]
     early = bool(paper) and float(scores[paper].max()) >= p.early_accept_score
-    if p.use_fallbacks and p.circle_mask_candidates and not early:
+    if p.use_fallbacks and p.circle_mask_outlines and not early:
         extra, names = [], []
-        for c, name in mask_contours(crop):
+        for c, name in mask_contours(crop, p.circle_mask_outlines):
             if (fit := fit_circle_lsq(c)) is not None:
                 extra.append(fit)
                 names.append(f"circle fitted to the {name} outline")
@@ -991,7 +992,7 @@ def fit_square(crop: Crop) -> ShapeFit:
             early = float(scores[0]) >= p.early_accept_score
     if p.use_fallbacks and not early:
         extra: list[cvc.Rect] = []
-        for c, name in mask_contours(crop):
+        for c, name in mask_contours(crop, p.square_mask_outlines):
             extra.append(cvc.min_area_rect(c))
             notes.append(f"rectangle of the {name} outline")
         for th in _dominant_orientations(lines):
@@ -1205,7 +1206,7 @@ def fit_ellipse(crop: Crop) -> ShapeFit:
         chains = sorted(_edge_chains(crop, int(0.2 * per)), key=len, reverse=True)[:6]
         for ch in chains:
             cands.append((cvc.fit_ellipse(ch), "ellipse fitted to an edge chain"))
-        for oc, name in mask_contours(crop):
+        for oc, name in mask_contours(crop, p.ellipse_mask_outlines):
             cands.append((cvc.fit_ellipse(oc), f"ellipse fitted to the {name} outline"))
     cands = [(e, n) for e, n in cands if _ellipse_ok(crop, e)]
     if not cands:
