@@ -436,7 +436,11 @@ def fit_circle_lsq(points: np.ndarray) -> tuple[float, float, float] | None:
     return float(xc + m[0]), float(yc + m[1]), float(np.sqrt(r2))
 
 
-def _contours(binary: np.ndarray, min_area: float) -> list[np.ndarray]:
+def _contours(binary: np.ndarray, min_area: float, simple: bool = False) -> list[np.ndarray]:
+    """External contours of at least min_area. simple: only the vertices (cv2.CHAIN_APPROX_SIMPLE: the
+    same polygon, for outlines that are sampled, hulled or boxed, not fitted point by point)."""
+    if simple:
+        return [c for c in cvc.find_contours(binary, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE) if len(c) >= 3 and cv2.contourArea(c) >= min_area]
     return [c for c in cvc.find_contours(binary) if len(c) >= 5 and cv2.contourArea(c) >= min_area]
 
 
@@ -448,37 +452,37 @@ def _box_area(crop: Crop) -> float:
     return float((crop.box[2] - crop.box[0]) * (crop.box[3] - crop.box[1]))
 
 
-def otsu_contour(crop: Crop) -> np.ndarray | None:
+def otsu_contour(crop: Crop, simple: bool = False) -> np.ndarray | None:
     """Largest external contour of the crop's Otsu foreground, (K, 2) float, or None."""
-    c = _largest(_contours(crop.otsu[1], crop.params.min_fill_frac * _box_area(crop)))
+    c = _largest(_contours(crop.otsu[1], crop.params.min_fill_frac * _box_area(crop), simple))
     return None if c is None else c.reshape(-1, 2).astype(np.float64)
 
 
-def color_contour(crop: Crop) -> np.ndarray | None:
+def color_contour(crop: Crop, simple: bool = False) -> np.ndarray | None:
     """Largest external contour of the crop's colour mask, (K, 2) float, or None."""
-    c = _largest(_contours(crop.color_mask, crop.params.min_fill_frac * _box_area(crop)))
+    c = _largest(_contours(crop.color_mask, crop.params.min_fill_frac * _box_area(crop), simple))
     return None if c is None else c.reshape(-1, 2).astype(np.float64)
 
 
-def mask_contours(crop: Crop, which: "tuple[str, ...]" = ("Otsu", "colour")) -> list[tuple[np.ndarray, str]]:
+def mask_contours(crop: Crop, which: "tuple[str, ...]" = ("Otsu", "colour"), simple: bool = False) -> list[tuple[np.ndarray, str]]:
     """The alternative outlines from masks: Otsu and / or colour (`which`)."""
     out = []
     for fn, name in ((otsu_contour, "Otsu"), (color_contour, "colour")):
         if name in which:
-            c = fn(crop)
+            c = fn(crop, simple)
             if c is not None:
                 out.append((c, name))
     return out
 
 
-def closed_edge_contour(crop: Crop) -> np.ndarray | None:
+def closed_edge_contour(crop: Crop, simple: bool = False) -> np.ndarray | None:
     """Largest external contour of the Canny map after a closing (the paper's ellipse path), or None."""
     k = crop.params.ellipse_close_px
     edges = crop.edges
     if k > 1:
         edges = cv2.morphologyEx(edges, cv2.MORPH_CLOSE, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (k, k)))
     edges = cv2.bitwise_and(edges, crop.box_mask)
-    c = _largest(_contours(edges, crop.params.min_fill_frac * _box_area(crop)))
+    c = _largest(_contours(edges, crop.params.min_fill_frac * _box_area(crop), simple))
     return None if c is None else c.reshape(-1, 2).astype(np.float64)
 
 
@@ -992,7 +996,7 @@ def fit_square(crop: Crop) -> ShapeFit:
             early = float(scores[0]) >= p.early_accept_score
     if p.use_fallbacks and not early:
         extra: list[cvc.Rect] = []
-        for c, name in mask_contours(crop, p.square_mask_outlines):
+        for c, name in mask_contours(crop, p.square_mask_outlines, simple=True):
             extra.append(cvc.min_area_rect(c))
             notes.append(f"rectangle of the {name} outline")
         for th in _dominant_orientations(lines):
@@ -1045,7 +1049,7 @@ def fit_polygon(crop: Crop) -> ShapeFit:
     p = crop.params
     cands: list[np.ndarray] = []
     notes: list[str | None] = []
-    c = otsu_contour(crop)
+    c = otsu_contour(crop, simple=True)
     scores = np.zeros(0)
     if c is not None:
         cands.append(c)
@@ -1053,7 +1057,7 @@ def fit_polygon(crop: Crop) -> ShapeFit:
         scores = _contour_scores(crop, cands)
     if p.use_fallbacks and not (c is not None and scores[0] >= p.early_accept_score):
         extra = []
-        for cc, name in ((closed_edge_contour(crop), "closed Canny outline"), (color_contour(crop), "colour outline")):
+        for cc, name in ((closed_edge_contour(crop, True), "closed Canny outline"), (color_contour(crop, True), "colour outline")):
             if cc is not None:
                 extra.append(cc)
                 notes.append(name)
@@ -1283,7 +1287,7 @@ def _hull(pts: np.ndarray) -> np.ndarray | None:
 
 def _mask_hull(crop: Crop, mask: np.ndarray) -> np.ndarray | None:
     """Hull of all sizeable components of a mask (several parts, e.g. a pair of chopsticks)."""
-    cs = _contours(mask, 0.02 * _box_area(crop))
+    cs = _contours(mask, 0.02 * _box_area(crop), simple=True)
     return _hull(np.concatenate([c.reshape(-1, 2) for c in cs]).astype(np.float64)) if cs else None
 
 
@@ -1366,7 +1370,7 @@ def fit_irregular(crop: Crop) -> ShapeFit:
             h2 = _mask_hull(crop, mask)
             if h2 is not None and cv2.contourArea(h2.astype(np.float32)) >= min_area:
                 cands.append((h2, note))
-        c = closed_edge_contour(crop)
+        c = closed_edge_contour(crop, simple=True)
         if c is not None:
             h3 = _hull(c)
             if h3 is not None:
