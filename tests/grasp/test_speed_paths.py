@@ -1,0 +1,245 @@
+"""The speed-oriented parameters and code paths: each alternative still finds the drawn dish, shared
+maps give the same pixels as their plain OpenCV counterparts, and batched helpers equal their one-at-a-time forms."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+
+sys.path.insert(0, str(Path(__file__).parent))
+import drawing as D  # noqa: E402
+
+from edgegrasp.grasp import GraspParams, extract_grasp  # noqa: E402
+from edgegrasp.grasp import shapes as S  # noqa: E402
+from edgegrasp.grasp.depth import _median, top_surface_depth  # noqa: E402
+
+PX_TOL = 2.0
+
+
+def _scene(seed: int, h: int = 200, w: int = 240):
+    rng = np.random.default_rng(seed)
+    return D.background(h, w, rng), rng
+
+
+def _crop(seed: int = 0) -> S.Crop:
+    img, rng = _scene(seed)
+    pts = D.circle_pts(120, 100, 40)
+    D.dish(img, pts, rng)
+    img = D.noise(img, rng)
+    box = np.array(D.bbox(pts)) - np.array([60, 40, 60, 40]) - 0.5
+    return S.Crop(gray=None, box=box, color=np.ascontiguousarray(img[40:160, 60:180]))
+
+
+def _circle_scene(seed: int, r: float = 40.0):
+    img, rng = _scene(seed)
+    xc, yc = 120 + rng.uniform(-5, 5), 100 + rng.uniform(-5, 5)
+    pts = D.circle_pts(xc, yc, r)
+    D.dish(img, pts, rng)
+    return D.noise(img, rng), D.bbox(pts), (xc, yc - r)
+
+
+# ------------------------------------------------------------------ shared maps
+
+
+def test_strongest_channel_sobel_gives_opencv_colour_canny() -> None:
+    c = _crop()
+    lo, hi = c.canny_thresholds
+    assert np.array_equal(c.edges, cv2.Canny(c.blurred_color, lo, hi, L2gradient=True))
+
+
+def test_blur_ksize_7_equals_opencv_default_kernel() -> None:
+    c = _crop()
+    assert np.array_equal(c.blurred_color, cv2.GaussianBlur(c.color, (0, 0), c.params.blur_sigma))
+
+
+def test_colour_mask_matches_a_histogram_reference() -> None:
+    c = _crop(3)
+    src, bm = c.blurred_color, c.box_mask > 0
+    q = (src >> 5).astype(np.int64)
+    idx = q[..., 0] * 64 + q[..., 1] * 8 + q[..., 2]
+    h_in = np.bincount(idx[bm], minlength=512) / bm.sum()
+    h_out = np.bincount(idx[~bm], minlength=512) / (~bm).sum()
+    fg = (h_in > c.params.color_ratio * h_out + 0.002).astype(np.uint8) * 255
+    ref = cv2.morphologyEx(fg[idx] & c.box_mask, cv2.MORPH_OPEN, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (3, 3)))
+    assert np.array_equal(c.color_mask, ref)
+
+
+def test_support_counts_edges_along_the_normal_only() -> None:
+    c = _crop()
+    b = c.box
+    xc, yc, r = (b[0] + b[2]) / 2, (b[1] + b[3]) / 2, (b[2] - b[0]) / 2
+    circ = np.array([[xc, yc, r], [xc, yc, 0.6 * r]])
+    pts = circ[:, None, :2] + circ[:, None, 2:3] * S._UNIT72[None]
+    s_true, s_inner = c.support(pts, S._UNIT72[None])
+    assert s_true > 0.8 > 0.3 > s_inner
+    # tangential normals: the rim's gradient is radial, so it does not support a tangent-normal outline
+    tang = S._UNIT72[:, ::-1] * [1, -1]
+    assert c.support(pts[0], tang) < 0.2
+    # off the crop counts as no support
+    assert c.support(pts[0] + 1000.0, S._UNIT72) == 0.0
+
+
+# ------------------------------------------------------------------ batched helpers
+
+
+def test_batched_polyline_samples_equal_single_ones() -> None:
+    rng = np.random.default_rng(0)
+    polys = [rng.uniform(0, 50, (k, 2)) for k in (3, 4, 17, 60)]
+    q, nrm, lo, hi, area = S._polylines_samples(polys, 96, extra=True)
+    for j, p in enumerate(polys):
+        q1, n1 = S._polyline_samples(p, 96)
+        assert np.allclose(q[j], q1) and np.allclose(nrm[j], n1)
+        assert np.allclose(lo[j], p.min(axis=0)) and np.allclose(hi[j], p.max(axis=0))
+        assert area[j] == pytest.approx(cv2.contourArea(p.astype(np.float32)), rel=1e-5)
+
+
+def test_snapping_several_rectangles_equals_one_at_a_time() -> None:
+    img, rng = _scene(5)
+    corners = D.regular_polygon_pts(120, 100, 55, 4, 45 + 12)
+    D.dish(img, corners, rng)
+    img = D.noise(img, rng)
+    g = extract_grasp(img, D.bbox(corners), "square")
+    assert g.ok
+    box = np.array(D.bbox(corners)) - np.array([50, 30, 50, 30]) - 0.5
+    c = S.Crop(gray=None, box=box, color=np.ascontiguousarray(img[30:170, 50:190]))
+    rects = [S.cvc.min_area_rect(corners - (50, 30) + d) for d in ((0, 0), (2, -1), (-3, 2))]
+    many = S._snap_sides_many(c, rects)
+    for r, m in zip(rects, many):
+        assert np.allclose(S._snap_sides_many(c, [r])[0].corners, m.corners)
+
+
+def test_circle_lsq_closed_form_matches_lstsq() -> None:
+    rng = np.random.default_rng(1)
+    t = rng.uniform(0, 2 * np.pi, 80)
+    pts = np.stack([30 + 12 * np.cos(t), 40 + 12 * np.sin(t)], 1) + rng.normal(0, 0.3, (80, 2))
+    xc, yc, r = S.fit_circle_lsq(pts)
+    A = np.stack([pts[:, 0], pts[:, 1], np.ones(80)], 1)
+    sol = np.linalg.lstsq(A, (pts**2).sum(1), rcond=None)[0]
+    assert (xc, yc) == pytest.approx((sol[0] / 2, sol[1] / 2), abs=1e-9)
+    assert r == pytest.approx(np.sqrt(sol[2] + xc * xc + yc * yc), abs=1e-9)
+    assert S.fit_circle_lsq(np.stack([np.arange(10.0), np.arange(10.0)], 1)) is None  # collinear
+
+
+@pytest.mark.parametrize("n", [1, 2, 5, 8])
+def test_partial_sort_median(n: int) -> None:
+    a = np.random.default_rng(n).integers(0, 500, n).astype(np.uint16)
+    assert _median(a) == np.median(a)
+
+
+# ------------------------------------------------------------------ alternative parameters
+
+
+@pytest.mark.parametrize(
+    "changes",
+    [
+        {"circle_hough_px": 0},
+        {"circle_hough_px": 32},
+        {"circle_peak_centres": 1},
+        {"circle_peak_centres": 0},
+        {"circle_mask_outlines": ("Otsu", "colour"), "early_accept_score": 2.0},
+        {"blur_ksize": 0},
+    ],
+)
+def test_circle_parameters(changes: dict) -> None:
+    img, box, top = _circle_scene(21)
+    g = extract_grasp(img, box, "circle", params=GraspParams(**changes))
+    assert g.ok, g.reason
+    assert np.hypot(g.u - top[0], g.v - top[1]) < PX_TOL
+
+
+@pytest.mark.parametrize("outlines", [(), ("Otsu",), ("Otsu", "colour")])
+def test_square_and_ellipse_mask_outlines(outlines: tuple) -> None:
+    img, rng = _scene(31)
+    corners = D.regular_polygon_pts(120, 100, 52, 4, 45 + 20)
+    D.dish(img, corners, rng)
+    img = D.noise(img, rng)
+    p = GraspParams(square_mask_outlines=outlines, ellipse_mask_outlines=outlines, early_accept_score=2.0)
+    g = extract_grasp(img, D.bbox(corners), "square", params=p)
+    assert g.ok, g.reason
+    mids = (corners + np.roll(corners, -1, 0)) / 2
+    assert np.min(np.hypot(mids[:, 0] - g.u, mids[:, 1] - g.v)) < PX_TOL
+    img, rng = _scene(32)
+    pts = D.ellipse_pts(120, 100, 60, 38, 25)
+    D.dish(img, pts, rng)
+    g = extract_grasp(D.noise(img, rng), D.bbox(pts), "ellipse", params=p)
+    assert g.ok, g.reason
+
+
+def test_tuple_parameters_from_json_lists() -> None:
+    p = GraspParams.from_dict({"square_mask_outlines": ["Otsu"], "irregular_stick_widths": [0.1], "early_accept_score": 2.0})
+    img, rng = _scene(22)
+    corners = D.regular_polygon_pts(120, 100, 52, 4, 45 + 10)
+    D.dish(img, corners, rng)
+    g = extract_grasp(D.noise(img, rng), D.bbox(corners), "square", params=p)
+    assert g.ok, g.reason
+    img, pts = _leaf(2)
+    assert extract_grasp(img, D.bbox(pts), "irregular", params=p.replace(irregular_stick_score=10.0)).ok
+
+
+def _leaf(seed: int):
+    img, rng = _scene(600 + seed)
+    pts = D.leaf_pts(120, 100, 130, 55, 30 * seed, seed=seed)
+    D.dish(img, pts, rng, rim_frac=0.85)
+    return D.noise(img, rng), pts
+
+
+@pytest.mark.parametrize("source", ["chains", "hough"])
+@pytest.mark.parametrize("precheck", [0.0, 0.75])
+def test_irregular_hull_sources(source: str, precheck: float) -> None:
+    img, pts = _leaf(1)
+    p = GraspParams(irregular_hull_source=source, irregular_long_precheck=precheck)
+    g = extract_grasp(img, D.bbox(pts), "irregular", params=p)
+    assert g.ok, g.reason
+    cen, _ = D.hull_centroid(pts)
+    assert np.hypot(g.u - cen[0], g.v - cen[1]) < PX_TOL
+
+
+def test_irregular_falls_back_to_the_box_diagonal_when_nothing_fits() -> None:
+    """A thin stick on a textured table: forced onto the band path it grasps the box centre across the stick."""
+    img, rng = _scene(700)
+    a, b = np.array([60.0, 150.0]), np.array([180.0, 50.0])
+    d = (b - a) / np.linalg.norm(b - a)
+    n = np.array([-d[1], d[0]]) * 3.0
+    stick = np.array([a - n, b - n, b + n, a + n])
+    D.dish(img, stick, rng)
+    img = D.noise(img, rng)
+    box = D.bbox(stick)
+    p = GraspParams(irregular_stick_score=10.0, note_method=True)
+    g = extract_grasp(img, box, "irregular", params=p)
+    assert g.ok and "band along the box diagonal" in (g.reason or "")
+    assert np.hypot(g.u - (box[0] + box[2]) / 2 + 0.5, g.v - (box[1] + box[3]) / 2 + 0.5) < 0.5
+    stick_yaw = np.degrees(np.arctan2(d[1], d[0]))
+    assert abs(((g.yaw_deg - stick_yaw) % 180.0) - 90.0) < 10.0  # closing across the stick
+    g0 = extract_grasp(img, box, "irregular", params=GraspParams(irregular_stick_score=-1.0))
+    assert g0.ok
+
+
+def test_strided_centre_depth_matches_full() -> None:
+    rng = np.random.default_rng(3)
+    depth = np.full((200, 240), 800, np.uint16)
+    yy, xx = np.mgrid[0:200, 0:240]
+    inside = (xx - 120) ** 2 + (yy - 100) ** 2 < 50**2
+    depth[inside] = 760 + rng.integers(-2, 3, inside.sum())
+    depth[rng.random(depth.shape) < 0.05] = 0
+    img, r2 = _scene(40)
+    pts = D.regular_polygon_pts(120, 100, 52, 6, 10)
+    D.dish(img, pts, r2)
+    img = D.noise(img, r2)
+    zs = [extract_grasp(img, D.bbox(pts), "polygon", depth=depth, params=GraspParams(depth_stride_px=k)).depth_m for k in (0, 10**9)]
+    assert zs[0] == pytest.approx(0.760, abs=0.0015) and zs[1] == pytest.approx(0.760, abs=0.0015)
+
+
+def test_top_surface_depth_integer_and_float_agree() -> None:
+    rng = np.random.default_rng(4)
+    d = rng.integers(700, 720, (30, 30)).astype(np.uint16)
+    d[rng.random(d.shape) < 0.1] = 0
+    win = np.array([5, 5, 25, 25])
+    zi, _ = top_surface_depth(d, win, depth_scale=0.001)
+    f = d.astype(np.float32) / 1000.0
+    zf, _ = top_surface_depth(f, win, depth_scale=0.001)
+    assert zi == pytest.approx(zf, abs=1e-6)
+    assert top_surface_depth(d, win, depth_scale=0.0)[0] is None  # no scale, no depth
