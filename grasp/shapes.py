@@ -44,13 +44,30 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from functools import cached_property
 
 import cv2
 import numpy as np
 
 from edgegrasp.grasp import cvcompat as cvc
 from edgegrasp.grasp.params import GraspParams
+
+
+class cached_property:  # noqa: N801 - functools.cached_property without its lock (3.11 takes one per access)
+    """Compute on first access, then store in the instance (a non-data descriptor: the stored value wins)."""
+
+    def __init__(self, func):
+        self.func = func
+        self.name = func.__name__
+        self.__doc__ = func.__doc__
+
+    def __set_name__(self, owner, name: str) -> None:
+        self.name = name
+
+    def __get__(self, obj, objtype=None):
+        if obj is None:
+            return self
+        value = obj.__dict__[self.name] = self.func(obj)
+        return value
 
 
 class NoGrasp(Exception):
