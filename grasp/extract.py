@@ -65,6 +65,7 @@ from edgegrasp.grasp.params import GraspParams
 from edgegrasp.results import Detections, Grasp, ShapeType
 
 CUT_OFF_REASON = "cut off by the image border"
+_DEFAULT_PARAMS = GraspParams()  # frozen: one shared instance
 
 
 @dataclass
@@ -118,7 +119,7 @@ def extract_grasp_geometry(
 ) -> tuple[Grasp, GraspGeometry | None]:
     """As `extract_grasp`, also returning the fitted dish geometry (None when the grasp failed)."""
     shape = ShapeType.parse(shape)
-    p = params or GraspParams()
+    p = params or _DEFAULT_PARAMS
     try:
         img = np.asarray(image)
         if img.ndim not in (2, 3) or img.shape[0] == 0 or img.shape[1] == 0:
