@@ -172,6 +172,9 @@ class GraspParams:
     # ---- ellipse ---------------------------------------------------------
     ellipse_close_px: int = 5
     """Morphological closing kernel joining the Canny outline before the largest contour is taken."""
+    ellipse_max_chains: int = 3
+    """Ellipses are also fitted to this many of the longest edge chains (fallbacks; 6 -> 3: the same
+    px errors on seeds 5000-5299 / 1000-1299, 7 % less ellipse time)."""
     ellipse_mask_outlines: tuple = ("colour",)
     """Mask outlines ("Otsu", "colour") an ellipse is fitted to as a candidate (the Otsu one never changed
     the ellipse errors on seeds 5000-5299 / 1000-1299)."""

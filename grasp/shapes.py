@@ -1224,7 +1224,7 @@ def fit_ellipse(crop: Crop) -> ShapeFit:
             early = s_paper >= p.early_accept_score
     if p.use_fallbacks and not early:
         per = np.pi * (crop.box[2] - crop.box[0] + crop.box[3] - crop.box[1]) / 2
-        chains = sorted(_edge_chains(crop, int(0.2 * per)), key=len, reverse=True)[:6]
+        chains = sorted(_edge_chains(crop, int(0.2 * per)), key=len, reverse=True)[: p.ellipse_max_chains]
         for ch in chains:
             cands.append((cvc.fit_ellipse(ch), "ellipse fitted to an edge chain"))
         for oc, name in mask_contours(crop, p.ellipse_mask_outlines):
