@@ -85,7 +85,8 @@ class GraspGeometry:
 
 
 def _to_u8(crop: np.ndarray) -> np.ndarray:
-    """Any supported crop (gray, BGR/RGB, BGRA, 8/16-bit or float) -> contiguous uint8, HxW or HxWx3."""
+    """Any supported crop (gray, BGR/RGB, BGRA, 8/16-bit or float) -> uint8, HxW or HxWx3 whose pixels are
+    contiguous (rows may keep the image's stride: OpenCV takes such views without a copy)."""
     if crop.ndim == 3:
         if crop.shape[2] == 1:
             crop = crop[:, :, 0]
@@ -94,7 +95,8 @@ def _to_u8(crop: np.ndarray) -> np.ndarray:
         else:
             raise ValueError(f"image has {crop.shape[2]} channels")
     if crop.dtype == np.uint8:
-        return np.ascontiguousarray(crop)
+        pix = crop.strides[-1] == 1 and (crop.ndim == 2 or crop.strides[-2] == crop.shape[-1])
+        return crop if pix else np.ascontiguousarray(crop)
     f = crop.astype(np.float32)
     f[~np.isfinite(f)] = 0
     lo, hi = float(f.min()), float(f.max())
