@@ -154,8 +154,9 @@ class GraspParams:
     0 = always)."""
     irregular_stick_score: float = 0.1
     """When no irregular candidate scores this much (none fits the box: sticks across textured dishes,
-    parts in shadow), the grasp is the best of the bands along the box diagonals: the box centre, with
-    the yaw across that diagonal (seeds 5000-5299: irregular p95 11.1 -> 6.1 px; -1 = never)."""
+    parts in shadow), the best of the bands along the box diagonals competes too and wins when it scores
+    better: the box centre, with the yaw across that diagonal (seeds 5000-5299: irregular p95
+    11.1 -> 6.3 px; -1 = never)."""
     irregular_stick_widths: tuple = (0.05, 0.08, 0.12)
     """Widths (fractions of the box diagonal) of those bands."""
     irregular_area_weight: float = 0.6

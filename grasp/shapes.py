@@ -13,28 +13,33 @@ every candidate is scored by one criterion:
 
 *edge support*: the share of points sampled along the candidate outline that
 lie within `support_px` of an edge pixel of a weaker Canny map
-(`support_canny_scale`) and where the image gradient runs along the
-outline's normal (`support_angle_deg`: texture crossing the outline does not
-count); *box misfit*: how far the
-candidate's extent disagrees with the detection box (the box is the dish's
-visible extent, so a whole dish is tangent to all four sides; only on the
-sides facing the principal point may a deep dish's outer wall, seen in
-perspective, widen the box by up to `wall_allow_frac` of the box centre's
-distance from the principal point). The best candidate is then refined on
-the Canny pixels near it (least-squares circle, ellipse refit, line fits per
-square side). The paper's candidate wins ties (`prefer_paper_margin`); when it
-scores `early_accept_score` the alternatives are not built. When a non-paper
-candidate wins, `ShapeFit.note` says which. The *colour mask* marks colours
-much more common inside the box than in the crop margin around it
-(`color_ratio`), which textured tables fill too.
+(`support_canny_scale`) and where the image gradient (of the strongest colour
+channel, as Canny takes it) runs along the outline's normal
+(`support_angle_deg`: texture crossing the outline does not count); *box
+misfit*: how far the candidate's extent disagrees with the detection box (the
+box is the dish's visible extent, so a whole dish is tangent to all four
+sides; only on the sides facing the principal point may a deep dish's outer
+wall, seen in perspective, widen the box by up to `wall_allow_frac` of the box
+centre's distance from the principal point). The best candidate is then
+refined on the Canny pixels near it (least-squares circle, ellipse refit, line
+fits per square side). The paper's candidate wins ties (`prefer_paper_margin`);
+when it scores `early_accept_score` the costlier alternatives are not built.
+When a non-paper candidate wins, `ShapeFit.note` says which. The *colour mask*
+marks colours much more common inside the box than in the crop margin around
+it (`color_ratio`), which textured tables fill too.
+
+Speed: all maps of a crop are computed once, lazily, and shared (one blur, one
+per-channel Sobel that feeds both Canny maps and the orientation check, the
+masks); candidates of one kind are scored in one vectorised batch; cheap
+alternatives (box-inscribed outlines) are scored with the paper's candidate.
 
 | shape | paper's candidate | alternatives | grasp point | yaw (closing axis) |
 |---|---|---|---|---|
-| circle | Canny -> Gaussian -> HoughCircles (+ the concentric radii of each Hough centre's radial edge profile) | circle fitted to the Otsu / colour outline; circle inscribed in the box | rim point above the centre (xc, yc - r) | radial: -90 |
-| square | Canny -> HoughLinesP -> intersections of pairs crossing at 90 +- 5 deg -> minAreaRect | minAreaRect of the Otsu / colour outline; rectangles on the outer straight edges of each dominant line direction; the rectangle of that direction inscribed in the box; the best three also with each side snapped to the outermost parallel edge (line fits) | midpoint of an edge (CONTRACTS rule) | the edge normal |
+| circle | Canny -> Gaussian -> HoughCircles (on the edge map downscaled to `circle_hough_px`; + the concentric radii of each Hough centre's radial edge profile) | circle inscribed in the box; circles fitted to the mask outlines in `circle_mask_outlines` (none by default) | rim point above the centre (xc, yc - r) | radial: -90 |
+| square | Canny -> HoughLinesP -> intersections of pairs crossing at 90 +- 5 deg -> minAreaRect | minAreaRect of the `square_mask_outlines` (colour); rectangles on the outer straight edges of each dominant line direction; the rectangle of that direction inscribed in the box; the best three also with each side snapped to the outermost parallel edge (line fits) | midpoint of an edge (CONTRACTS rule) | the edge normal |
 | polygon | Gaussian -> Otsu -> opening -> largest contour -> minAreaRect | contour of the closed Canny outline; of the colour mask | the rectangle's centre | the rectangle's shorter side |
-| ellipse | Canny -> closing -> largest contour -> fitEllipse | ellipses fitted to long edge chains and to the Otsu / colour outline; concentric copies through outer edge peaks; the ellipse inscribed in the box | an axis end (CONTRACTS rule) | radial (centre -> point) |
-| irregular | Canny -> HoughLinesP (short segments) -> convex hull of the end points | hull of the long parallel edges (sticks); hull of the Otsu / colour mask / closed Canny outline; smaller hulls preferred (`irregular_area_weight`) | area centroid of the hull | the hull's minor principal axis |
+| ellipse | Canny -> closing -> largest contour -> fitEllipse | ellipses fitted to the `ellipse_max_chains` longest edge chains and to the `ellipse_mask_outlines` (colour); concentric copies through outer edge peaks; the ellipse inscribed in the box | an axis end (CONTRACTS rule) | radial (centre -> point) |
+| irregular | Canny -> convex hull of the edge chains (`irregular_hull_source` "chains"; "hough": the paper's short HoughLinesP segments' end points) | hull of the long parallel edges (sticks); hull of the Otsu / colour mask / closed Canny outline; smaller hulls preferred (`irregular_area_weight`); when none fits (`irregular_stick_score`), a band along a box diagonal | area centroid of the hull | the hull's minor principal axis |
 
 CONTRACTS rule for several equally valid points: the smallest v; ties
 within 1 px go to the smaller u.
@@ -1400,11 +1405,13 @@ def fit_irregular(crop: Crop) -> ShapeFit:
     k = pick_best(scores, [n for _, n in cands], p.prefer_paper_margin)
     hull, note = cands[k]
     if p.use_fallbacks and float(scores[k]) < p.irregular_stick_score:
-        # Nothing fits the box: the best straight band along a box diagonal (centroid: the box centre).
+        # Nothing fits the box: the best straight band along a box diagonal (centroid: the box centre),
+        # when it scores better.
         bands = _diagonal_bands(crop)
         if bands:
             sb = _contour_scores(crop, bands, area_weight=p.irregular_area_weight)
-            hull, note = bands[int(np.argmax(sb))], "band along the box diagonal (no outline fits)"
+            if float(sb.max()) > float(scores[k]):
+                hull, note = bands[int(np.argmax(sb))], "band along the box diagonal (no outline fits)"
     center, yaw = _hull_centroid_axes(hull)
     ec, ea = _extents(hull, yaw)
     return ShapeFit(center, yaw, center.copy(), ec, ea, rim=False, note=note, outline=hull)
