@@ -546,12 +546,14 @@ def _polylines_samples(polys: list[np.ndarray], n: int = 96, smooth: int = 2, ex
     t = (s - cum[i]) / np.maximum(L[i], 1e-12)
     q = P[i] + seg[i] * t[..., None]
     if smooth > 0:
-        d = np.concatenate([q[:, smooth:], q[:, :smooth]], axis=1) - np.concatenate([q[:, -smooth:], q[:, :-smooth]], axis=1)
+        fwd, bwd = _roll_index(n, smooth)
+        d = q[:, fwd] - q[:, bwd]
     else:
         d = np.zeros_like(q)
-    nn = np.maximum(np.hypot(d[..., 0], d[..., 1]), 1e-9)
-    nrm = np.stack([-d[..., 1] / nn, d[..., 0] / nn], axis=-1)
-    nrm[total <= 0] = 0.0
+    nrm = d @ _ROT90  # (-dy, dx)
+    nrm /= np.maximum(np.hypot(d[..., 0], d[..., 1]), 1e-9)[..., None]
+    if (total <= 0).any():
+        nrm[total <= 0] = 0.0
     if not extra:
         return q, nrm
     lo, hi = np.minimum.reduceat(P, starts), np.maximum.reduceat(P, starts)
@@ -560,6 +562,16 @@ def _polylines_samples(polys: list[np.ndarray], n: int = 96, smooth: int = 2, ex
 
 
 _FRAC: dict = {}
+_ROLL: dict = {}
+_ROT90 = np.array([[0.0, 1.0], [-1.0, 0.0]])  # row vector (dx, dy) @ this = (-dy, dx)
+
+
+def _roll_index(n: int, k: int) -> tuple[np.ndarray, np.ndarray]:
+    """Index arrays of the samples k ahead and k behind, cyclic."""
+    if (n, k) not in _ROLL:
+        a = np.arange(n)
+        _ROLL[(n, k)] = ((a + k) % n, (a - k) % n)
+    return _ROLL[(n, k)]
 
 
 def _frac(n: int) -> np.ndarray:
