@@ -54,13 +54,13 @@ class Rect:
 
     @property
     def side_lengths(self) -> tuple[float, float]:
-        e0 = self.corners[1] - self.corners[0]
-        e1 = self.corners[2] - self.corners[1]
-        return float(np.hypot(*e0)), float(np.hypot(*e1))
+        (x0, y0), (x1, y1), (x2, y2) = self.corners[:3].tolist()
+        return math.hypot(x1 - x0, y1 - y0), math.hypot(x2 - x1, y2 - y1)
 
     def edge_midpoints(self) -> np.ndarray:
         """(4, 2) midpoints of the four edges."""
-        return (self.corners + np.roll(self.corners, -1, axis=0)) / 2.0
+        c = self.corners
+        return (c + c[[1, 2, 3, 0]]) / 2.0
 
     def short_side_direction_deg(self) -> float:
         """Direction of the shorter side (the narrow extent), folded to [-90, 90)."""

@@ -746,6 +746,16 @@ def fit_circle(crop: Crop) -> ShapeFit:
 # ---------------------------------------------------------------- square
 
 
+_PAIRS: dict = {}
+
+
+def _pairs(n: int) -> tuple[np.ndarray, np.ndarray]:
+    """All index pairs i < j of n items (cached)."""
+    if n not in _PAIRS:
+        _PAIRS[n] = np.triu_indices(n, k=1)
+    return _PAIRS[n]
+
+
 def _segment_intersections(lines: np.ndarray, angle_tol_deg: float, reach: float) -> np.ndarray:
     """Intersections of segment pairs that cross at 90 +- tol degrees and lie within `reach` of both."""
     if len(lines) < 2:
@@ -756,7 +766,7 @@ def _segment_intersections(lines: np.ndarray, angle_tol_deg: float, reach: float
     keep = length > 0
     p, d, length = p[keep], d[keep], length[keep]
     ang = np.degrees(np.arctan2(d[:, 1], d[:, 0])) % 180.0
-    i, j = np.triu_indices(len(p), k=1)
+    i, j = _pairs(len(p))
     diff = np.abs(((ang[i] - ang[j]) % 180.0) - 90.0)
     sel = diff <= angle_tol_deg
     i, j = i[sel], j[sel]
