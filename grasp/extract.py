@@ -14,7 +14,7 @@ candidate won. Several notes are joined with "; ". A missing depth frame
 
 Steps: validate the box (pixel-edge convention, `box_pixel_edges`), refuse a
 box touching the image border ("cut off by the image border",
-`reject_cut_off`, `border_margin_px`), crop with a margin, downscale big
+`reject_cut_off`, `border_margin_px`), crop with a margin (a view, no copy, when possible), downscale big
 crops to `work_px`, fit the shape (`edgegrasp.grasp.shapes`), map back to
 full-image pixels, then depth (`params.depth_mode`: the top surface of the
 dish where the jaws close), camera XYZ (`CameraIntrinsics.deproject`) and
@@ -47,6 +47,53 @@ the distance to the nearest valid grasp point, all shapes):
 - Tried and dropped: a harmonic (n-fold Fourier) polygon yaw (median yaw error
   0.5 -> 1.1 deg on real outlines), a thresholded-gradient support map instead
   of the second Canny (no faster, p95 worse).
+
+Speed and accuracy pass (seeds 5000-5299, checked on 1000-1299; CPU ms per
+detection, median, `--cv-threads 1`, on 2 cores shared with a training run, so
+only ratios of interleaved runs mean anything; px = median / p95, all shapes):
+
+- Bug fix: the support's orientation check indexed the HxWx3 colour gradients
+  as HxW and compared raw gradients with a cosine (it passed almost anything).
+  With the unit gradient of the strongest channel at the sample pixel: square
+  p95 6.3 -> 3.8, all p95 5.8 -> 4.7.
+- Shared maps: one blur (`blur_ksize` 7, the same pixels as OpenCV's 9 for
+  sigma 1.2), one per-channel Sobel whose strongest channel feeds both Canny
+  maps (identical to colour Canny) and the orientation check, a dilation for
+  the near-edge map, the colour mask from a 64x8 histogram and its back
+  projection, lazy gray, depth statistics on the raw integer units with
+  partial-sort medians, no default-params construction per call: ~0.8x.
+- Batched, vectorised scoring (all candidates of one kind in one support
+  lookup via cv2.remap; outline samples, extents and areas of all polygons in
+  one pass; side snapping of all rectangles in one pass; closed-form Kasa and
+  line fits): ~0.75x; same errors.
+- Circles: HoughCircles on the edge map downscaled to `circle_hough_px` 48
+  (p95 3.7 -> 3.3), the inscribed circle scored with the Hough circles, no
+  mask-outline candidates (`circle_mask_outlines`: never changed median/p95):
+  circle ~0.6x.
+- Squares: Hough at 1 deg (`hough_theta_deg`; p95 3.8 / 5.3 -> 4.2 / 4.4 on
+  seeds 5000 / 1000), Otsu-outline rectangle dropped (`square_mask_outlines`;
+  never won). Ellipses: 3 edge chains (`ellipse_max_chains`, same errors),
+  no Otsu-outline fit. Vertex-only contours where outlines are sampled,
+  hulled or boxed (same polygons).
+- Irregular: hull of the Canny edge chains instead of the paper's short
+  HoughLinesP segments (`irregular_hull_source`; the same outline for a tenth
+  of the time), long-edge Hough skipped when no long edge shows; a band along
+  a box diagonal (the box centre) when no outline fits the box
+  (`irregular_stick_score` 0.1): irregular p95 11.1 / 11.7 -> 6.3 / 6.9 px,
+  median 1.01 / 1.41 -> 0.84 / 1.05. With boxes jittered +-2 px its p95 is
+  10.0 -> 6.4 but its median 1.1 -> 1.5 (jittered boxes fit worse, so the band
+  is taken more often).
+- Total (bench, 60 scenes, 3 interleaved pairs): 3.3 -> 1.4 ms per detection
+  (0.43x; circle 0.34x, square 0.29x, polygon 0.50x, ellipse 0.50x, irregular
+  0.47x); 300 scenes px 0.60 / 5.84 -> 0.55 / 4.87, 3-D median 1.33 -> 1.33 mm.
+- Tried and dropped: `work_px` 80 / 64 / 48 (only 5 / 12 / 19 % faster: the
+  cost is mostly per OpenCV / numpy call, not per pixel; irregular and polygon
+  lose accuracy), INTER_LINEAR or box + linear downscaling (5x faster resize,
+  square and irregular medians worse), crop margin 0.08 (4 %, polygon ok
+  lower), Hough at 1 deg for irregular outlines or 1.5-2 deg for long edges
+  (irregular medians worse), an AND of the weak Canny with the strong
+  threshold instead of the second Canny, early acceptance at 0.8, long-edge
+  prechecks on chain elongation or approxPolyDP (they missed long edges).
 """
 
 from __future__ import annotations

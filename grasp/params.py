@@ -51,7 +51,8 @@ class GraspParams:
     """On the box sides facing the principal point a deep dish's outer wall may widen the box by up
     to this fraction of the box centre's distance from the principal point."""
     early_accept_score: float = 0.9
-    """When the paper's candidate scores at least this, the alternatives are not built (speed)."""
+    """When the paper's candidate scores at least this, the costlier alternatives are not built (speed;
+    the circle inscribed in the box is cheap and always scored with the Hough circles)."""
     prefer_paper_margin: float = 0.03
     """The paper's candidate wins when it scores within this of the best one."""
     note_method: bool = False
