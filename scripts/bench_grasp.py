@@ -9,7 +9,8 @@ more than --max-occluded), per shape type:
   yaw_med          yaw error modulo yaw_symmetry_deg (deg; square and polygon only, where the
                    yaw is a property of the outline, not of the chosen point)
   ok               share of dishes with an ok grasp (and with depth: share with 3-D)
-  ms_med           extraction time per detection (median wall-clock ms; includes depth)
+  ms_med           extraction time per detection (median wall-clock ms; includes depth; with
+                   --repeat N each detection's fastest of N runs)
   cpu_ms_med       the same in process CPU time (less sensitive to other load on the machine)
 
 Also reported: how many dishes cut by the image border are rejected ("cut off").
@@ -150,9 +151,12 @@ def run(args: argparse.Namespace) -> dict:
                 cut["touching"] += 1
                 cut["touching_rejected"] += int((not g.ok) and g.reason == CUT_OFF_REASON)
                 continue
-            t0, c0 = time.perf_counter(), time.process_time()
-            g = extract_grasp(sc.image, box, o.shape, depth=sc.depth_mm, camera=cam, params=params)
-            dt, dc = (time.perf_counter() - t0) * 1000.0, (time.process_time() - c0) * 1000.0
+            dt = dc = float("inf")
+            for _ in range(max(1, args.repeat)):  # the fastest of --repeat runs: less sensitive to other load
+                t0, c0 = time.perf_counter(), time.process_time()
+                g = extract_grasp(sc.image, box, o.shape, depth=sc.depth_mm, camera=cam, params=params)
+                dt = min(dt, (time.perf_counter() - t0) * 1000.0)
+                dc = min(dc, (time.process_time() - c0) * 1000.0)
             st = stats[o.shape]
             st["ms"].append(dt)
             st["cpu_ms"].append(dc)
@@ -188,6 +192,7 @@ def run(args: argparse.Namespace) -> dict:
         "config": {
             "scenes": args.scenes, "seed": args.seed, "imgsz": args.imgsz, "jitter": args.jitter,
             "model": args.model, "max_occluded": args.max_occluded, "cv_threads": cv2.getNumThreads(),
+            "repeat": args.repeat,
         },
         "targets": TARGETS,
         "rows": rows,
@@ -229,7 +234,8 @@ def print_table(res: dict) -> None:
           f"inside but touching it: {c['touching_rejected']}/{c['touching']} rejected (by design, not counted above)")
     cfg = res["config"]
     print(f"boxes: {'model ' + cfg['model'] if cfg['model'] else 'truth, jitter +-%g px' % cfg['jitter']}; "
-          f"scenes {cfg['scenes']} from seed {cfg['seed']}; OpenCV threads {cfg['cv_threads']}")
+          f"scenes {cfg['scenes']} from seed {cfg['seed']}; OpenCV threads {cfg['cv_threads']}"
+          + (f"; times: fastest of {cfg['repeat']} runs" if cfg.get("repeat", 1) > 1 else ""))
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -244,6 +250,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--cv-threads", type=int, default=1,
                     help="cv2.setNumThreads for the run (1: small crops gain nothing from threads, and the "
                     "robot shares its cores with the detector); -1 leaves OpenCV's default")
+    ap.add_argument("--repeat", type=int, default=1,
+                    help="time each extraction this many times and keep the fastest (1: a single run, as the "
+                    "runtime does; more: timings less disturbed by other load)")
     ap.add_argument("--cache", default=None, help="cache rendered scenes in this folder (for repeated tuning runs)")
     ap.add_argument("--shapes", default=None, help="comma-separated shape types to evaluate (default all)")
     ap.add_argument("--json", default=None, help="write the results here ('-' for stdout)")

@@ -1,0 +1,29 @@
+"""scripts/bench_grasp.py runs end to end on a couple of rendered scenes (accuracy rows, timing options)."""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+from pathlib import Path
+
+import pytest
+
+SCRIPT = Path(__file__).resolve().parents[2] / "scripts" / "bench_grasp.py"
+
+
+def _load():
+    spec = importlib.util.spec_from_file_location("bench_grasp", SCRIPT)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def test_bench_grasp_rows_and_repeat(tmp_path: Path) -> None:
+    pytest.importorskip("edgegrasp.synth")
+    bench = _load()
+    out = tmp_path / "r.json"
+    assert bench.main(["--scenes", "2", "--seed", "5000", "--repeat", "2", "--json", str(out), "--cache", str(tmp_path / "c")]) == 0
+    res = json.loads(out.read_text())
+    assert res["config"]["repeat"] == 2 and res["config"]["cv_threads"] == 1
+    row = res["rows"]["all"]
+    assert row["n"] > 0 and row["ok"] > 0.5 and row["cpu_ms_med"] > 0 and row["px_med"] is not None
