@@ -782,19 +782,6 @@ def _segment_intersections(lines: np.ndarray, angle_tol_deg: float, reach: float
     return p[i[ok]] + s[ok, None] * d[i[ok]]
 
 
-def _intersect_lines(p1: np.ndarray, d1: np.ndarray, p2: np.ndarray, d2: np.ndarray) -> np.ndarray | None:
-    cross = d1[0] * d2[1] - d1[1] * d2[0]
-    if abs(cross) < 1e-9:
-        return None
-    w = p2 - p1
-    s = (w[0] * d2[1] - w[1] * d2[0]) / cross
-    return p1 + s * d1
-
-
-def _rect_score(crop: Crop, rect: cvc.Rect) -> float:
-    return float(_rect_scores(crop, [rect])[0])
-
-
 def _fit_lines(feat: np.ndarray, w: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Total least-squares lines through K weighted point sets at once.
 
@@ -1085,10 +1072,6 @@ def fit_square(crop: Crop) -> ShapeFit:
 # ---------------------------------------------------------------- polygon
 
 
-def _contour_score(crop: Crop, c: np.ndarray) -> float:
-    return float(_contour_scores(crop, [c])[0])
-
-
 def fit_polygon(crop: Crop) -> ShapeFit:
     p = crop.params
     cands: list[np.ndarray] = []
@@ -1137,19 +1120,6 @@ def _ellipse_band(pts: np.ndarray, e: cvc.Ellipse, band: float) -> np.ndarray:
 _COS72, _SIN72 = _UNIT72[:, 0], _UNIT72[:, 1]
 
 
-def _ellipse_pts(e: cvc.Ellipse, n: int = 72) -> tuple[np.ndarray, np.ndarray]:
-    """n points on the ellipse and the unit normals there."""
-    t = np.linspace(0, 2 * np.pi, n, endpoint=False)
-    th = np.radians(e.major_deg)
-    c, s_ = np.cos(th), np.sin(th)
-    x, y = e.a * np.cos(t), e.b * np.sin(t)
-    nx, ny = np.cos(t) / max(e.a, 1e-9), np.sin(t) / max(e.b, 1e-9)
-    nn = np.hypot(nx, ny)
-    pts = np.stack([e.center[0] + x * c - y * s_, e.center[1] + x * s_ + y * c], 1)
-    nrm = np.stack([(nx * c - ny * s_) / nn, (nx * s_ + ny * c) / nn], 1)
-    return pts, nrm
-
-
 def _ellipse_scores(crop: Crop, es: list[cvc.Ellipse]) -> np.ndarray:
     """Scores of ellipses (72 outline points each; misfit of their exact extent)."""
     if not es:
@@ -1167,13 +1137,6 @@ def _ellipse_scores(crop: Crop, es: list[cvc.Ellipse]) -> np.ndarray:
     hy = np.sqrt((a * s_) ** 2 + (b * c) ** 2)[:, 0]
     half = np.stack([hx, hy], -1)
     return crop.score(pts, E[:, :2] - half, E[:, :2] + half, normals=nrm)
-
-
-def _ellipse_extent(e: cvc.Ellipse) -> tuple[np.ndarray, np.ndarray]:
-    th = np.radians(e.major_deg)
-    hx = np.sqrt((e.a * np.cos(th)) ** 2 + (e.b * np.sin(th)) ** 2)
-    hy = np.sqrt((e.a * np.sin(th)) ** 2 + (e.b * np.cos(th)) ** 2)
-    return e.center - (hx, hy), e.center + (hx, hy)
 
 
 def _ellipse_ok(crop: Crop, e: cvc.Ellipse) -> bool:
