@@ -12,6 +12,18 @@ import numpy as np
 from edgegrasp.grasp.params import GraspParams
 
 
+
+def _frame(depth: np.ndarray | None) -> tuple[np.ndarray | None, str | None]:
+    """The depth frame as HxW, or (None, why not); a missing frame is not an error."""
+    if depth is None:
+        return None, None
+    d = np.asarray(depth)
+    if d.ndim == 3 and d.shape[2] == 1:
+        d = d[:, :, 0]
+    if d.ndim != 2:
+        return None, f"depth: frame has shape {d.shape}, expected HxW"
+    return d, None
+
 def depth_to_metres(values: np.ndarray, depth_scale: float = 0.001) -> np.ndarray:
     """Depth values (integer units or float metres) -> float64 metres with holes as NaN."""
     a = np.asarray(values)
@@ -49,13 +61,9 @@ def depth_at(
     frame, a point outside the frame, or a window with too few valid pixels.
     """
     p = params or GraspParams()
-    if depth is None:
-        return None, None
-    d = np.asarray(depth)
-    if d.ndim == 3 and d.shape[2] == 1:
-        d = d[:, :, 0]
-    if d.ndim != 2:
-        return None, f"depth: frame has shape {d.shape}, expected HxW"
+    d, note = _frame(depth)
+    if d is None:
+        return None, note
     if not (np.isfinite(u) and np.isfinite(v)):
         return None, "depth: grasp point is not finite"
     h, w = d.shape
@@ -91,13 +99,9 @@ def top_surface_depth(
     of the depths closer than `depth_near_tol_m` to the anchor.
     """
     p = params or GraspParams()
-    if depth is None:
-        return None, None
-    d = np.asarray(depth)
-    if d.ndim == 3 and d.shape[2] == 1:
-        d = d[:, :, 0]
-    if d.ndim != 2:
-        return None, f"depth: frame has shape {d.shape}, expected HxW"
+    d, note = _frame(depth)
+    if d is None:
+        return None, note
     H, W = d.shape
     reg = np.asarray(region)
     if reg.dtype == bool:
