@@ -223,3 +223,21 @@ def topological_sort(model: onnx.ModelProto) -> onnx.ModelProto:
     del graph.node[:]
     graph.node.extend(nodes[i] for i in order)
     return model
+
+
+#: module scope of the detection head in the exporter's node names ("/head/cls_convs.0/...")
+HEAD_SCOPE = "/head/"
+
+
+def with_float_head(model: onnx.ModelProto, tail: HeadTail) -> HeadTail:
+    """`tail` widened to every node of the head's module scope (its stems and branches too).
+
+    The exporter names nodes by module path; a graph without such names (another
+    exporter) keeps the position-found tail alone.
+    """
+    pred = set(tail.pred_convs)
+    head = [n.name for n in model.graph.node if n.name.startswith(HEAD_SCOPE) and n.name not in pred]
+    if not head:
+        return tail
+    decode = tuple(dict.fromkeys(tuple(tail.decode_nodes) + tuple(head)))
+    return HeadTail(pred_convs=tail.pred_convs, decode_nodes=decode, pred_channels=tail.pred_channels)

@@ -45,7 +45,7 @@ import numpy as np
 import onnx
 
 from edgegrasp.export.errors import ExportError
-from edgegrasp.export.graph import HeadTail, find_head_tail
+from edgegrasp.export.graph import HeadTail, find_head_tail, with_float_head
 
 CALIB_METHODS = ("minmax", "percentile", "entropy")
 TARGETS = ("cpu", "tensorrt")
@@ -60,6 +60,11 @@ class CalibrationOptions:
     num_quantized_bins: int = 128
     #: images per collect_data call: bounds the calibrator's memory
     chunk: int = 8
+    #: keep the whole detection head (stems, branches, predictors, decode) in float, not only its
+    #: predictors and decode: measured on yolo-gs-synth, INT8 mAP@0.5:0.95 went from -4.0 to -0.6
+    #: points of FP32 and latency did not suffer (the head is depthwise convs, which gain nothing
+    #: from INT8 here, and its Q/DQ pairs cost time)
+    float_head: bool = True
 
     def __post_init__(self) -> None:
         if self.method not in CALIB_METHODS:
@@ -393,6 +398,8 @@ def quantize_int8(
         pre_path = work / "pre.onnx"
         pre = pre_process(model, pre_path, dynamic_batch)
         tail = find_head_tail(pre, num_classes, levels)
+        if options.float_head:
+            tail = with_float_head(pre, tail)
         onnx.save(pre, str(pre_path))  # with the node names find_head_tail may have added
         log(f"INT8: calibrating ({options.method}) ...")
         nodes = {n.name: n for n in pre.graph.node}

@@ -6,6 +6,8 @@ import json
 
 import numpy as np
 import onnx
+
+from edgegrasp.export.graph import HEAD_SCOPE
 import onnxruntime as ort
 
 from edgegrasp.export import find_head_tail, read_metadata
@@ -53,9 +55,13 @@ def test_int8_qdq_and_float_head(tmp_path, fp32_path, int8_path):
     for name in quant["float_convs"]:
         w = inits[convs[name].input[1]]
         assert w.data_type == onnx.TensorProto.FLOAT  # float weights, no DequantizeLinear in front
-    # every other conv reads dequantized int8 weights
+    # the rest of the head stays float too (float_head, the default); every body conv reads
+    # dequantized int8 weights
     producers = {o: n for n in q.graph.node for o in n.output}
-    body = [c for n, c in convs.items() if n not in quant["float_convs"]]
+    head = [c for n, c in convs.items() if n.startswith(HEAD_SCOPE) and n not in quant["float_convs"]]
+    assert head and all(inits[c.input[1]].data_type == onnx.TensorProto.FLOAT for c in head if c.input[1] in inits)
+    assert all(c.input[1] in inits for c in head)
+    body = [c for n, c in convs.items() if n not in quant["float_convs"] and not n.startswith(HEAD_SCOPE)]
     assert body and all(producers[c.input[1]].op_type == "DequantizeLinear" for c in body)
 
     # onnxruntime fuses the QDQ pattern into QLinearConv
