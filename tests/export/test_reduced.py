@@ -6,11 +6,10 @@ import json
 
 import numpy as np
 import onnx
-
-from edgegrasp.export.graph import HEAD_SCOPE
 import onnxruntime as ort
 
 from edgegrasp.export import find_head_tail, read_metadata
+from edgegrasp.export.graph import HEAD_SCOPE
 from edgegrasp.export.calibration import calibration_set, iter_batches
 from edgegrasp.export.quantize import CalibrationOptions, check_float_tail, collect_ranges, pre_process
 from edgegrasp.export.verify import run_onnx
