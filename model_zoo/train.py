@@ -111,8 +111,8 @@ class EpochSampler(Sampler[int]):
     def __iter__(self) -> Iterator[int]:
         g = torch.Generator().manual_seed(self.seed * 100003 + self.epoch)
         perm = torch.randperm(self.n, generator=g).tolist()
-        per = len(self) 
-        perm = (perm * ((per * self.world) // max(1, self.n) + 1))[: per * self.world]  # pad to equal shards
+        total = len(self) * self.world
+        perm = (perm * (total // max(1, self.n) + 1))[:total]  # repeat the start so every shard is equally long
         return iter(perm[self.rank :: self.world])
 
     def __len__(self) -> int:
