@@ -298,6 +298,7 @@ def build_report(
     max_images: int | None = None,
     calib_images: int = 100,
     title: str | None = None,
+    ablation_families: Sequence[str] | None = None,
     log: Log = _nolog,
 ) -> dict:
     """Evaluate, time and compare; write report.md / report.html / results.json / results.csv / plots (see module doc)."""
@@ -320,6 +321,9 @@ def build_report(
         ds.samples = ds.samples[:max_images]
     rows, notes = resolve_rows(models, list(precisions), out, data, export, peers, list(ds.names), calib_images,
                                split, log)
+    picked, why = _ablation_families(rows, ablation_families)  # before the slow part: a bad --ablation fails at once
+    if why:
+        notes.append(why)
     notes += evaluate_rows(rows, ds, threads=max(threads), log=log)
 
     # complexity: one count per family (the architecture does not change with precision)
@@ -352,7 +356,7 @@ def build_report(
     if robustness and robustness > 0:
         rob = _robustness(rows, robustness, robustness_all, max(threads), size, notes, log)
 
-    ablation = _ablation(rows)
+    ablation = _ablation(rows, picked)
     env = environment(threads)
     settings = {
         "data": str(data), "split": split, "images": len(ds.samples), "classes": list(ds.names),
@@ -421,24 +425,52 @@ def _robustness(rows, n, all_rows, threads, size, notes, log) -> dict | None:
     return run_robustness(dets, n, imgsz=size, log=log)
 
 
-def _ablation(rows: Sequence[Row]) -> dict | None:
-    """Table III: present only when yolo-gs, yolo-gs-ghost and yolo-gs-conv are all among the rows."""
-    by_variant: dict[str, list[Row]] = {}
+def _ablation_families(rows: Sequence[Row], chosen: Sequence[str] | None) -> tuple[dict[str, str] | None, str | None]:
+    """Variant -> the family that stands for it in Table III, or (None, why not).
+
+    `chosen` names the three families (`--ablation`); without it each neck variant must come from exactly one
+    family, since a longer-trained yolo-gs next to 10-epoch ghost / conv models would not be a fair comparison.
+    """
+    fams: dict[str, str] = {}  # family -> variant
     for r in rows:
         if r.kind == "edgegrasp" and r.model in ABLATION:
-            by_variant.setdefault(r.model, []).append(r)
+            fams.setdefault(r.family, r.model)
+    if chosen:
+        chosen = list(chosen)
+        unknown = [f for f in chosen if f not in fams]
+        if unknown:
+            known = ", ".join(fams) or "none"
+            raise BenchError(f"--ablation: {', '.join(unknown)} is not a yolo-gs / -ghost / -conv model family of "
+                             f"this report (families: {known})")
+        picked = {fams[f]: f for f in chosen}
+        if len(chosen) != len(ABLATION) or set(picked) != set(ABLATION):
+            raise BenchError("--ablation needs one family per neck variant, yolo-gs, yolo-gs-ghost and yolo-gs-conv; "
+                             f"got {', '.join(f'{f} ({fams[f]})' for f in chosen)}")
+        return picked, None
+    by_variant: dict[str, list[str]] = {}
+    for f, v in fams.items():
+        by_variant.setdefault(v, []).append(f)
     if set(by_variant) != set(ABLATION):
+        return None, None  # not an ablation report: no table, nothing to say
+    several = {v: fs for v, fs in by_variant.items() if len(fs) > 1}
+    if several:
+        what = "; ".join(f"{v}: {', '.join(fs)}" for v, fs in several.items())
+        return None, (f"neck ablation (Table III) left out: several families of one variant ({what}); "
+                      "name the three trained the same way with --ablation")
+    return {v: fs[0] for v, fs in by_variant.items()}, None
+
+
+def _ablation(rows: Sequence[Row], picked: dict[str, str] | None) -> dict | None:
+    """Table III rows for the picked families, at the first precision all three have."""
+    if not picked:
         return None
-    common = [p for p in PRECISIONS if all(any(r.precision == p for r in by_variant[v]) for v in ABLATION)]
+    have = {v: {r.precision: r for r in rows if r.family == f} for v, f in picked.items()}
+    common = [p for p in PRECISIONS if all(p in have[v] for v in ABLATION)]
     if not common:
         return None
     prec = common[0]
-    picked = {}
-    for v in ABLATION:
-        fams = list(dict.fromkeys(r.family for r in by_variant[v] if r.precision == prec))
-        picked[v] = next(r for r in by_variant[v] if r.precision == prec and r.family == fams[0])
-    return {"precision": prec, "rows": [{"variant": v, "neck": ABLATION[v], "label": picked[v].label,
-                                         "family": picked[v].family} for v in ABLATION]}
+    return {"precision": prec, "rows": [{"variant": v, "neck": ABLATION[v], "label": have[v][prec].label,
+                                         "family": picked[v]} for v in ABLATION]}
 
 
 # ------------------------------------------------------------------------------ formatting

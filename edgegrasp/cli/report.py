@@ -45,6 +45,11 @@ def report(
     max_images: Optional[int] = typer.Option(None, "--max-images", min=1, help="Evaluate on the first N images only."),
     calib_images: int = typer.Option(100, "--calib-images", min=1, help="INT8 calibration images with --export."),
     title: Optional[str] = typer.Option(None, "--title", help="Report title."),
+    ablation: Optional[str] = typer.Option(
+        None, "--ablation", help="The three model families (file stems without the precision) for the neck "
+                                 "ablation, Table III: one yolo-gs, one yolo-gs-ghost, one yolo-gs-conv, trained "
+                                 "the same way. Needed when a variant comes in several families."
+    ),
     as_json: bool = typer.Option(False, "--json", help="Print results.json to stdout (progress goes to stderr)."),
 ) -> None:
     """Evaluate and time every model at every precision; write report.md, report.html, results.json/.csv and plots."""
@@ -71,7 +76,8 @@ def report(
             model_args, data, out, precisions=split_list([precisions]), export=export, peers=peer_args,
             robustness=robustness, robustness_all=robustness_all, threads=parse_threads(threads), runs=runs,
             warmup=warmup, frames=frames, memory=memory, split=split, max_images=max_images,
-            calib_images=calib_images, title=title, log=log,
+            calib_images=calib_images, title=title,
+            ablation_families=split_list([ablation]) if ablation else None, log=log,
         )
     except (BenchError, FileNotFoundError) as e:
         raise fail(str(e))

@@ -160,3 +160,27 @@ def test_no_ablation_without_all_three_necks_and_cli(neck_models, tiny_data, ben
     bad = CliRunner().invoke(app, ["report", "--models", str(gs), "--data", str(tiny_data), "--out", str(out),
                                    "--precisions", "fp64"])
     assert bad.exit_code == 2 and "--precisions" in bad.output
+
+
+def test_ablation_with_two_yolo_gs_families_needs_a_choice(neck_models, make_toy, preds_of, names, tiny_data,
+                                                          bench_dir):
+    gs, _, ghost, conv = neck_models
+    # a second yolo-gs (say, the longer-trained shipped model) next to the three trained the same way
+    other = make_toy("yolo-gs", preds=preds_of([(30, 30, 8, 8, 0.7, 1, 0.8)], len(names)), name="long-gs-fp32.onnx",
+                     folder=bench_dir / "necks2")
+    fast = dict(precisions=["fp32"], threads=[1], runs=1, warmup=0, frames=1, memory=False)
+    models = [str(other), str(gs), str(ghost), str(conv)]
+    res = build_report(models, tiny_data, bench_dir / "report3", **fast)
+    assert res["ablation"] is None
+    assert any("several families" in n and "long-gs" in n and "neck-gs" in n for n in res["notes"])
+    res = build_report(models, tiny_data, bench_dir / "report4", ablation_families=["neck-gs", "neck-ghost",
+                                                                                     "neck-conv"], **fast)
+    assert [r["label"] for r in res["ablation"]["rows"]] == ["neck-gs fp32", "neck-ghost fp32", "neck-conv fp32"]
+    assert "Neck ablation" in (bench_dir / "report4" / "report.md").read_text()
+    common = ["report", *models, "--data", str(tiny_data), "--out", str(bench_dir / "report5"), "--precisions", "fp32",
+              "--threads", "1", "--runs", "1", "--no-memory"]
+    r = CliRunner().invoke(app, common + ["--ablation", "neck-gs,long-gs,neck-conv"])  # two yolo-gs, no ghost
+    assert r.exit_code == 2 and "one family per neck variant" in r.output and "long-gs (yolo-gs)" in r.output
+    r = CliRunner().invoke(app, common + ["--ablation", "neck-gs,nothing,neck-conv"])
+    assert r.exit_code == 2 and "nothing is not a yolo-gs" in r.output
+    assert not (bench_dir / "report5" / "report.md").exists()  # refused before any evaluation or timing
