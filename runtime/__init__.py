@@ -10,6 +10,9 @@ Detector(model_path, threads=None, providers=None, conf=0.25, iou=0.45, max_det=
 GraspPipeline(detector, camera=None, cam_to_robot=None, grasp_params=None, gripper=None)
     .run(color, depth=None) -> FrameResult (.detections, .grasps, .pick_order,
     .picks, .timings, .to_json()).
+StreamPipeline(model_path, streams=2, threads_per_stream=None, **pipeline_options)
+    .map(frames) -> FrameResults in input order, N single-thread pipelines side by side
+    (throughput on small CPUs; edgegrasp.runtime.streams).
 read_model_info(path) -> ModelInfo; ModelLoadError / ModelMetadataError.
 letterbox(image, imgsz, pad_value=114) -> (chw float32, LetterboxTransform); to_rgb(image, color).
 batched_nms / postprocess (numpy, class-aware; edgegrasp.runtime.nms).
@@ -40,6 +43,7 @@ from edgegrasp.runtime.sources import (
     read_depth,
     read_image,
 )
+from edgegrasp.runtime.streams import FrameError, StreamPipeline
 
 __all__ = [
     "PAPER_THRESHOLDS",
@@ -47,6 +51,7 @@ __all__ = [
     "DepthMissingError",
     "Detector",
     "Frame",
+    "FrameError",
     "FrameResult",
     "GraspPipeline",
     "ImageReadError",
@@ -58,6 +63,7 @@ __all__ = [
     "ModelNotFoundError",
     "Preprocess",
     "SourceError",
+    "StreamPipeline",
     "Thresholds",
     "Timing",
     "batched_nms",

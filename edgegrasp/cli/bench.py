@@ -32,6 +32,10 @@ def bench(
     memory: bool = typer.Option(True, "--memory/--no-memory", help="Measure load time and peak RSS of each model "
                                                                   "in a fresh subprocess."),
     grasps: bool = typer.Option(True, "--grasps/--no-grasps", help="Include grasp extraction in the pipeline timing."),
+    streams: int = typer.Option(0, "--streams", min=0, help="Also measure pipeline throughput of N single-thread "
+                                                            "pipelines side by side (StreamPipeline) against one "
+                                                            "pipeline with the largest --threads (0: off)."),
+    stream_frames: int = typer.Option(40, "--stream-frames", min=1, help="Frames per throughput block (3 blocks)."),
     as_json: bool = typer.Option(False, "--json", help="Print one JSON object (progress goes to stderr)."),
 ) -> None:
     """Benchmark models on real frames: inference alone and the whole pipeline, interleaved round-robin."""
@@ -51,13 +55,19 @@ def bench(
             frame_list, desc = bench_frames(frames, frame_size, source)
             result = run_benchmark(specs, thread_list, runs=runs, warmup=warmup, frames=frame_list, frames_desc=desc,
                                    memory=memory, pipeline=grasps, log=log)
+            throughput = None
+            if streams:
+                from edgegrasp.bench.throughput import run_throughput
+
+                throughput = run_throughput(specs, streams=streams, threads=max(thread_list), frames=frame_list,
+                                            frames_per_block=stream_frames, log=log)
     except BenchError as e:
         raise fail(str(e))
     except (FileNotFoundError, ValueError) as e:
         raise fail(str(e))
 
     if as_json:
-        typer.echo(json.dumps(result.to_dict(), indent=2))
+        typer.echo(json.dumps({**result.to_dict(), **({"throughput": throughput} if throughput else {})}, indent=2))
         return
     from rich.console import Console
     from rich.table import Table
@@ -81,6 +91,20 @@ def bench(
         console.print("peak MB: peak RSS added by the model, measured alone in a fresh process.", highlight=False)
     from rich.markup import escape
 
+    if throughput:
+        from edgegrasp.bench.throughput import throughput_table
+
+        st = throughput["settings"]
+        t2 = Table(title=f"pipeline throughput: 1 pipeline x {st['threads']} threads against {st['streams']} "
+                         f"pipelines x {st['threads_per_stream']} (median of {st['blocks']} blocks of "
+                         f"{st['frames_per_block']} frames)")
+        for col in ("model", "1 pipeline FPS", "frame ms", f"{st['streams']} streams FPS", "frame ms", "speed-up"):
+            t2.add_column(col, justify="left" if col == "model" else "right", no_wrap=col == "model")
+        for row in throughput_table(throughput):
+            t2.add_row(*[_esc(c) for c in row])
+        console.print(t2)
+        console.print("streams: frames in flight on every core at once; each frame takes about a one-thread "
+                      "pipeline's time (frame ms), results stay in order.", highlight=False)
     for label, value in environment_lines(result.environment):
         console.print(f"[bold]{escape(label)}:[/] {escape(str(value))}", highlight=False)
 

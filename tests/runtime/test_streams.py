@@ -1,0 +1,112 @@
+"""StreamPipeline: N single-thread pipelines side by side give the sequential pipeline's results, in order."""
+
+from __future__ import annotations
+
+import threading
+
+import cv2
+import numpy as np
+import pytest
+
+from edgegrasp.runtime import Detector, FrameError, GraspPipeline, StreamPipeline, open_source
+from edgegrasp.runtime.preprocess import letterbox_transform
+
+
+def _scenes(n: int) -> list[tuple[np.ndarray, np.ndarray, str]]:
+    """Frames that differ: the plate moves, so a result handed back out of order would show."""
+    out = []
+    for i in range(n):
+        img = np.full((160, 200, 3), 30, np.uint8)
+        cv2.circle(img, (100, 80), 30, (220, 220, 220), -1, cv2.LINE_AA)
+        cv2.putText(img, str(i), (5, 150), cv2.FONT_HERSHEY_SIMPLEX, 0.5, (90, 90, 90), 1)
+        out.append((img, np.full((160, 200), 400 + 10 * i, np.uint16), f"frame{i}.png"))
+    return out
+
+
+@pytest.fixture
+def plate_model(make_model, rows_to_preds):
+    t = letterbox_transform((160, 200), (64, 64))
+    x1, y1, x2, y2 = t.to_input([[64, 44, 136, 116]])[0]
+    return make_model(rows_to_preds([((x1 + x2) / 2, (y1 + y2) / 2, x2 - x1, y2 - y1, 0.95, 0, 1.0)], anchors=4))
+
+
+def test_results_match_the_sequential_pipeline_in_order(plate_model):
+    frames = _scenes(9)
+    seq = GraspPipeline(Detector(plate_model, threads=1))
+    want = [seq.run(c, d, name=n) for c, d, n in frames]
+    with StreamPipeline(plate_model, streams=3, threads_per_stream=1, max_pending=4) as sp:
+        assert len(sp.pipelines) == 3 and all(p.detector.threads == 1 for p in sp.pipelines)
+        got = sp.run_all(frames)
+        assert sp.run_all([]) == []
+        only_color = sp.run_all(c for c, _, _ in frames[:2])  # images alone: no depth, no name
+    assert [r.name for r in got] == [n for _, _, n in frames]
+    for g, w in zip(got, want):
+        np.testing.assert_array_equal(g.detections.xyxy, w.detections.xyxy)
+        assert g.grasps[0].ok and (g.grasps[0].u, g.grasps[0].v) == (w.grasps[0].u, w.grasps[0].v)
+        assert g.grasps[0].depth_m == pytest.approx(w.grasps[0].depth_m)  # each frame kept its own depth
+        assert g.pick_order == w.pick_order == [0]
+        assert set(g.timings) == set(w.timings)
+    assert [round(r.grasps[0].depth_m * 1000) for r in got] == [400 + 10 * i for i in range(9)]
+    assert only_color[0].grasps[0].depth_m is None and only_color[0].name is None
+
+
+def test_source_frames_and_bounded_prefetch(plate_model, tmp_path):
+    for c, _, n in _scenes(5):
+        cv2.imwrite(str(tmp_path / n), c)
+    pulled = []
+
+    def counting(source):
+        for f in source:
+            pulled.append(f.name)
+            yield f
+
+    with StreamPipeline(plate_model, streams=2, threads_per_stream=1, max_pending=2) as sp, \
+            open_source(str(tmp_path)) as src:
+        it = sp.map(counting(src))
+        first = next(it)
+        assert first.name == "frame0.png" and len(pulled) <= 3  # never more than max_pending ahead
+        rest = list(it)
+    assert [r.name for r in rest] == [f"frame{i}.png" for i in range(1, 5)]
+
+
+def test_a_bad_frame_names_its_index_and_stops_the_stream(plate_model):
+    frames = _scenes(6)
+    bad = (frames[0][0], np.zeros((10, 10), np.uint16), "broken.png")  # depth of the wrong size
+    submitted = []
+
+    def feed():
+        for i, f in enumerate(frames[:2] + [bad] + frames[2:]):
+            submitted.append(i)
+            yield f
+
+    with StreamPipeline(plate_model, streams=2, threads_per_stream=1, max_pending=2) as sp:
+        it = sp.map(feed())
+        assert [next(it).name, next(it).name] == ["frame0.png", "frame1.png"]
+        with pytest.raises(FrameError) as e:
+            next(it)
+        assert e.value.index == 2 and e.value.name == "broken.png" and "frame 2 (broken.png)" in str(e.value)
+        assert "depth" in str(e.value)
+        assert max(submitted) <= 4  # bounded look-ahead: the rest of the stream was never pulled
+        assert [r.name for r in sp.run_all(frames[:2])] == ["frame0.png", "frame1.png"]  # still usable
+    with pytest.raises(TypeError, match="source Frame, an image"):
+        with StreamPipeline(plate_model, streams=1) as sp:
+            sp.run_all(["not a frame"])
+
+
+def test_workers_run_concurrently_and_arguments_are_checked(plate_model, monkeypatch):
+    seen: set[str] = set()
+    barrier = threading.Barrier(2, timeout=10)
+    real = GraspPipeline.run
+
+    def run(self, *a, **k):
+        seen.add(threading.current_thread().name)
+        barrier.wait()  # both workers must be inside run() at once, else this times out
+        return real(self, *a, **k)
+
+    monkeypatch.setattr(GraspPipeline, "run", run)
+    with StreamPipeline(plate_model, streams=2, threads_per_stream=1) as sp:
+        assert len(sp.run_all(_scenes(4))) == 4
+    assert len(seen) == 2
+    for kw in ({"streams": 0}, {"streams": 2, "threads_per_stream": 0}, {"streams": 3, "max_pending": 2}):
+        with pytest.raises(ValueError):
+            StreamPipeline(plate_model, **kw)
