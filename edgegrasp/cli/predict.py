@@ -65,7 +65,8 @@ def predict(
     iou: Optional[float] = typer.Option(None, "--iou", min=0.0, max=1.0, help="NMS IoU threshold (default 0.45, or the preset's)."),
     preset: str = typer.Option("default", "--preset", help="Threshold preset: default (0.25 / 0.45) or paper (0.5 / 0.3)."),
     max_det: int = typer.Option(300, "--max-det", min=1, help="Maximum detections per image."),
-    threads: Optional[int] = typer.Option(None, "--threads", min=1, help="onnxruntime intra-op threads (default: all cores)."),
+    threads: Optional[int] = typer.Option(None, "--threads", min=1, help="onnxruntime intra-op threads (default: all cores; with --streams: per stream, default cores / N)."),
+    streams: int = typer.Option(1, "--streams", min=1, help="Run N pipelines side by side on successive frames (folders, videos): more frames per second, each frame about a one-thread pipeline's latency; output stays in order."),
     no_grasp: bool = typer.Option(False, "--no-grasp", help="Detection only, skip grasp extraction."),
     missing_depth: str = typer.Option("error", "--missing-depth", help="A frame without depth: error, or warn and go on without."),
     skip_bad: bool = typer.Option(False, "--skip-bad", help="Warn about and skip unreadable images instead of stopping."),
@@ -82,14 +83,17 @@ def predict(
     if missing_depth not in ("error", "warn"):
         raise fail(f"--missing-depth must be error or warn, got {missing_depth!r}")
     th = PRESETS[preset]
+    nms = {"conf": th.conf if conf is None else conf, "iou": th.iou if iou is None else iou, "max_det": max_det}
+    options = {"camera": camera, "cam_to_robot": cam_to_robot, "grasps": not no_grasp}
     try:
-        detector = Detector(
-            model, threads=threads, conf=th.conf if conf is None else conf, iou=th.iou if iou is None else iou, max_det=max_det
-        )
-    except (ModelError, ValueError) as e:
+        if streams > 1:
+            from edgegrasp.runtime.streams import StreamPipeline
+
+            pipeline = StreamPipeline(model, streams=streams, threads_per_stream=threads, detector_options=nms, **options)
+        else:
+            pipeline = GraspPipeline(Detector(model, threads=threads, **nms), **options)
+    except ModelError as e:
         raise fail(str(e))
-    try:
-        pipeline = GraspPipeline(detector, camera=camera, cam_to_robot=cam_to_robot, grasps=not no_grasp)
     except (OSError, ValueError, TypeError) as e:
         raise fail(str(e))
 
@@ -101,6 +105,38 @@ def predict(
         _run(pipeline, source, depth, missing_depth, skip_bad, max_frames, save, as_json)
     finally:
         warnings.formatwarning = old_format
+        if hasattr(pipeline, "close"):
+            pipeline.close()
+
+
+def _results(pipeline, src):
+    """(frame, FrameResult) in source order, from one pipeline or from StreamPipeline's workers."""
+    from collections import deque
+
+    from edgegrasp.runtime.streams import FrameError, StreamPipeline
+
+    if not isinstance(pipeline, StreamPipeline):
+        for frame in src:
+            try:
+                yield frame, pipeline.run(frame.image, frame.depth, color_order=frame.color, name=frame.name)
+            except ValueError as e:
+                raise fail(f"{frame.path or frame.name}: {e}")
+        return
+    taken: deque = deque()  # frames handed to the workers, oldest first: results come back in this order
+
+    def feed():
+        for frame in src:
+            taken.append(frame)
+            yield frame
+
+    try:
+        for res in pipeline.map(feed()):
+            yield taken.popleft(), res
+    except FrameError as e:
+        frame = taken[0]
+        if isinstance(e.error, ValueError):
+            raise fail(f"{frame.path or frame.name}: {e.error}")
+        raise e.error
 
 
 def _run(pipeline, source, depth, missing_depth, skip_bad, max_frames, save, as_json) -> None:
@@ -117,11 +153,7 @@ def _run(pipeline, source, depth, missing_depth, skip_bad, max_frames, save, as_
     try:
         src = open_source(source, depth, missing_depth=missing_depth, skip_unreadable=skip_bad, max_frames=max_frames)
         with src:
-            for frame in src:
-                try:
-                    res = pipeline.run(frame.image, frame.depth, color_order=frame.color, name=frame.name)
-                except ValueError as e:
-                    raise fail(f"{frame.path or frame.name}: {e}")
+            for frame, res in _results(pipeline, src):
                 out = res.to_json()
                 n += 1
                 for k, v in res.timings.items():

@@ -57,6 +57,29 @@ def test_predict_bad_inputs_exit_2(toy_model, folder, tmp_path):
     assert r.exit_code == 2 and "missing" in r.output
 
 
+def test_predict_streams_gives_the_same_frames_in_order(toy_model, folder, tmp_path):
+    def lines(*extra):
+        r = CliRunner().invoke(app, ["predict", str(toy_model), str(folder), "--json", "--threads", "1", *extra])
+        assert r.exit_code == 0, r.output
+        out = [json.loads(line) for line in r.stdout.strip().splitlines()]
+        for x in out:
+            x.pop("timings")
+            x.pop("saved", None)
+        return out
+
+    one = lines()
+    assert lines("--streams", "3", "--save", str(tmp_path / "ann")) == one
+    assert sorted(p.name for p in (tmp_path / "ann").iterdir()) == ["000000.png", "000001.png", "000002.png"]
+    depth = tmp_path / "depth"
+    depth.mkdir()
+    cv2.imwrite(str(depth / "000000.png"), np.full((64, 96), 500, np.uint16))
+    cv2.imwrite(str(depth / "000001.png"), np.full((10, 10), 500, np.uint16))  # wrong size for its frame
+    cv2.imwrite(str(depth / "000002.png"), np.full((48, 64), 500, np.uint16))
+    r = CliRunner().invoke(app, ["predict", str(toy_model), str(folder), "--depth", str(depth), "--streams", "2",
+                                 "--json"])
+    assert r.exit_code == 2 and "000001" in r.output and "depth" in r.output
+
+
 def test_serve_help():
     r = CliRunner().invoke(app, ["serve", "--help"])
     assert r.exit_code == 0 and "--port" in r.output
