@@ -299,6 +299,7 @@ def build_report(
     calib_images: int = 100,
     title: str | None = None,
     ablation_families: Sequence[str] | None = None,
+    streams: int = 0,
     log: Log = _nolog,
 ) -> dict:
     """Evaluate, time and compare; write report.md / report.html / results.json / results.csv / plots (see module doc)."""
@@ -350,6 +351,12 @@ def build_report(
             r.latency[res["platform"]] = res
     platforms = [bres.result(rows[0].spec.label, t)["platform"] for t in threads]
     ref_platform = platforms[-1] if len(platforms) else None
+    throughput = None
+    if streams:  # frames per second when frames queue up: the main model's precisions only (it is slow)
+        from edgegrasp.bench.throughput import run_throughput
+
+        throughput = run_throughput([r.spec for r in rows if r.family == main.family], streams=streams,
+                                    threads=max(threads), frames=frame_list, log=log)
 
     # robustness on synthetic scenes
     rob = None
@@ -370,7 +377,7 @@ def build_report(
         "title": title or f"edgegrasp report: {main.family}",
         "environment": env, "settings": settings,
         "models": [r.to_dict() for r in rows],
-        "ablation": ablation, "robustness": rob, "notes": notes,
+        "ablation": ablation, "robustness": rob, "throughput": throughput, "notes": notes,
     }
     plots = _plots(rows, main, ref_platform, rob)
     sections = _sections(results, rows, main, platforms, ref_platform, ablation, rob, plots, notes)
@@ -384,7 +391,7 @@ def build_report(
     atomic_write_text(out / "report.md", to_markdown(results["title"], sections, intro))
     atomic_write_text(out / "report.html", to_html(results["title"], sections, intro))
     atomic_write_text(out / "results.json", json.dumps(results, indent=2, default=_json_default) + "\n")
-    atomic_write_text(out / "results.csv", _csv(rows, rob))
+    atomic_write_text(out / "results.csv", _csv(rows, rob, throughput))
     for f in ("report.md", "report.html", "results.json", "results.csv"):
         os.chmod(out / f, 0o644)  # atomic writes create 0600 files; a report is meant to be shared
     log(f"wrote {out / 'report.html'}, report.md, results.json, results.csv, plots/")
@@ -599,6 +606,21 @@ def _sections(results, rows, main, platforms, ref_platform, ablation, rob, plots
                          f"Ratios against {rows[0].label} on the same platform."),
                 id="table-latency", align=["l", "l", "l"] + ["r"] * 10)
     secs.append(Section("Latency, memory and load time", [dep, Text(f"Session: {bs['session']}.")], id="latency"))
+    thr = results.get("throughput")
+    if thr:
+        from edgegrasp.bench.throughput import throughput_table
+
+        ts = thr["settings"]
+        secs.append(Section("Pipeline throughput", [Table(
+            ["Model", f"1 pipeline x {ts['threads']} threads FPS", "frame ms",
+             f"{ts['streams']} x {ts['threads_per_stream']}-thread pipelines FPS", "frame ms", "Speed-up"],
+            throughput_table(thr),
+            caption=(f"Whole pipeline (preprocess, inference, NMS, grasps, pick plan) on frames that queue up: one "
+                     f"pipeline using every thread against {ts['streams']} pipelines side by side "
+                     f"(StreamPipeline, `predict --streams`), results in order. Median of {ts['blocks']} blocks of "
+                     f"{ts['frames_per_block']} frames, the two kinds alternating. Frame ms: each frame's own "
+                     "pipeline time, the latency a frame sees."),
+            id="table-throughput", align=["l"] + ["r"] * 5)], id="throughput"))
     secs.append(Section("Accuracy against size and speed (Fig. 7)", [
         Figure("plots/map_vs_params.png", plots["map_vs_params.png"], "mAP@0.5 against parameters"),
         Figure("plots/map_vs_gflops.png", plots["map_vs_gflops.png"], "mAP@0.5 against GFLOPs"),
@@ -678,7 +700,7 @@ def _shapes_of(row: Row) -> list[Any]:
         return []
 
 
-def _csv(rows: Sequence[Row], rob: dict | None) -> str:
+def _csv(rows: Sequence[Row], rob: dict | None, throughput: dict | None = None) -> str:
     buf = io.StringIO()
     w = csv.writer(buf)
     w.writerow(["section", "model", "precision", "item", "metric", "value"])
@@ -723,6 +745,14 @@ def _csv(rows: Sequence[Row], rob: dict | None) -> str:
             for cond, m in res.items():
                 for k, v in m.items():
                     put("robustness", r, cond, k, v)
+    if throughput:
+        by_label = {r.label: r for r in rows}
+        for t in throughput["results"]:
+            r = by_label.get(t["model"])
+            for kind in ("sequential", "streams"):
+                for k in ("fps", "frame_ms_p50"):
+                    put("throughput", r, kind, k, t[kind][k])
+            put("throughput", r, "streams", "speedup", t["speedup"])
     return buf.getvalue()
 
 

@@ -45,6 +45,8 @@ def report(
     max_images: Optional[int] = typer.Option(None, "--max-images", min=1, help="Evaluate on the first N images only."),
     calib_images: int = typer.Option(100, "--calib-images", min=1, help="INT8 calibration images with --export."),
     title: Optional[str] = typer.Option(None, "--title", help="Report title."),
+    streams: int = typer.Option(0, "--streams", min=0, help="Also measure the main model's pipeline throughput "
+                                                            "with N pipelines side by side (0: off)."),
     ablation: Optional[str] = typer.Option(
         None, "--ablation", help="The three model families (file stems without the precision) for the neck "
                                  "ablation, Table III: one yolo-gs, one yolo-gs-ghost, one yolo-gs-conv, trained "
@@ -77,7 +79,7 @@ def report(
             robustness=robustness, robustness_all=robustness_all, threads=parse_threads(threads), runs=runs,
             warmup=warmup, frames=frames, memory=memory, split=split, max_images=max_images,
             calib_images=calib_images, title=title,
-            ablation_families=split_list([ablation]) if ablation else None, log=log,
+            ablation_families=split_list([ablation]) if ablation else None, streams=streams, log=log,
         )
     except (BenchError, FileNotFoundError) as e:
         raise fail(str(e))

@@ -41,7 +41,7 @@ def report(neck_models, peer, tiny_data, bench_dir):
     out = bench_dir / "report"
     res = build_report([str(gs), str(ghost), str(conv)], tiny_data, out, precisions=["fp32", "fp16"],
                        peers=[f"{peer}:yolov8"], robustness=1, threads=[1, 2], runs=3, warmup=1, frames=2,
-                       memory=False)
+                       memory=False, streams=2)
     return out, res
 
 
@@ -59,13 +59,19 @@ def test_html_is_self_contained_with_tables_and_images(report):
     out, res = report
     html = (out / "report.html").read_text()
     for tid in ("table-accuracy", "table-platforms", "table-per-class", "table-ablation", "table-latency",
-                "table-robustness", "environment"):
+                "table-throughput", "table-robustness", "environment"):
         assert f'id="{tid}"' in html, tid
     assert len(re.findall(r'src="data:image/png;base64,[A-Za-z0-9+/=]{200,}"', html)) == 5
     assert not re.search(r'(src|href)="(https?:|plots/|file:)', html)  # nothing outside the file
     assert "<style>" in html and "CPU 1 thread" in html and "CPU 2 threads" in html
     md = (out / "report.md").read_text()
     assert "](plots/pr_curves.png)" in md and "| Model | Precision |" in md and "Neck ablation" in md
+    thr = res["throughput"]
+    assert [r["model"] for r in thr["results"]] == ["neck-gs fp32", "neck-gs fp16"]  # the main family only
+    assert thr["settings"]["threads"] == 2 and "Pipeline throughput" in md
+    with open(out / "results.csv", newline="") as f:
+        thr_csv = [row for row in csv.DictReader(f) if row["section"] == "throughput"]
+    assert {(row["item"], row["metric"]) for row in thr_csv} >= {("streams", "fps"), ("sequential", "fps")}
 
 
 def test_numbers_equal_the_evaluator(report, tiny_data, neck_models):
