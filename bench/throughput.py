@@ -22,18 +22,13 @@ one-thread pipeline's time).
 from __future__ import annotations
 
 import time
-from typing import Any, Callable, Sequence
+from typing import Any, Sequence
 
 import numpy as np
 
+from edgegrasp.bench.benchmark import Log, _nolog
 from edgegrasp.bench.frames import BenchFrame, bench_frames
 from edgegrasp.bench.models import BenchError, ModelSpec, open_detector
-
-Log = Callable[[str], None]
-
-
-def _nolog(msg: str) -> None:
-    pass
 
 
 def run_throughput(
@@ -93,29 +88,28 @@ def run_throughput(
         for _, seq, par in units:  # warm-up: sessions, OpenCV, allocators
             seq_block(seq)
             par_block(par)
-        fps = {id(u): {"sequential": [], "streams": []} for u in units}
-        lat = {id(u): {"sequential": [], "streams": []} for u in units}
+        fps = [{"sequential": [], "streams": []} for _ in units]  # per unit, per kind: one FPS per block
+        lat = [{"sequential": [], "streams": []} for _ in units]  # per unit, per kind: every frame's ms
         for b in range(blocks):
             for k in range(len(units)):
-                u = units[(k + b) % len(units)]
-                _, seq, par = u
+                j = (k + b) % len(units)
+                _, seq, par = units[j]
                 order = [("sequential", seq_block, seq), ("streams", par_block, par)]
                 for name, fn, obj in (order if (b + k) % 2 == 0 else order[::-1]):
                     f, ls = fn(obj)
-                    fps[id(u)][name].append(f)
-                    lat[id(u)][name].extend(ls)
-        for u in units:
-            spec = u[0]
-            s_fps = float(np.median(fps[id(u)]["sequential"]))
-            p_fps = float(np.median(fps[id(u)]["streams"]))
+                    fps[j][name].append(f)
+                    lat[j][name].extend(ls)
+        for j, (spec, _, _) in enumerate(units):
+            s_fps = float(np.median(fps[j]["sequential"]))
+            p_fps = float(np.median(fps[j]["streams"]))
             results.append({
                 "model": spec.label, "precision": spec.precision,
                 "sequential": {"threads": threads, "fps": round(s_fps, 2),
-                               "frame_ms_p50": round(float(np.median(lat[id(u)]["sequential"])), 3),
-                               "blocks_fps": [round(x, 2) for x in fps[id(u)]["sequential"]]},
+                               "frame_ms_p50": round(float(np.median(lat[j]["sequential"])), 3),
+                               "blocks_fps": [round(x, 2) for x in fps[j]["sequential"]]},
                 "streams": {"streams": streams, "threads_per_stream": per_stream, "fps": round(p_fps, 2),
-                            "frame_ms_p50": round(float(np.median(lat[id(u)]["streams"])), 3),
-                            "blocks_fps": [round(x, 2) for x in fps[id(u)]["streams"]]},
+                            "frame_ms_p50": round(float(np.median(lat[j]["streams"])), 3),
+                            "blocks_fps": [round(x, 2) for x in fps[j]["streams"]]},
                 "speedup": round(p_fps / s_fps, 3) if s_fps > 0 else None,
             })
     finally:
