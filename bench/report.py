@@ -617,7 +617,7 @@ def _sections(results, rows, main, platforms, ref_platform, ablation, rob, plots
             throughput_table(thr),
             caption=(f"Whole pipeline (preprocess, inference, NMS, grasps, pick plan) on frames that queue up: one "
                      f"pipeline using every thread against {ts['streams']} pipelines side by side "
-                     f"(StreamPipeline, `predict --streams`), results in order. Median of {ts['blocks']} blocks of "
+                     f"(StreamPipeline, {ts.get('workers', 'threads')}, `predict --streams`), results in order. Median of {ts['blocks']} blocks of "
                      f"{ts['frames_per_block']} frames, the two kinds alternating. Frame ms: each frame's own "
                      "pipeline time, the latency a frame sees."),
             id="table-throughput", align=["l"] + ["r"] * 5)], id="throughput"))

@@ -10,7 +10,7 @@ thread. This measures both on the same frames:
 - "sequential": GraspPipeline with `threads` onnxruntime threads, frames
   one after the other;
 - "streams": StreamPipeline with `streams` pipelines of threads // streams
-  threads each, fed the same frames.
+  threads each (worker processes by default), fed the same frames.
 
 Each model runs `blocks` blocks of both, alternating (and rotating which goes
 first), each block `frames_per_block` frames after a warm-up block; FPS is
@@ -21,6 +21,7 @@ one-thread pipeline's time).
 
 from __future__ import annotations
 
+import functools
 import time
 from typing import Any, Sequence
 
@@ -41,6 +42,7 @@ def run_throughput(
     conf: float = 0.5,
     iou: float = 0.3,
     providers: Sequence[Any] | None = None,
+    workers: str = "processes",
     log: Log = _nolog,
 ) -> dict:
     """{"settings": ..., "results": [per model: sequential / streams FPS, ratio, latency]}."""
@@ -68,8 +70,9 @@ def run_throughput(
     for spec in specs:
         seq = GraspPipeline(open_detector(spec, threads=threads, conf=conf, iou=iou, providers=providers),
                             camera=camera)
-        par = StreamPipeline(lambda t, s=spec: open_detector(s, threads=t, conf=conf, iou=iou, providers=providers),
-                             streams=streams, threads_per_stream=per_stream, camera=camera)
+        # a partial, not a lambda: process workers receive the factory pickled
+        par = StreamPipeline(functools.partial(open_detector, spec, conf=conf, iou=iou, providers=providers),
+                             streams=streams, threads_per_stream=per_stream, workers=workers, camera=camera)
         units.append((spec, seq, par))
 
     def seq_block(seq) -> tuple[float, list[float]]:
@@ -83,7 +86,8 @@ def run_throughput(
         return len(feed) / (time.perf_counter() - t0), lat
 
     try:
-        log(f"throughput: {len(units)} model(s), 1 pipeline x {threads} threads against {streams} x {per_stream}, "
+        log(f"throughput: {len(units)} model(s), 1 pipeline x {threads} threads against {streams} x {per_stream} "
+            f"({workers}), "
             f"{blocks} blocks of {frames_per_block} frames ...")
         for _, seq, par in units:  # warm-up: sessions, OpenCV, allocators
             seq_block(seq)
@@ -115,7 +119,7 @@ def run_throughput(
     finally:
         for _, _, par in units:
             par.close()
-    settings = {"streams": streams, "threads": threads, "threads_per_stream": per_stream,
+    settings = {"streams": streams, "threads": threads, "threads_per_stream": per_stream, "workers": workers,
                 "frames_per_block": frames_per_block, "blocks": blocks, "frame_size": list(frames[0].bgr.shape[:2]),
                 "conf": conf, "iou": iou,
                 "method": "median over blocks of frames / wall time; sequential and streams blocks alternate, "

@@ -10,9 +10,9 @@ Detector(model_path, threads=None, providers=None, conf=0.25, iou=0.45, max_det=
 GraspPipeline(detector, camera=None, cam_to_robot=None, grasp_params=None, gripper=None)
     .run(color, depth=None) -> FrameResult (.detections, .grasps, .pick_order,
     .picks, .timings, .to_json()).
-StreamPipeline(model_path, streams=2, threads_per_stream=None, **pipeline_options)
-    .map(frames) -> FrameResults in input order, N single-thread pipelines side by side
-    (throughput on small CPUs; edgegrasp.runtime.streams).
+StreamPipeline(model_path, streams=2, threads_per_stream=None, workers="processes", **pipeline_options)
+    .map(frames) -> FrameResults in input order, N single-thread pipelines side by side in
+    worker processes (or threads) (throughput on small CPUs; edgegrasp.runtime.streams).
 read_model_info(path) -> ModelInfo; ModelLoadError / ModelMetadataError.
 letterbox(image, imgsz, pad_value=114) -> (chw float32, LetterboxTransform); to_rgb(image, color).
 batched_nms / postprocess (numpy, class-aware; edgegrasp.runtime.nms).

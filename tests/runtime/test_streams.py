@@ -1,14 +1,19 @@
-"""StreamPipeline: N single-thread pipelines side by side give the sequential pipeline's results, in order."""
+"""StreamPipeline: N single-thread pipelines side by side give the sequential pipeline's results, in order,
+with worker processes (the default) and with worker threads."""
 
 from __future__ import annotations
 
+import functools
+import multiprocessing
+import os
 import threading
+from multiprocessing import shared_memory
 
 import cv2
 import numpy as np
 import pytest
 
-from edgegrasp.runtime import Detector, FrameError, GraspPipeline, StreamPipeline, open_source
+from edgegrasp.runtime import Detector, FrameError, GraspPipeline, ModelLoadError, StreamPipeline, open_source
 from edgegrasp.runtime.preprocess import letterbox_transform
 
 
@@ -30,12 +35,15 @@ def plate_model(make_model, rows_to_preds):
     return make_model(rows_to_preds([((x1 + x2) / 2, (y1 + y2) / 2, x2 - x1, y2 - y1, 0.95, 0, 1.0)], anchors=4))
 
 
-def test_results_match_the_sequential_pipeline_in_order(plate_model):
+@pytest.mark.parametrize("workers", ["processes", "threads"])
+def test_results_match_the_sequential_pipeline_in_order(plate_model, workers):
     frames = _scenes(9)
     seq = GraspPipeline(Detector(plate_model, threads=1))
     want = [seq.run(c, d, name=n) for c, d, n in frames]
-    with StreamPipeline(plate_model, streams=3, threads_per_stream=1, max_pending=4) as sp:
-        assert len(sp.pipelines) == 3 and all(p.detector.threads == 1 for p in sp.pipelines)
+    with StreamPipeline(plate_model, streams=3, threads_per_stream=1, max_pending=4, workers=workers) as sp:
+        if workers == "threads":
+            assert len(sp.pipelines) == 3 and all(p.detector.threads == 1 for p in sp.pipelines)
+        assert sp.info.names == seq.info.names
         got = sp.run_all(frames)
         assert sp.run_all([]) == []
         only_color = sp.run_all(c for c, _, _ in frames[:2])  # images alone: no depth, no name
@@ -50,7 +58,8 @@ def test_results_match_the_sequential_pipeline_in_order(plate_model):
     assert only_color[0].grasps[0].depth_m is None and only_color[0].name is None
 
 
-def test_source_frames_and_bounded_prefetch(plate_model, tmp_path):
+@pytest.mark.parametrize("workers", ["processes", "threads"])
+def test_source_frames_and_bounded_prefetch(plate_model, tmp_path, workers):
     for c, _, n in _scenes(5):
         cv2.imwrite(str(tmp_path / n), c)
     pulled = []
@@ -60,7 +69,7 @@ def test_source_frames_and_bounded_prefetch(plate_model, tmp_path):
             pulled.append(f.name)
             yield f
 
-    with StreamPipeline(plate_model, streams=2, threads_per_stream=1, max_pending=2) as sp, \
+    with StreamPipeline(plate_model, streams=2, threads_per_stream=1, max_pending=2, workers=workers) as sp, \
             open_source(str(tmp_path)) as src:
         it = sp.map(counting(src))
         first = next(it)
@@ -69,7 +78,8 @@ def test_source_frames_and_bounded_prefetch(plate_model, tmp_path):
     assert [r.name for r in rest] == [f"frame{i}.png" for i in range(1, 5)]
 
 
-def test_a_bad_frame_names_its_index_and_stops_the_stream(plate_model):
+@pytest.mark.parametrize("workers", ["processes", "threads"])
+def test_a_bad_frame_names_its_index_and_stops_the_stream(plate_model, workers):
     frames = _scenes(6)
     bad = (frames[0][0], np.zeros((10, 10), np.uint16), "broken.png")  # depth of the wrong size
     submitted = []
@@ -79,7 +89,7 @@ def test_a_bad_frame_names_its_index_and_stops_the_stream(plate_model):
             submitted.append(i)
             yield f
 
-    with StreamPipeline(plate_model, streams=2, threads_per_stream=1, max_pending=2) as sp:
+    with StreamPipeline(plate_model, streams=2, threads_per_stream=1, max_pending=2, workers=workers) as sp:
         it = sp.map(feed())
         assert [next(it).name, next(it).name] == ["frame0.png", "frame1.png"]
         with pytest.raises(FrameError) as e:
@@ -88,8 +98,11 @@ def test_a_bad_frame_names_its_index_and_stops_the_stream(plate_model):
         assert "depth" in str(e.value)
         assert max(submitted) <= 4  # bounded look-ahead: the rest of the stream was never pulled
         assert [r.name for r in sp.run_all(frames[:2])] == ["frame0.png", "frame1.png"]  # still usable
+        with pytest.raises(FrameError, match="frame 0"):
+            sp.run_all([np.zeros((4, 4, 3), object)])  # not numbers: the pipeline's own error, not a crash
+        assert len(sp.run_all(frames[:3])) == 3
     with pytest.raises(TypeError, match="source Frame, an image"):
-        with StreamPipeline(plate_model, streams=1) as sp:
+        with StreamPipeline(plate_model, streams=1, workers=workers) as sp:
             sp.run_all(["not a frame"])
 
 
@@ -104,9 +117,45 @@ def test_workers_run_concurrently_and_arguments_are_checked(plate_model, monkeyp
         return real(self, *a, **k)
 
     monkeypatch.setattr(GraspPipeline, "run", run)
-    with StreamPipeline(plate_model, streams=2, threads_per_stream=1) as sp:
+    with StreamPipeline(plate_model, streams=2, threads_per_stream=1, workers="threads") as sp:
         assert len(sp.run_all(_scenes(4))) == 4
     assert len(seen) == 2
-    for kw in ({"streams": 0}, {"streams": 2, "threads_per_stream": 0}, {"streams": 3, "max_pending": 2}):
+    for kw in ({"streams": 0}, {"streams": 2, "threads_per_stream": 0}, {"streams": 3, "max_pending": 2},
+               {"workers": "fibres"}):
         with pytest.raises(ValueError):
             StreamPipeline(plate_model, **kw)
+
+
+def _spawned() -> set[int]:
+    return {p.pid for p in multiprocessing.active_children() if p.name == "edgegrasp-stream"}
+
+
+def test_process_workers_are_separate_processes_and_leave_nothing_behind(plate_model):
+    before = _spawned()
+    frames = _scenes(6)
+    big = (np.full((320, 400, 3), 30, np.uint8), np.full((320, 400), 500, np.uint16), "big.png")
+    with StreamPipeline(plate_model, streams=2, threads_per_stream=1) as sp:
+        pids = _spawned() - before
+        assert len(pids) == 2 and os.getpid() not in pids
+        got = sp.run_all(frames[:3] + [big] + frames[3:])  # a bigger frame grows a slot mid-stream
+        slots = list(sp._slots._all)
+        assert slots and len(slots) <= sp.max_pending
+    assert [r.name for r in got] == ["frame0.png", "frame1.png", "frame2.png", "big.png",
+                                     "frame3.png", "frame4.png", "frame5.png"]
+    assert got[3].image_size == (400, 320) and got[4].grasps[0].depth_m == pytest.approx(0.43)
+    assert not (_spawned() & pids)  # the workers exited
+    for name in slots:  # and the frames' shared memory is gone
+        with pytest.raises(FileNotFoundError):
+            shared_memory.SharedMemory(name=name)
+
+
+def test_process_workers_report_a_bad_model_and_an_unpicklable_factory(plate_model, tmp_path):
+    bad = tmp_path / "truncated.onnx"
+    bad.write_bytes(plate_model.read_bytes()[:200])
+    with pytest.raises(ModelLoadError, match="truncated.onnx"):
+        StreamPipeline(bad, streams=2)
+    with pytest.raises(TypeError, match="workers='threads'"):
+        StreamPipeline(lambda t: Detector(plate_model, threads=t), streams=2)
+    # a partial of a module-level callable pickles: the benchmark's peer factories go this way
+    with StreamPipeline(functools.partial(Detector, plate_model), streams=2, threads_per_stream=1) as sp:
+        assert sp.run_all(_scenes(2))[1].grasps[0].ok
