@@ -114,15 +114,20 @@ def _worker_main(conn, make: Callable[[int], Detector], threads: int, pipeline_o
             if msg is None:
                 return
             packed, name, kw = msg
+            color = depth = None
             try:
                 color, depth = _frame_arrays(packed, cache)
                 # the slot's views stay valid during this call: the parent reuses a slot only after its reply
                 conn.send(("ok", pipeline.run(color, depth, name=name, **kw)))
             except Exception as e:  # noqa: BLE001 - the frame's error, raised in the parent as FrameError
                 conn.send(("error", _sendable(e)))
+            del color, depth  # no view of a slot outlives its frame (a mapping with views cannot be closed)
     finally:
         for shm in cache.values():
-            shm.close()
+            try:
+                shm.close()
+            except BufferError:  # a view still alive (an error mid-frame): the mapping goes with the process
+                pass
 
 
 class _Worker:
