@@ -24,6 +24,7 @@ def train(
     close_mosaic: int = typer.Option(5, help="Final epochs without mosaic."),
     mosaic: float = typer.Option(1.0, min=0.0, max=1.0, help="Mosaic probability."),
     degrees: float = typer.Option(10.0, help="Random rotation range (+-deg)."),
+    scale: str = typer.Option("0.5,1.5", help="Random zoom range LO,HI (a fixed overhead camera sees dishes near true size)."),
     workers: int = typer.Option(1, min=0, help="Data-loading worker processes."),
     seed: int = typer.Option(0),
     out: str = typer.Option("runs/train", help="Output folder (last.pt, best.pt, results.csv)."),
@@ -38,6 +39,12 @@ def train(
     for name, size in (("--imgsz", imgsz), ("--val-imgsz", val_imgsz)):
         if size is not None and size % 32:
             raise fail(f"{name} {size} is not a multiple of 32")
+    try:
+        lo, hi = (float(v) for v in scale.split(","))
+    except ValueError:
+        raise fail(f"--scale {scale!r}: expected LO,HI such as 0.75,1.25")
+    if not 0 < lo <= hi:
+        raise fail(f"--scale {scale!r}: need 0 < LO <= HI")
     if data is None and resume is None:
         raise fail("give a dataset (data.yaml) or --resume runs/.../last.pt")
     try:
@@ -50,7 +57,7 @@ def train(
     cfg = TrainConfig(
         data=data or "", model=model, epochs=epochs, batch=batch, imgsz=imgsz, val_imgsz=val_imgsz, lr0=lr0, lr_min=lr_min,
         warmup_epochs=warmup_epochs, close_mosaic=close_mosaic, workers=workers, seed=seed, out=out, init=init,
-        ema=not no_ema, threads=threads, max_steps=max_steps, augment=AugmentConfig(mosaic=mosaic, degrees=degrees),
+        ema=not no_ema, threads=threads, max_steps=max_steps, augment=AugmentConfig(mosaic=mosaic, degrees=degrees, scale=(lo, hi)),
     )
     try:
         summary = run_train(cfg, resume=resume, verbose=not as_json)

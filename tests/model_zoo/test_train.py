@@ -95,3 +95,35 @@ def test_ddp_two_cpu_processes_keep_replicas_identical(tiny_data, tmp_path):
     line = next(l for l in r.stdout.splitlines() if l.startswith("HASHES"))
     hashes = eval(line[len("HASHES "):])
     assert len(hashes) == 2 and hashes[0] == hashes[1]
+
+
+@pytest.mark.parametrize("scale, closing", [
+    ((0.5, 1.5), (0.8, 1.2)),   # the default range narrows to 0.8-1.2
+    ((0.9, 1.1), (0.9, 1.1)),   # an already narrow range is kept
+    ((1.0, 1.0), (1.0, 1.0)),
+    ((1.3, 1.6), (1.0, 1.0)),   # no overlap with 0.8-1.2: true size
+])
+def test_closing_augment_stays_inside_the_run_range(scale, closing):
+    from edgegrasp.model_zoo.train import closing_augment
+
+    aug = closing_augment(AugmentConfig(scale=scale, degrees=10.0, mosaic=1.0, hsv_v=0.3))
+    assert aug.scale == closing
+    assert aug.mosaic == 0.0 and aug.degrees == 0.0 and aug.translate == 0.05
+    assert aug.hsv_v == 0.3  # photometric jitter is untouched
+
+
+def test_cli_scale_reaches_the_saved_config(tiny_data, tmp_path):
+    from typer.testing import CliRunner
+
+    from edgegrasp.cli.app import app
+
+    out = tmp_path / "run"
+    common = [str(tiny_data), "--epochs", "1", "--batch", "4", "--imgsz", "64", "--workers", "0", "--threads", "1",
+              "--max-steps", "1", "--out", str(out)]
+    r = CliRunner().invoke(app, ["train", *common, "--scale", "0.9,1.1"])
+    assert r.exit_code == 0, r.output
+    saved = TrainConfig.from_dict(load_checkpoint(out / "last.pt").extra["train_args"])
+    assert saved.augment.scale == (0.9, 1.1)
+    for bad, why in (("1.1", "LO,HI"), ("a,b", "LO,HI"), ("1.2,0.8", "LO <= HI"), ("0,1", "0 < LO")):
+        r = CliRunner().invoke(app, ["train", *common, "--scale", bad])
+        assert r.exit_code == 2 and why in r.output, (bad, r.output)
