@@ -200,13 +200,13 @@ class Logger:
             print(text, flush=True)
 
 
-
 def closing_augment(aug: AugmentConfig) -> AugmentConfig:
     """The milder augmentation of the final `close_mosaic` epochs: no mosaic, no rotation, little shift,
     and a zoom within 0.8-1.2 that also stays inside the run's own range (true size if the two do not overlap)."""
     lo, hi = max(aug.scale[0], 0.8), min(aug.scale[1], 1.2)
     return AugmentConfig(**{**asdict(aug), "mosaic": 0.0, "degrees": 0.0, "translate": 0.05,
                             "scale": (lo, hi) if lo <= hi else (1.0, 1.0)})
+
 
 def train(cfg: TrainConfig | None, resume: str | None = None, verbose: bool = True,
           on_epoch: Callable[[int, dict], None] | None = None) -> dict:
