@@ -14,6 +14,8 @@ dynamo exporter, which also needs onnxscript (not a dependency of
 edgegrasp) and is invalid at opset 17. The two graphs run equally fast
 after onnxruntime's optimisations. `exporter="dynamo"` is available where
 onnxscript is installed (opset >= 18, one file via external_data=False).
+After onnxslim, the GSConv channel shuffles are folded into the conv weights
+(`export.channel_shuffle`: exact, and every later precision inherits it).
 """
 
 from __future__ import annotations
@@ -38,6 +40,7 @@ from edgegrasp.export.calibration import (
     calibration_set,
     iter_batches,
 )
+from edgegrasp.export.channel_shuffle import fold_channel_shuffles
 from edgegrasp.export.errors import ExportError
 from edgegrasp.export.graph import check_model, ensure_node_names, find_head_tail, topological_sort
 from edgegrasp.export.metadata import PRECISIONS, contract_metadata, get_metadata, set_metadata, with_precision
@@ -206,9 +209,14 @@ def export_fp32(
     opset: int = DEFAULT_OPSET,
     exporter: str = "torchscript",
     simplify: bool = True,
+    fold_shuffles: bool = True,
     log: Log = _nolog,
 ) -> onnx.ModelProto:
-    """FP32 ONNX model (in memory) with the contract's input/output names and metadata."""
+    """FP32 ONNX model (in memory) with the contract's input/output names and metadata.
+
+    `fold_shuffles`: fold the GSConv channel shuffles into the conv weights
+    (`export.channel_shuffle`; exact, and faster: False only to measure that).
+    """
     src = load_source(ckpt_or_path)
     size = parse_imgsz(imgsz, src.ckpt.imgsz)
     if exporter not in EXPORTERS:
@@ -229,12 +237,15 @@ def export_fp32(
         onnx_model = onnx.load(str(path))  # pulls in external data, should an exporter have written any
     if simplify:
         onnx_model = _simplify(onnx_model, log)
+    onnx_model, folded = fold_channel_shuffles(onnx_model) if fold_shuffles else (onnx_model, 0)
+    if folded:
+        log(f"FP32: {folded} channel shuffles folded into the conv weights")
     ensure_node_names(onnx_model)
     ck = src.ckpt
     meta = contract_metadata(
         names=ck.names, shapes=ck.shapes, imgsz=size, strides=list(model.strides), precision="fp32",
         model=ck.model, source_sha256=src.sha256, dynamic_batch=dynamic_batch,
-        extra={"exporter": f"torch {_torch_version()} {exporter}", "opset": str(opset)},
+        extra={"exporter": f"torch {_torch_version()} {exporter}", "opset": str(opset), "folded_shuffles": str(folded)},
     )
     set_metadata(onnx_model, meta)
     onnx_model.doc_string = f"edgegrasp {ck.model} {size[0]}x{size[1]} fp32"
