@@ -32,7 +32,8 @@ def main() -> None:
     args = ap.parse_args()
 
     shipped = WEIGHTS_DIR / f"{args.name}.pt"
-    save_checkpoint(shipped, strip_training_state(load_checkpoint(args.checkpoint)))
+    if Path(args.checkpoint).resolve() != shipped.resolve():  # re-exporting the shipped file keeps its bytes
+        save_checkpoint(shipped, strip_training_state(load_checkpoint(args.checkpoint)))
     with tempfile.TemporaryDirectory() as tmp:
         report = export_all(
             shipped, tmp, precisions=("fp32", "fp16", "int8"), calib=f"{args.data}:train",
