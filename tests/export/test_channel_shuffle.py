@@ -145,7 +145,7 @@ def test_exported_yolo_gs_has_no_shuffle_left(fp32_path, ckpt_path):
     assert five_d_transposes(model) == 0
 
 
-def test_int8_variants_script_writes_the_three_timing_variants(tmp_path, ckpt_path, calib_dir):
+def test_int8_variants_script_writes_the_timing_variants(tmp_path, ckpt_path, calib_dir):
     import importlib.util
     from pathlib import Path
 
@@ -155,9 +155,14 @@ def test_int8_variants_script_writes_the_three_timing_variants(tmp_path, ckpt_pa
     spec.loader.exec_module(mod)
     assert mod.main([str(ckpt_path), "--out", str(tmp_path), "--calib", str(calib_dir), "--calib-images", "4"]) == 0
     models = {p.stem: onnx.load(str(p)) for p in tmp_path.glob("*.onnx")}
-    assert sorted(models) == sorted(f"{v}_{p}" for v in ("shipped", "shuffles-kept", "head-int8") for p in ("fp32", "int8"))
+    variants = ("shipped", "shuffles-kept", "head-int8", "relu", "relu-head-int8")
+    assert sorted(models) == sorted(f"{v}_{p}" for v in variants for p in ("fp32", "int8"))
     assert five_d_transposes(models["shipped_fp32"]) == 0 and five_d_transposes(models["shuffles-kept_fp32"]) > 0
 
     # quantizing the head adds Q/DQ pairs around its stems and branches
     qdq = {k: sum(n.op_type == "DequantizeLinear" for n in m.graph.node) for k, m in models.items()}
     assert qdq["head-int8_int8"] > qdq["shipped_int8"] > 0
+    # the ReLU copy has no SiLU left: only the decode's sigmoids, one per level
+    ops = lambda m, t: sum(n.op_type == t for n in m.graph.node)  # noqa: E731
+    assert ops(models["relu_fp32"], "Relu") == ops(models["shipped_fp32"], "Mul") - ops(models["relu_fp32"], "Mul") > 0
+    assert ops(models["relu_fp32"], "Sigmoid") == ops(models["shipped_fp32"], "Sigmoid") - ops(models["relu_fp32"], "Relu")
