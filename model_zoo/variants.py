@@ -1,7 +1,8 @@
 """The model zoo: one line per variant, a typed config each.
 
 `yolo-gs` reproduces the paper's size (0.606 M parameters, 2.131 GFLOPs at
-416x416 with 20 classes); `-ghost` and `-conv` are its neck ablation (same
+416x416 with 20 classes); `-relu` is the same net with ReLU activations
+(for CPUs, where INT8 SiLU is costly); `-ghost` and `-conv` are its neck ablation (same
 backbone and head, Ghost modules or plain convs in the neck); `-s` and `-m`
 scale width and depth for users with more compute.
 """
@@ -52,6 +53,8 @@ VARIANTS: dict[str, Variant] = {
     v.name: v
     for v in (
         Variant("yolo-gs", YoloGSConfig(**_BASE, neck_kind="gs"), "the paper's model: GSConv2D neck"),
+        Variant("yolo-gs-relu", YoloGSConfig(**_BASE, neck_kind="gs", act="relu"),
+                "yolo-gs with ReLU for SiLU (faster INT8 on CPUs)"),
         Variant("yolo-gs-ghost", YoloGSConfig(**_BASE, neck_kind="ghost"), "neck ablation: Ghost modules, no shuffle"),
         Variant("yolo-gs-conv", YoloGSConfig(**_BASE, neck_kind="conv"), "neck ablation: plain convolutions"),
         Variant("yolo-gs-s", YoloGSConfig(**_S, neck_kind="gs"), "1.5x wider, deeper backbone"),

@@ -24,6 +24,9 @@ class YoloGSConfig:
     head_width: int = 64
     head_depthwise: bool = True
     strides: tuple[int, int, int] = (8, 16, 32)
+    #: "silu" (the paper's) or "relu": onnxruntime fuses a ReLU into the INT8 conv before it, while an
+    #: INT8 SiLU costs two more integer ops per layer (a third of yolo-gs's INT8 time on this CPU)
+    act: str = "silu"
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -31,6 +34,18 @@ class YoloGSConfig:
     @classmethod
     def from_dict(cls, d: dict) -> "YoloGSConfig":
         return cls(**{k: tuple(v) if isinstance(v, list) else v for k, v in d.items()})
+
+
+ACTIVATIONS: dict[str, type[nn.Module]] = {"silu": nn.SiLU, "relu": nn.ReLU}
+
+
+def _swap_activations(module: nn.Module, act: type[nn.Module]) -> None:
+    """Replace every SiLU below `module` (the blocks build with SiLU) by `act`."""
+    for name, child in module.named_children():
+        if isinstance(child, nn.SiLU):
+            setattr(module, name, act(inplace=True))
+        else:
+            _swap_activations(child, act)
 
 
 class YoloGS(nn.Module):
@@ -47,6 +62,8 @@ class YoloGS(nn.Module):
         super().__init__()
         if num_classes < 1:
             raise ValueError(f"num_classes must be at least 1, got {num_classes}")
+        if config.act not in ACTIVATIONS:
+            raise ValueError(f"unknown activation {config.act!r}; expected one of {', '.join(ACTIVATIONS)}")
         self.config = config
         self.num_classes = num_classes
         self.name = name
@@ -55,6 +72,8 @@ class YoloGS(nn.Module):
         self.head = DecoupledHead(
             num_classes, self.neck.out_channels, config.head_width, config.strides, config.head_depthwise
         )
+        if config.act != "silu":
+            _swap_activations(self, ACTIVATIONS[config.act])
 
     @property
     def strides(self) -> tuple[int, ...]:

@@ -26,6 +26,27 @@ def test_neck_ablation_changes_only_the_neck():
     assert count_params(conv) > count_params(gs)
 
 
+def test_relu_variant_is_yolo_gs_with_relu():
+    from edgegrasp.model_zoo.yolo_gs import YoloGS, YoloGSConfig
+
+    gs, relu = build_model("yolo-gs", 20), build_model("yolo-gs-relu", 20)
+    assert gs.state_dict().keys() == relu.state_dict().keys()  # a yolo-gs checkpoint initialises it
+    n_silu = sum(isinstance(m, torch.nn.SiLU) for m in gs.modules())
+    assert n_silu > 0 and not any(isinstance(m, torch.nn.SiLU) for m in relu.modules())
+    assert sum(isinstance(m, torch.nn.ReLU) for m in relu.modules()) == n_silu
+    relu.load_state_dict(gs.state_dict())
+    x = torch.randn(1, 3, 64, 64)
+    relu.eval(), gs.eval()
+    with torch.no_grad():
+        a = relu.backbone.stem.conv.conv(relu.backbone.stem.space_to_depth(x))
+        y = relu.backbone.stem.conv(relu.backbone.stem.space_to_depth(x))
+    assert torch.equal(y, torch.relu(relu.backbone.stem.conv.bn(a)))
+    cfg = YoloGSConfig.from_dict(relu.config.to_dict())
+    assert cfg.act == "relu" and YoloGSConfig.from_dict({k: v for k, v in cfg.to_dict().items() if k != "act"}).act == "silu"
+    with pytest.raises(ValueError, match="activation 'gelu'"):
+        YoloGS(YoloGSConfig(**{**cfg.to_dict(), "act": "gelu"}), 3)
+
+
 def test_scaled_variants_grow():
     p = [count_params(build_model(n, 20)) for n in ("yolo-gs", "yolo-gs-s", "yolo-gs-m")]
     assert p[0] < p[1] < p[2]
