@@ -2,6 +2,7 @@
 
 `yolo-gs-synth`: yolo-gs on the built-in synthetic dish scenes (20 classes),
 the embedded default of the demo, the daemon and the tests.
+`yolo-gs-relu-synth`: yolo-gs-relu (ReLU for SiLU) on the same scenes: faster INT8 on a CPU.
 `yolo-gs-tableware`: yolo-gs on the tableware-real photos (8 classes).
 Each ships as a checkpoint (`.pt`, needs the training extra) and as exported
 ONNX files (`_fp32.onnx`, `_fp16.onnx`, `_int8.onnx`, as `edgegrasp export` names
