@@ -4,9 +4,11 @@ A GSConv ends in a 2-group channel shuffle, exported as Reshape [N, g, C/g, H, W
 -> Transpose (axes 1 and 2) -> Reshape [N, C, H, W]. It only reorders channels,
 yet its 5-D transpose stops onnxruntime's layout passes (NCHWc blocks in FP32,
 NHWC around QLinearConv in INT8) at every GSConv: each shuffle costs a reorder
-out of the blocked layout, the transpose, and a reorder back. Removing the 12
-shuffles of yolo-gs made it 10-12 % faster in FP32 and 6-14 % in INT8
-(onnxruntime CPU, 2 threads, interleaved runs).
+out of the blocked layout, the transpose, and a reorder back (the optimised
+INT8 yolo-gs graph held 55 Transposes, 5 once its 12 shuffles were folded).
+On this project's CPU that made INT8 3-5 % and FP32 0.5-9 % faster
+(`scripts/int8_variants.py`, weights/MODEL_CARD.md); a TensorRT engine is
+spared the reshapes as well.
 
 The reorder can go into the weights instead, exactly. Every tensor carries a
 channel permutation `p` (logical channel j lives in actual channel p[j]):
