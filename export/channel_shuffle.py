@@ -36,6 +36,8 @@ import numpy as np
 import onnx
 from onnx import numpy_helper
 
+from edgegrasp.export.graph import _consumers
+
 #: ops that act on each channel on its own, whatever the channel order
 _UNARY = {"Sigmoid", "Relu", "LeakyRelu", "HardSigmoid", "HardSwish", "Tanh", "Identity", "Elu", "Selu",
           "Softplus", "Exp", "Neg", "Abs", "Sqrt", "Erf", "Mish", "QuickGelu"}
@@ -66,11 +68,7 @@ class _Graph:
         self.inits = {t.name: t for t in g.initializer}
         self.consts = {n.output[0]: n for n in g.node if n.op_type == "Constant"}
         self.producer = {o: n for n in g.node for o in n.output}
-        self.consumers: dict[str, list[onnx.NodeProto]] = {}
-        for n in g.node:
-            for i in n.input:
-                if i:
-                    self.consumers.setdefault(i, []).append(n)
+        self.consumers = _consumers(g)
         self.outputs = {o.name for o in g.output}
         # channel counts of the 4-D tensors (shape inference on a copy: the model keeps its value_info)
         inferred = onnx.shape_inference.infer_shapes(model)

@@ -11,8 +11,8 @@ writes, each as <variant>_fp32.onnx and <variant>_int8.onnx:
   head-int8       the head's stems and branches quantized too (only the prediction convs and decode
                   in float: `CalibrationOptions(float_head=False)`); costs ~4 points of mAP@0.5:0.95
                   on yolo-gs-synth, so this is a bound on speed, not a deployable model
-  relu            every SiLU (Sigmoid + Mul) of the FP32 graph replaced by a Relu, which quantization
-                  fuses into the QLinearConv before it: wrong outputs, the cost of a ReLU network
+  relu            the same weights built as yolo-gs-relu (`YoloGSConfig.act`), whose ReLUs quantization
+                  fuses into the QLinearConv before them: wrong outputs, the cost of a ReLU network
   relu-head-int8  both: the most INT8 could gain here without a different architecture
 
 `edgegrasp bench` then times all of them interleaved in one run; compare each variant's INT8 with its
@@ -22,6 +22,7 @@ own FP32. Calibration: `--calib` (default: the shipped sample photos), `--calib-
 from __future__ import annotations
 
 import argparse
+import dataclasses
 from pathlib import Path
 
 import onnx
@@ -30,30 +31,7 @@ from edgegrasp.export.calibration import calibration_set
 from edgegrasp.export.exporter import export_fp32, export_int8
 from edgegrasp.export.quantize import CalibrationOptions
 from edgegrasp.fileio import atomic_path
-
-def silu_to_relu(model: onnx.ModelProto) -> onnx.ModelProto:
-    """Replace each x * Sigmoid(x) by Relu(x), in place (timing only: the weights were trained with SiLU)."""
-    g = model.graph
-    producer = {o: n for n in g.node for o in n.output}
-    users: dict[str, int] = {}
-    for n in g.node:
-        for i in n.input:
-            users[i] = users.get(i, 0) + 1
-    drop = set()
-    for n in g.node:
-        if n.op_type != "Mul":
-            continue
-        for x, s in (n.input, n.input[::-1]):
-            sig = producer.get(s)
-            if sig is not None and sig.op_type == "Sigmoid" and sig.input[0] == x and users[s] == 1:
-                n.op_type, n.input[:] = "Relu", [x]
-                drop.add(id(sig))
-                break
-    keep = [n for n in g.node if id(n) not in drop]
-    del g.node[:]
-    g.node.extend(keep)
-    return model
-
+from edgegrasp.model_zoo.checkpoint import load_checkpoint
 
 SAMPLES = Path(__file__).resolve().parents[1] / "samples" / "tableware" / "images"
 
@@ -69,6 +47,8 @@ def main(argv: list[str] | None = None) -> int:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     calib = calibration_set(args.calib, n=args.calib_images)
+    ckpt = load_checkpoint(args.checkpoint)
+    as_relu = dataclasses.replace(ckpt, config=dataclasses.replace(ckpt.config, act="relu"))
     variants = {  # name: (fold shuffles, SiLU -> ReLU, INT8 options)
         "shipped": (True, False, CalibrationOptions()),
         "shuffles-kept": (False, False, CalibrationOptions()),
@@ -77,9 +57,7 @@ def main(argv: list[str] | None = None) -> int:
         "relu-head-int8": (True, True, CalibrationOptions(float_head=False)),
     }
     for name, (fold, relu, options) in variants.items():
-        fp32 = export_fp32(args.checkpoint, args.imgsz, fold_shuffles=fold)
-        if relu:
-            fp32 = silu_to_relu(fp32)
+        fp32 = export_fp32(as_relu if relu else ckpt, args.imgsz, fold_shuffles=fold)
         int8 = export_int8(fp32, calib, options=options)["cpu"][0]
         for precision, model in (("fp32", fp32), ("int8", int8)):
             path = out / f"{name}_{precision}.onnx"
