@@ -54,6 +54,7 @@ import cv2
 import numpy as np
 
 from edgegrasp.grasp import cvcompat as cvc
+from edgegrasp.grasp import kernels
 from edgegrasp.grasp.params import GraspParams
 
 
@@ -186,7 +187,7 @@ class Crop:
 
     @cached_property
     def blurred_channels(self) -> tuple[np.ndarray, ...]:
-        """The blurred colour crop's channels (shared by the Sobel gradients and the colour mask)."""
+        """The blurred colour crop's channels (for the colour mask)."""
         return tuple(cv2.split(self.blurred_color))
 
     @property
@@ -290,19 +291,8 @@ class Crop:
         brown wood has colour contrast that its gray levels lack. Computed once, shared by both Canny
         maps and the support's orientation check."""
         src = self.edge_source
-        if src.ndim == 2:
-            return cv2.Sobel(src, cv2.CV_16S, 1, 0, ksize=3), cv2.Sobel(src, cv2.CV_16S, 0, 1, ksize=3)
-        bx = by = best = None
-        for ch in self.blurred_channels:
-            x, y = cv2.Sobel(ch, cv2.CV_16S, 1, 0, ksize=3), cv2.Sobel(ch, cv2.CV_16S, 0, 1, ksize=3)
-            m = cv2.magnitude(x.astype(np.float32), y.astype(np.float32))
-            if best is None:
-                bx, by, best = x, y, m
-                continue
-            sel = cv2.compare(m, best, cv2.CMP_GT)
-            bx, by = cv2.copyTo(x, sel, bx), cv2.copyTo(y, sel, by)
-            best = cv2.max(best, m)
-        return bx, by
+        dx, dy = cv2.Sobel(src, cv2.CV_16S, 1, 0, ksize=3), cv2.Sobel(src, cv2.CV_16S, 0, 1, ksize=3)
+        return (dx, dy) if src.ndim == 2 else kernels.strongest_channel(dx, dy)
 
     @cached_property
     def edges(self) -> np.ndarray:
@@ -358,43 +348,31 @@ class Crop:
     # ---------------------------------------------------------- scoring
 
     @cached_property
-    def _support_maps(self) -> tuple[np.ndarray, np.ndarray]:
-        """Near a support edge (float32 0/1: within `support_px`, a dilation by the disc of that
-        radius), and the unit gradient direction of `sobel` where near, 0 elsewhere (HxWx2 float32),
-        both sampled with cv2.remap (nearest pixel; off the crop counts as no support)."""
-        near = cv2.dilate(self.support_edges, _disc_kernel(self.params.support_px)) & 1
-        dx, dy = self.sobel
-        gx, gy = dx.astype(np.float32), dy.astype(np.float32)
-        mag = cv2.magnitude(gx, gy)
-        mag += 1e-6
-        nf = near.astype(np.float32)
-        k = nf / mag
-        return nf, cv2.merge([gx * k, gy * k])
+    def _support_near(self) -> np.ndarray:
+        """Non-zero within `support_px` of a support edge (a dilation by the disc of that radius)."""
+        return cv2.dilate(self.support_edges, _disc_kernel(self.params.support_px))
 
     @cached_property
     def _cos_support(self) -> float:
         return float(np.cos(np.radians(self.params.support_angle_deg)))
 
-    def support(self, pts: np.ndarray, normals: np.ndarray | None = None) -> "float | np.ndarray":
-        """Share of outline sample points within `support_px` of an edge pixel.
+    def support(self, pts: np.ndarray, normals: np.ndarray) -> "float | np.ndarray":
+        """Share of outline sample points within `support_px` of an edge pixel where the image
+        gradient (`sobel`) runs along the outline's normal (within `support_angle_deg`), so texture
+        edges that merely cross the outline do not support it.
 
         pts: (K, 2) -> float, or (M, K, 2) -> (M,) for M outlines at once. normals: the outline's
-        unit normals at the points (broadcastable to pts); with them a point counts only where the
-        image gradient there runs along the normal (within `support_angle_deg`), so texture edges
-        that merely cross the outline do not support it.
+        unit normals at the points (broadcastable to pts). Points are looked up at their nearest
+        pixel; off the crop counts as no support.
         """
         n = pts.shape[-2]
         if n == 0:
             return 0.0
-        near, u = self._support_maps
-        xy = pts.astype(np.float32).reshape(-1, n, 2)
-        if normals is None:
-            v = cv2.remap(near, xy, None, cv2.INTER_NEAREST, borderMode=cv2.BORDER_CONSTANT, borderValue=0)
-            out = v.sum(axis=-1) / n
-        else:
-            g = cv2.remap(u, xy, None, cv2.INTER_NEAREST, borderMode=cv2.BORDER_CONSTANT, borderValue=0)
-            dot = (g * normals.reshape(-1, n, 2) if normals.ndim == 3 else g * normals).sum(axis=-1)
-            out = np.count_nonzero(np.abs(dot) >= self._cos_support, axis=-1) / n
+        xy = np.ascontiguousarray(pts, np.float64).reshape(-1, n, 2)
+        nrm = np.ascontiguousarray(normals, np.float64).reshape(-1, n, 2)  # (1, K, 2): shared by all outlines
+        if nrm.shape[0] not in (1, xy.shape[0]):
+            raise ValueError(f"normals of shape {np.shape(normals)} do not match points of shape {pts.shape}")
+        out = kernels.outline_support(self._support_near, *self.sobel, xy, nrm, self._cos_support)
         return out if pts.ndim == 3 else float(out[0])
 
     def misfit(self, lo: np.ndarray, hi: np.ndarray, overhang_ok: "float | np.ndarray" = 0.0) -> "float | np.ndarray":
@@ -405,10 +383,8 @@ class Crop:
         over += np.maximum(gaps - self.wall_allow, 0.0)
         return over.sum(axis=-1)
 
-    def score(self, pts: np.ndarray, lo=None, hi=None, overhang_ok: "float | np.ndarray" = 0.0, normals=None) -> "float | np.ndarray":
+    def score(self, pts: np.ndarray, lo, hi, overhang_ok: "float | np.ndarray" = 0.0, *, normals) -> "float | np.ndarray":
         """support - box_weight * misfit / side, for (K, 2) points or (M, K, 2) batches."""
-        if lo is None:
-            lo, hi = pts.min(axis=-2), pts.max(axis=-2)
         return self.support(pts, normals) - (self.params.box_weight / self.side) * self.misfit(lo, hi, overhang_ok)
 
 
@@ -528,52 +504,14 @@ def _polyline_samples(poly: np.ndarray, n: int = 96, smooth: int = 2) -> tuple[n
 def _polylines_samples(polys: list[np.ndarray], n: int = 96, smooth: int = 2, extra: bool = False):
     """`_polyline_samples` of M closed polygons at once: (M, n, 2) points and unit normals; with
     `extra` also each polygon's vertex extent lo, hi (M, 2) and its area (M,)."""
-    sizes = [len(p) for p in polys]
-    P = np.concatenate(polys).reshape(-1, 2).astype(np.float64, copy=False)
+    sizes = np.array([len(p) for p in polys], np.int64)
+    P = np.ascontiguousarray(np.concatenate(polys).reshape(-1, 2), np.float64)
     ends = np.cumsum(sizes)
-    starts = ends - sizes
-    nxt = np.arange(1, len(P) + 1)
-    nxt[ends - 1] = starts  # each polygon closes on itself
-    Pn = P[nxt]
-    seg = Pn - P
-    L = np.hypot(seg[:, 0], seg[:, 1])
-    cum = np.concatenate([[0.0], np.cumsum(L)])
-    c0 = cum[starts]
-    total = cum[ends] - c0
-    s = c0[:, None] + total[:, None] * _frac(n)
-    i = np.searchsorted(cum, s, side="right") - 1
-    np.clip(i, starts[:, None], (ends - 1)[:, None], out=i)
-    t = (s - cum[i]) / np.maximum(L[i], 1e-12)
-    q = P[i] + seg[i] * t[..., None]
-    if smooth > 0:
-        fwd, bwd = _roll_index(n, smooth)
-        d = q[:, fwd] - q[:, bwd]
-    else:
-        d = np.zeros_like(q)
-    nrm = d @ _ROT90  # (-dy, dx)
-    nrm /= np.maximum(np.hypot(d[..., 0], d[..., 1]), 1e-9)[..., None]
-    if (total <= 0).any():
-        nrm[total <= 0] = 0.0
-    if not extra:
-        return q, nrm
-    lo, hi = np.minimum.reduceat(P, starts), np.maximum.reduceat(P, starts)
-    area = 0.5 * np.abs(np.add.reduceat(P[:, 0] * Pn[:, 1] - Pn[:, 0] * P[:, 1], starts))
-    return q, nrm, lo, hi, area
+    q, nrm, lo, hi, area = kernels.polylines_samples(P, ends - sizes, ends, _frac(n), smooth)
+    return (q, nrm, lo, hi, area) if extra else (q, nrm)
 
 
 _FRAC: dict = {}
-_ROLL: dict = {}
-_ROT90 = np.array([[0.0, 1.0], [-1.0, 0.0]])  # row vector (dx, dy) @ this = (-dy, dx)
-
-
-def _roll_index(n: int, k: int) -> tuple[np.ndarray, np.ndarray]:
-    """Index arrays of the samples k ahead and k behind, cyclic."""
-    if (n, k) not in _ROLL:
-        a = np.arange(n)
-        _ROLL[(n, k)] = ((a + k) % n, (a - k) % n)
-    return _ROLL[(n, k)]
-
-
 def _frac(n: int) -> np.ndarray:
     if n not in _FRAC:
         _FRAC[n] = np.arange(n) / n
@@ -616,12 +554,9 @@ def _radial_peaks(crop: Crop, centres: np.ndarray, rmin: float, rmax: float) -> 
     C = len(centres)
     if len(pts) == 0 or rmax <= rmin or C == 0:
         return np.zeros(0, np.intp), np.zeros(0)
-    d = np.hypot(pts[:, 0] - centres[:, :1], pts[:, 1] - centres[:, 1:])  # (C, N)
     r0 = int(np.floor(rmin))
     nb = int(np.ceil(rmax)) - r0 + 1
-    ok = (d >= rmin) & (d < rmax)
-    idx = (d - r0).astype(np.intp) + np.arange(C)[:, None] * nb
-    hist = np.bincount(idx[ok], minlength=C * nb).reshape(C, nb).astype(np.float64)
+    hist = kernels.radial_profiles(pts, np.ascontiguousarray(centres, np.float64), float(rmin), float(rmax), r0, nb)
     radii = r0 + np.arange(nb) + 0.5
     sm = hist.copy()  # hist convolved with [1, 1, 1] ("same")
     sm[:, 1:] += hist[:, :-1]

@@ -1,0 +1,178 @@
+"""The kernels of grasp extraction, both forms (numpy, and the loops numba compiles), against
+independent references of the same steps."""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+import pytest
+
+from edgegrasp.grasp import kernels as K
+
+COS25 = float(np.cos(np.radians(25.0)))
+FORMS = ["np", "loop"]
+
+
+def _k(name: str, form: str):
+    return getattr(K, f"{name}_{form}")
+
+
+def test_public_kernels_are_the_compiled_loops_when_numba_is_present() -> None:
+    try:
+        import numba  # noqa: F401
+    except ImportError:
+        assert not K.COMPILED and K.outline_support is K.outline_support_np
+    else:
+        assert K.COMPILED == (not __import__("os").environ.get("EDGEGRASP_NO_NUMBA"))
+    expect = "loop" if K.COMPILED else "np"
+    for name in ("outline_support", "polylines_samples", "radial_profiles", "strongest_channel"):
+        assert getattr(K, name) is _k(name, expect)
+
+
+def _maps(seed: int, h: int = 41, w: int = 53):
+    rng = np.random.default_rng(seed)
+    near = (rng.random((h, w)) < 0.4).astype(np.uint8) * 255
+    dx = rng.integers(-900, 900, (h, w)).astype(np.int16)
+    dy = rng.integers(-900, 900, (h, w)).astype(np.int16)
+    dx[0, 0] = dy[0, 0] = 0  # a zero gradient supports nothing
+    near[0, 0] = 255
+    return rng, near, dx, dy
+
+
+def _support_reference(near, dx, dy, pts, normals, cos_min):
+    """cv2.remap (nearest pixel, off the crop = 0) of the near map and of the unit gradient."""
+    gx, gy = dx.astype(np.float32), dy.astype(np.float32)
+    mag = cv2.magnitude(gx, gy) + np.float32(1e-6)
+    nf = (near > 0).astype(np.float32)
+    u = cv2.merge([gx * nf / mag, gy * nf / mag])
+    xy = pts.astype(np.float32)
+    g = cv2.remap(u, xy, None, cv2.INTER_NEAREST, borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+    dot = (g * normals).sum(axis=-1)
+    return np.count_nonzero(np.abs(dot) >= cos_min, axis=-1) / pts.shape[1]
+
+
+@pytest.mark.parametrize("form", FORMS)
+@pytest.mark.parametrize("shared", [False, True])
+def test_outline_support_equals_a_remap_reference(shared: bool, form: str) -> None:
+    rng, near, dx, dy = _maps(0)
+    M, Kp = 7, 96
+    pts = rng.uniform(-5, 58, (M, Kp, 2))  # some points off the crop
+    pts[0, :3] = [0.2, 0.1]  # the zero-gradient pixel
+    pts[1] = np.round(pts[1]) + 0.3  # away from rounding ties (remap rounds its float32 copy)
+    ang = rng.uniform(0, 2 * np.pi, (1 if shared else M, Kp))
+    nrm = np.stack([np.cos(ang), np.sin(ang)], -1)
+    got = _k("outline_support", form)(near, dx, dy, pts, nrm, COS25)
+    ref = _support_reference(near, dx, dy, pts, np.broadcast_to(nrm, pts.shape), COS25)
+    assert got.shape == (M,)
+    assert np.allclose(got, ref)
+    assert 0 < got.max() <= 1
+
+
+@pytest.mark.parametrize("form", FORMS)
+def test_outline_support_counts_gradients_along_the_normal_only(form: str) -> None:
+    f = _k("outline_support", form)
+    near = np.full((5, 5), 255, np.uint8)
+    dx = np.full((5, 5), 100, np.int16)
+    dy = np.zeros((5, 5), np.int16)
+    pts = np.array([[[2.0, 2.0], [1.0, 3.0], [9.0, 9.0]]])
+    along = np.array([[[1.0, 0.0], [-1.0, 0.0], [1.0, 0.0]]])  # either sign counts; off the crop does not
+    across = np.array([[[0.0, 1.0], [0.0, 1.0], [0.0, 1.0]]])
+    assert f(near, dx, dy, pts, along, COS25)[0] == pytest.approx(2 / 3)
+    assert f(near, dx, dy, pts, across, COS25)[0] == 0.0
+    near[2, 2] = 0
+    assert f(near, dx, dy, pts, along, COS25)[0] == pytest.approx(1 / 3)
+
+
+def _polyline_reference(poly: np.ndarray, n: int, smooth: int):
+    """Arc-length resampling by searchsorted, normals from the chord over +- smooth samples."""
+    P = poly.astype(np.float64)
+    seg = np.roll(P, -1, axis=0) - P
+    L = np.hypot(seg[:, 0], seg[:, 1])
+    cum = np.concatenate([[0.0], np.cumsum(L)])
+    s = cum[-1] * np.arange(n) / n
+    i = np.clip(np.searchsorted(cum, s, side="right") - 1, 0, len(P) - 1)
+    q = P[i] + seg[i] * ((s - cum[i]) / np.maximum(L[i], 1e-12))[:, None]
+    d = np.roll(q, -smooth, axis=0) - np.roll(q, smooth, axis=0)
+    nrm = np.stack([-d[:, 1], d[:, 0]], 1) / np.maximum(np.hypot(d[:, 0], d[:, 1]), 1e-9)[:, None]
+    return q, nrm
+
+
+@pytest.mark.parametrize("form", FORMS)
+def test_polylines_samples_equal_a_reference(form: str) -> None:
+    f = _k("polylines_samples", form)
+    rng = np.random.default_rng(1)
+    polys = [rng.uniform(0, 50, (k, 2)) for k in (3, 4, 17, 60)]
+    polys.append(np.array([[5.0, 5.0], [5.0, 5.0], [9.0, 5.0], [9.0, 9.0]]))  # a repeated vertex
+    sizes = np.array([len(p) for p in polys])
+    ends = np.cumsum(sizes)
+    frac = np.arange(96) / 96
+    q, nrm, lo, hi, area = f(np.concatenate(polys), ends - sizes, ends, frac, 2)
+    for j, p in enumerate(polys):
+        rq, rn = _polyline_reference(p, 96, 2)
+        assert np.allclose(q[j], rq) and np.allclose(nrm[j], rn)
+        assert np.allclose(lo[j], p.min(axis=0)) and np.allclose(hi[j], p.max(axis=0))
+        assert area[j] == pytest.approx(cv2.contourArea(p.astype(np.float32)), rel=1e-5)
+    # a polygon of one repeated point has no length: samples on it, zero normals
+    q, nrm, *_ = f(np.full((3, 2), 4.0), np.array([0]), np.array([3]), frac, 2)
+    assert np.allclose(q, 4.0) and not nrm.any()
+
+
+@pytest.mark.parametrize("form", FORMS)
+def test_radial_profiles_equal_per_centre_bincounts(form: str) -> None:
+    rng = np.random.default_rng(2)
+    pts = rng.uniform(0, 60, (500, 2))
+    centres = rng.uniform(20, 40, (4, 2))
+    rmin, rmax = 7.3, 21.6
+    r0, nb = 7, 23 - 7
+    got = _k("radial_profiles", form)(pts, centres, rmin, rmax, r0, nb)
+    d = np.hypot(pts[:, 0] - centres[:, :1], pts[:, 1] - centres[:, 1:])
+    for c in range(len(centres)):
+        sel = (d[c] >= rmin) & (d[c] < rmax)
+        assert np.array_equal(got[c], np.bincount((d[c][sel] - r0).astype(int), minlength=nb))
+
+
+@pytest.mark.parametrize("form", FORMS)
+def test_strongest_channel_equals_the_float_magnitude_selection(form: str) -> None:
+    rng = np.random.default_rng(3)
+    img = cv2.GaussianBlur((rng.random((37, 45, 3)) * 255).astype(np.uint8), (5, 5), 1.0)
+    img[10:20, 10:20] = (0, 255, 0)  # saturated steps: the largest magnitudes there are
+    sx, sy = cv2.Sobel(img, cv2.CV_16S, 1, 0, ksize=3), cv2.Sobel(img, cv2.CV_16S, 0, 1, ksize=3)
+    dx, dy = _k("strongest_channel", form)(sx, sy)
+    mag = np.sqrt(sx.astype(np.float32) ** 2 + sy.astype(np.float32) ** 2)  # (H, W, 3)
+    c = np.argmax(mag, axis=2)[..., None]  # the first channel on ties
+    bx, by = np.take_along_axis(sx, c, 2)[..., 0], np.take_along_axis(sy, c, 2)[..., 0]
+    assert np.array_equal(dx, bx) and np.array_equal(dy, by)
+
+
+def test_extraction_gives_the_same_grasps_with_the_numpy_forms(monkeypatch) -> None:
+    """Whole extractions on drawn dishes of every shape, once per kernel form."""
+    import sys
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).parent))
+    import drawing as D
+
+    from edgegrasp.grasp import extract_grasp
+
+    rng = np.random.default_rng(4)
+    scenes = []
+    for shape, pts in (
+        ("circle", D.circle_pts(120, 100, 45)),
+        ("square", D.regular_polygon_pts(120, 100, 55, 4, 57)),
+        ("polygon", D.regular_polygon_pts(120, 100, 50, 6, 10)),
+        ("ellipse", D.ellipse_pts(120, 100, 60, 35, 20)),
+        ("irregular", D.leaf_pts(120, 100, 110, 50, 25)),
+    ):
+        img = D.background(200, 240, rng)
+        D.dish(img, pts, rng)
+        scenes.append((D.noise(img, rng), D.bbox(pts), shape))
+
+    def run():
+        return [extract_grasp(img, box, shape) for img, box, shape in scenes]
+
+    loops = run()
+    for name in ("outline_support", "polylines_samples", "radial_profiles", "strongest_channel"):
+        monkeypatch.setattr(K, name, _k(name, "np"))
+    for a, b in zip(loops, run()):
+        assert a.ok and b.ok
+        assert (a.u, a.v, a.yaw_deg) == pytest.approx((b.u, b.v, b.yaw_deg), abs=1e-9)
