@@ -110,7 +110,157 @@ def strongest_channel_np(dx3, dy3):
     return bx, by
 
 
+def box_misfit_np(lo, hi, overhang, box, allow):
+    """numpy form of `box_misfit`."""
+    gaps = np.concatenate([lo - box[:2], box[2:] - hi], axis=-1)
+    over = np.maximum(-gaps - overhang[:, None], 0.0)
+    over += np.maximum(gaps - allow, 0.0)
+    return over.sum(axis=-1)
+
+
+def kasa_circle(points):
+    """Algebraic (Kasa) least-squares circle through (K, 2) points, closed form of its normal
+    equations on the centred points: (xc, yc, r), or None (fewer than 3 points, collinear)."""
+    if len(points) < 3:
+        return None
+    m = points.sum(axis=0) / len(points)
+    q = points - m
+    z = np.einsum("ij,ij->i", q, q)
+    (sxx, sxy), (_, syy) = q.T @ q
+    sxz, syz = q.T @ z
+    det = sxx * syy - sxy * sxy
+    if not det > 1e-9 * max(sxx * syy, 1e-300):
+        return None
+    xc, yc = (syy * sxz - sxy * syz) / (2 * det), (sxx * syz - sxy * sxz) / (2 * det)
+    r2 = z.sum() / len(z) + xc * xc + yc * yc
+    if not np.isfinite(r2) or r2 <= 0:
+        return None
+    return float(xc + m[0]), float(yc + m[1]), float(np.sqrt(r2))
+
+
+def circle_refine_np(pts, xc, yc, r, band, iters):
+    """numpy form of `circle_refine`."""
+    for it in range(max(0, iters)):
+        d = np.abs(np.hypot(pts[:, 0] - xc, pts[:, 1] - yc) - r)
+        sel = pts[d <= (band if it == 0 else max(1.5, band * 0.6))]
+        if len(sel) < max(12, 0.5 * r):  # too little of the rim to trust a fit
+            break
+        fit = kasa_circle(sel)
+        if fit is None or np.hypot(fit[0] - xc, fit[1] - yc) > 2 * band or abs(fit[2] - r) > 2 * band:
+            break
+        xc, yc, r = fit
+    return xc, yc, r
+
+
+def ellipse_samples_np(E, cos_t, sin_t):
+    """numpy form of `ellipse_samples`."""
+    th = np.radians(E[:, 4])
+    c, s_ = np.cos(th)[:, None], np.sin(th)[:, None]
+    a, b = E[:, 2:3], E[:, 3:4]
+    x, y = a * cos_t, b * sin_t
+    pts = np.stack([E[:, 0:1] + x * c - y * s_, E[:, 1:2] + x * s_ + y * c], -1)
+    nx, ny = cos_t / np.maximum(a, 1e-9), sin_t / np.maximum(b, 1e-9)
+    nn = np.hypot(nx, ny)
+    nrm = np.stack([(nx * c - ny * s_) / nn, (nx * s_ + ny * c) / nn], -1)
+    hx = np.sqrt((a * c) ** 2 + (b * s_) ** 2)[:, 0]
+    hy = np.sqrt((a * s_) ** 2 + (b * c) ** 2)[:, 0]
+    half = np.stack([hx, hy], -1)
+    return pts, nrm, E[:, :2] - half, E[:, :2] + half
+
+
 # ---------------------------------------------------------------- loop forms
+
+
+@_loop
+def circle_refine_loop(pts, xc, yc, r, band, iters):
+    """Refine a circle on the (N, 2) edge points near it: up to `iters` Kasa fits to the points within
+    `band` px of the current circle (then within max(1.5, 0.6 band)); stops when fewer than
+    max(12, r / 2) points are near (too little of the rim to trust a fit), the fit fails, or it moves
+    the centre or radius by more than 2 band. Returns (xc, yc, r)."""
+    N = pts.shape[0]
+    for it in range(max(0, iters)):
+        bw = band if it == 0 else max(1.5, band * 0.6)
+        n = 0
+        mx = 0.0
+        my = 0.0
+        for i in range(N):
+            if abs(math.hypot(pts[i, 0] - xc, pts[i, 1] - yc) - r) <= bw:
+                n += 1
+                mx += pts[i, 0]
+                my += pts[i, 1]
+        if n < max(12, 0.5 * r) or n < 3:
+            break
+        mx /= n
+        my /= n
+        sxx = sxy = syy = sxz = syz = sz = 0.0
+        for i in range(N):
+            if abs(math.hypot(pts[i, 0] - xc, pts[i, 1] - yc) - r) <= bw:
+                qx, qy = pts[i, 0] - mx, pts[i, 1] - my
+                z = qx * qx + qy * qy
+                sxx += qx * qx
+                sxy += qx * qy
+                syy += qy * qy
+                sxz += qx * z
+                syz += qy * z
+                sz += z
+        det = sxx * syy - sxy * sxy
+        if not det > 1e-9 * max(sxx * syy, 1e-300):
+            break
+        cx, cy = (syy * sxz - sxy * syz) / (2 * det), (sxx * syz - sxy * sxz) / (2 * det)
+        r2 = sz / n + cx * cx + cy * cy
+        if not np.isfinite(r2) or r2 <= 0:
+            break
+        fx, fy, fr = cx + mx, cy + my, math.sqrt(r2)
+        if math.hypot(fx - xc, fy - yc) > 2 * band or abs(fr - r) > 2 * band:
+            break
+        xc, yc, r = fx, fy, fr
+    return xc, yc, r
+
+
+@_loop
+def ellipse_samples_loop(E, cos_t, sin_t):
+    """Points at the parameter angles (cos_t, sin_t) (K,) on each of M ellipses E = (xc, yc, a, b,
+    major axis direction in degrees) (M, 5), the outline's unit normals there, and each ellipse's
+    exact extent lo, hi: (M, K, 2), (M, K, 2), (M, 2), (M, 2)."""
+    M, K = E.shape[0], cos_t.shape[0]
+    pts = np.empty((M, K, 2))
+    nrm = np.empty((M, K, 2))
+    lo = np.empty((M, 2))
+    hi = np.empty((M, 2))
+    for m in range(M):
+        xc, yc, a, b = E[m, 0], E[m, 1], E[m, 2], E[m, 3]
+        th = math.radians(E[m, 4])
+        c, s_ = math.cos(th), math.sin(th)
+        ia, ib = 1.0 / max(a, 1e-9), 1.0 / max(b, 1e-9)
+        for k in range(K):
+            x, y = a * cos_t[k], b * sin_t[k]
+            pts[m, k, 0] = xc + x * c - y * s_
+            pts[m, k, 1] = yc + x * s_ + y * c
+            nx, ny = cos_t[k] * ia, sin_t[k] * ib
+            nn = math.hypot(nx, ny)
+            nrm[m, k, 0] = (nx * c - ny * s_) / nn
+            nrm[m, k, 1] = (nx * s_ + ny * c) / nn
+        hx = math.sqrt((a * c) ** 2 + (b * s_) ** 2)
+        hy = math.sqrt((a * s_) ** 2 + (b * c) ** 2)
+        lo[m, 0], lo[m, 1], hi[m, 0], hi[m, 1] = xc - hx, yc - hy, xc + hx, yc + hy
+    return pts, nrm, lo, hi
+
+
+@_loop
+def box_misfit_loop(lo, hi, overhang, box, allow):
+    """How far (px, summed over the four sides) each of M candidate extents lo = (xmin, ymin),
+    hi = (xmax, ymax) ((M, 2) each) disagrees with the box (x1, y1, x2, y2): overhanging a side by
+    more than overhang (M,), or falling short of it by more than allow (4,: left, top, right,
+    bottom)."""
+    M = lo.shape[0]
+    out = np.zeros(M)
+    for m in range(M):
+        tot = 0.0
+        for j in range(4):
+            g = lo[m, j] - box[j] if j < 2 else box[j] - hi[m, j - 2]
+            tot += max(-g - overhang[m], 0.0) + max(g - allow[j], 0.0)
+        out[m] = tot
+    return out
 
 
 @_loop
@@ -242,9 +392,9 @@ def strongest_channel_loop(dx3, dy3):
     return dx, dy
 
 
-if COMPILED:
-    outline_support, polylines_samples = outline_support_loop, polylines_samples_loop
-    radial_profiles, strongest_channel = radial_profiles_loop, strongest_channel_loop
-else:
-    outline_support, polylines_samples = outline_support_np, polylines_samples_np
-    radial_profiles, strongest_channel = radial_profiles_np, strongest_channel_np
+NAMES = (
+    "outline_support", "polylines_samples", "radial_profiles", "strongest_channel", "box_misfit",
+    "circle_refine", "ellipse_samples",
+)  # fmt: skip
+"""The kernels: each is `<name>_loop` when COMPILED, else `<name>_np`."""
+globals().update({name: globals()[f"{name}_{'loop' if COMPILED else 'np'}"] for name in NAMES})

@@ -158,6 +158,10 @@ class Crop:
         return float(max(1.0, min(self.box[2] - self.box[0], self.box[3] - self.box[1])))
 
     @cached_property
+    def box_f64(self) -> np.ndarray:
+        return np.ascontiguousarray(self.box, np.float64)
+
+    @cached_property
     def box_center(self) -> np.ndarray:
         c = np.array([(self.box[0] + self.box[2]) / 2.0, (self.box[1] + self.box[3]) / 2.0])
         c.flags.writeable = False
@@ -376,12 +380,14 @@ class Crop:
         return out if pts.ndim == 3 else float(out[0])
 
     def misfit(self, lo: np.ndarray, hi: np.ndarray, overhang_ok: "float | np.ndarray" = 0.0) -> "float | np.ndarray":
-        """Box misfit (px) of a candidate extent lo = (xmin, ymin), hi = (xmax, ymax) ((2,) or (M, 2))."""
-        b = self.box
-        gaps = np.concatenate([lo - b[:2], b[2:] - hi], axis=-1)
-        over = np.maximum(-gaps - overhang_ok, 0.0)
-        over += np.maximum(gaps - self.wall_allow, 0.0)
-        return over.sum(axis=-1)
+        """Box misfit (px) of a candidate extent lo = (xmin, ymin), hi = (xmax, ymax) ((2,) or (M, 2)):
+        overhanging a box side by more than `overhang_ok` (scalar or per candidate), or falling short of
+        it by more than `wall_allow`."""
+        lo2 = np.ascontiguousarray(lo, np.float64).reshape(-1, 2)
+        hi2 = np.ascontiguousarray(hi, np.float64).reshape(-1, 2)
+        over = np.ascontiguousarray(np.broadcast_to(np.asarray(overhang_ok, np.float64).reshape(-1), (len(lo2),)))
+        out = kernels.box_misfit(lo2, hi2, over, self.box_f64, self.wall_allow)
+        return out if np.ndim(lo) == 2 else float(out[0])
 
     def score(self, pts: np.ndarray, lo, hi, overhang_ok: "float | np.ndarray" = 0.0, *, normals) -> "float | np.ndarray":
         """support - box_weight * misfit / side, for (K, 2) points or (M, K, 2) batches."""
@@ -415,23 +421,7 @@ def direction_deg(vec: np.ndarray) -> float:
     return cvc.fold_deg(math.degrees(math.atan2(vec[1], vec[0])))
 
 
-def fit_circle_lsq(points: np.ndarray) -> tuple[float, float, float] | None:
-    """Algebraic (Kasa) least-squares circle through (K, 2) points (closed form of its normal equations)."""
-    if len(points) < 3:
-        return None
-    m = points.sum(axis=0) / len(points)
-    q = points - m
-    z = np.einsum("ij,ij->i", q, q)
-    (sxx, sxy), (_, syy) = q.T @ q
-    sxz, syz = q.T @ z
-    det = sxx * syy - sxy * sxy
-    if not det > 1e-9 * max(sxx * syy, 1e-300):
-        return None
-    xc, yc = (syy * sxz - sxy * syz) / (2 * det), (sxx * syz - sxy * sxz) / (2 * det)
-    r2 = z.sum() / len(z) + xc * xc + yc * yc
-    if not np.isfinite(r2) or r2 <= 0:
-        return None
-    return float(xc + m[0]), float(yc + m[1]), float(np.sqrt(r2))
+fit_circle_lsq = kernels.kasa_circle
 
 
 def _contours(binary: np.ndarray, min_area: float, simple: bool = False) -> list[np.ndarray]:
@@ -575,19 +565,8 @@ def _radial_peaks(crop: Crop, centres: np.ndarray, rmin: float, rmax: float) -> 
 
 def _refine_circle(crop: Crop, circ: tuple[float, float, float]) -> tuple[float, float, float]:
     p = crop.params
-    pts = crop.edge_points_in_box
-    xc, yc, r = circ
-    band = p.circle_refine_band_px
-    for it in range(max(0, p.circle_refine_iters)):
-        d = np.abs(np.hypot(pts[:, 0] - xc, pts[:, 1] - yc) - r)
-        sel = pts[d <= (band if it == 0 else max(1.5, band * 0.6))]
-        if len(sel) < max(12, 0.5 * r):  # too little of the rim to trust a fit
-            break
-        fit = fit_circle_lsq(sel)
-        if fit is None or np.hypot(fit[0] - xc, fit[1] - yc) > 2 * band or abs(fit[2] - r) > 2 * band:
-            break
-        xc, yc, r = fit
-    return xc, yc, r
+    xc, yc, r = kernels.circle_refine(crop.edge_points_in_box, *map(float, circ), float(p.circle_refine_band_px), int(p.circle_refine_iters))
+    return float(xc), float(yc), float(r)
 
 
 def _hough_circles(crop: Crop, rmin: float, rmax: float) -> np.ndarray:
@@ -1052,7 +1031,7 @@ def _ellipse_band(pts: np.ndarray, e: cvc.Ellipse, band: float) -> np.ndarray:
     return pts[np.abs(r - r / k) <= band]
 
 
-_COS72, _SIN72 = _UNIT72[:, 0], _UNIT72[:, 1]
+_COS72, _SIN72 = np.ascontiguousarray(_UNIT72[:, 0]), np.ascontiguousarray(_UNIT72[:, 1])
 
 
 def _ellipse_scores(crop: Crop, es: list[cvc.Ellipse]) -> np.ndarray:
@@ -1060,18 +1039,8 @@ def _ellipse_scores(crop: Crop, es: list[cvc.Ellipse]) -> np.ndarray:
     if not es:
         return np.zeros(0)
     E = np.array([(e.center[0], e.center[1], e.a, e.b, e.major_deg) for e in es], np.float64)
-    th = np.radians(E[:, 4])
-    c, s_ = np.cos(th)[:, None], np.sin(th)[:, None]
-    a, b = E[:, 2:3], E[:, 3:4]
-    x, y = a * _COS72, b * _SIN72
-    pts = np.stack([E[:, 0:1] + x * c - y * s_, E[:, 1:2] + x * s_ + y * c], -1)
-    nx, ny = _COS72 / np.maximum(a, 1e-9), _SIN72 / np.maximum(b, 1e-9)
-    nn = np.hypot(nx, ny)
-    nrm = np.stack([(nx * c - ny * s_) / nn, (nx * s_ + ny * c) / nn], -1)
-    hx = np.sqrt((a * c) ** 2 + (b * s_) ** 2)[:, 0]
-    hy = np.sqrt((a * s_) ** 2 + (b * c) ** 2)[:, 0]
-    half = np.stack([hx, hy], -1)
-    return crop.score(pts, E[:, :2] - half, E[:, :2] + half, normals=nrm)
+    pts, nrm, lo, hi = kernels.ellipse_samples(E, _COS72, _SIN72)
+    return crop.score(pts, lo, hi, normals=nrm)
 
 
 def _ellipse_ok(crop: Crop, e: cvc.Ellipse) -> bool:

@@ -25,7 +25,7 @@ def test_public_kernels_are_the_compiled_loops_when_numba_is_present() -> None:
     else:
         assert K.COMPILED == (not __import__("os").environ.get("EDGEGRASP_NO_NUMBA"))
     expect = "loop" if K.COMPILED else "np"
-    for name in ("outline_support", "polylines_samples", "radial_profiles", "strongest_channel"):
+    for name in K.NAMES:
         assert getattr(K, name) is _k(name, expect)
 
 
@@ -144,6 +144,54 @@ def test_strongest_channel_equals_the_float_magnitude_selection(form: str) -> No
     assert np.array_equal(dx, bx) and np.array_equal(dy, by)
 
 
+@pytest.mark.parametrize("form", FORMS)
+def test_box_misfit_sums_overhang_and_shortfall_per_side(form: str) -> None:
+    box = np.array([10.0, 20.0, 50.0, 60.0])
+    allow = np.array([0.0, 3.0, 0.0, 0.0])  # the top side may fall short by 3 px (a dish wall)
+    lo = np.array([[10.0, 20.0], [8.0, 24.0], [12.0, 22.0]])
+    hi = np.array([[50.0, 60.0], [53.0, 60.0], [50.0, 60.0]])
+    over = np.array([0.0, 1.0, 0.0])
+    got = _k("box_misfit", form)(lo, hi, over, box, allow)
+    # 1: left overhang 2 - 1 allowed, top short 4 - 3 allowed, right overhang 3 - 1; 2: left short 2
+    assert np.allclose(got, [0.0, 1.0 + 1.0 + 2.0, 2.0])
+
+
+@pytest.mark.parametrize("form", FORMS)
+def test_circle_refine_finds_the_rim_and_stops_on_too_few_points(form: str) -> None:
+    f = _k("circle_refine", form)
+    rng = np.random.default_rng(5)
+    t = rng.uniform(0, 2 * np.pi, 300)
+    rim = np.stack([40 + 20 * np.cos(t), 35 + 20 * np.sin(t)], 1) + rng.normal(0, 0.2, (300, 2))
+    clutter = rng.uniform(0, 80, (200, 2))
+    pts = np.concatenate([rim, clutter])
+    xc, yc, r = f(pts, 41.5, 34.0, 19.0, 3.0, 2)  # a Hough circle 1.5 px off
+    assert np.hypot(xc - 40, yc - 35) < 0.15 and abs(r - 20) < 0.15
+    # both forms agree to rounding
+    assert np.allclose((xc, yc, r), _k("circle_refine", "np")(pts, 41.5, 34.0, 19.0, 3.0, 2), atol=1e-9)
+    # fewer than max(12, r / 2) points near the circle: returned unchanged
+    assert f(rim[:10], 41.5, 34.0, 19.0, 3.0, 2) == (41.5, 34.0, 19.0)
+
+
+@pytest.mark.parametrize("form", FORMS)
+def test_ellipse_samples_lie_on_the_ellipse_with_outward_normals(form: str) -> None:
+    t = np.linspace(0, 2 * np.pi, 72, endpoint=False)
+    E = np.array([[30.0, 20.0, 12.0, 5.0, 30.0], [0.0, 0.0, 7.0, 7.0, -80.0]])
+    pts, nrm, lo, hi = _k("ellipse_samples", form)(E, np.cos(t), np.sin(t))
+    for m, (xc, yc, a, b, deg) in enumerate(E):
+        th = np.radians(deg)
+        rel = pts[m] - (xc, yc)
+        u, v = rel @ [np.cos(th), np.sin(th)], rel @ [-np.sin(th), np.cos(th)]
+        assert np.allclose((u / a) ** 2 + (v / b) ** 2, 1.0)
+        # the normal is the gradient of the ellipse equation: outward, unit length
+        g = np.stack([u / a**2, v / b**2], 1) @ np.array([[np.cos(th), np.sin(th)], [-np.sin(th), np.cos(th)]])
+        g /= np.linalg.norm(g, axis=1, keepdims=True)
+        assert np.allclose(nrm[m], g)
+        dense = np.linspace(0, 2 * np.pi, 20000)
+        x = xc + a * np.cos(dense) * np.cos(th) - b * np.sin(dense) * np.sin(th)
+        y = yc + a * np.cos(dense) * np.sin(th) + b * np.sin(dense) * np.cos(th)
+        assert np.allclose(lo[m], (x.min(), y.min()), atol=1e-3) and np.allclose(hi[m], (x.max(), y.max()), atol=1e-3)
+
+
 def test_extraction_gives_the_same_grasps_with_the_numpy_forms(monkeypatch) -> None:
     """Whole extractions on drawn dishes of every shape, once per kernel form."""
     import sys
@@ -171,7 +219,7 @@ def test_extraction_gives_the_same_grasps_with_the_numpy_forms(monkeypatch) -> N
         return [extract_grasp(img, box, shape) for img, box, shape in scenes]
 
     loops = run()
-    for name in ("outline_support", "polylines_samples", "radial_profiles", "strongest_channel"):
+    for name in K.NAMES:
         monkeypatch.setattr(K, name, _k(name, "np"))
     for a, b in zip(loops, run()):
         assert a.ok and b.ok
