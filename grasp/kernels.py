@@ -113,7 +113,7 @@ def strongest_channel_np(dx3, dy3):
 def box_misfit_np(lo, hi, overhang, box, allow):
     """numpy form of `box_misfit`."""
     gaps = np.concatenate([lo - box[:2], box[2:] - hi], axis=-1)
-    over = np.maximum(-gaps - overhang[:, None], 0.0)
+    over = np.maximum(-gaps - overhang.reshape(-1, 1), 0.0)
     over += np.maximum(gaps - allow, 0.0)
     return over.sum(axis=-1)
 
@@ -250,15 +250,17 @@ def ellipse_samples_loop(E, cos_t, sin_t):
 def box_misfit_loop(lo, hi, overhang, box, allow):
     """How far (px, summed over the four sides) each of M candidate extents lo = (xmin, ymin),
     hi = (xmax, ymax) ((M, 2) each) disagrees with the box (x1, y1, x2, y2): overhanging a side by
-    more than overhang (M,), or falling short of it by more than allow (4,: left, top, right,
-    bottom)."""
+    more than overhang ((M,), or (1,) for all), or falling short of it by more than allow (4,:
+    left, top, right, bottom)."""
     M = lo.shape[0]
     out = np.zeros(M)
+    shared = overhang.shape[0] == 1
     for m in range(M):
+        ov = overhang[0] if shared else overhang[m]
         tot = 0.0
         for j in range(4):
             g = lo[m, j] - box[j] if j < 2 else box[j] - hi[m, j - 2]
-            tot += max(-g - overhang[m], 0.0) + max(g - allow[j], 0.0)
+            tot += max(-g - ov, 0.0) + max(g - allow[j], 0.0)
         out[m] = tot
     return out
 
@@ -376,20 +378,20 @@ def strongest_channel_loop(dx3, dy3):
     magnitudes are compared as integers: for Sobel-3 on 8-bit images (magnitude < 1443) that orders
     exactly as cv2.magnitude's float32 values do."""
     H, W, C = dx3.shape
-    dx = np.empty((H, W), np.int16)
-    dy = np.empty((H, W), np.int16)
-    for y in range(H):
-        for x in range(W):
-            bx, by = np.int32(dx3[y, x, 0]), np.int32(dy3[y, x, 0])
-            best = bx * bx + by * by
-            for c in range(1, C):
-                gx, gy = np.int32(dx3[y, x, c]), np.int32(dy3[y, x, c])
-                m = gx * gx + gy * gy
-                if m > best:
-                    best, bx, by = m, gx, gy
-            dx[y, x] = bx
-            dy[y, x] = by
-    return dx, dy
+    fx, fy = dx3.reshape(H * W, C), dy3.reshape(H * W, C)
+    dx = np.empty(H * W, np.int16)
+    dy = np.empty(H * W, np.int16)
+    for i in range(H * W):
+        bx, by = np.int32(fx[i, 0]), np.int32(fy[i, 0])
+        best = bx * bx + by * by
+        for c in range(1, C):
+            gx, gy = np.int32(fx[i, c]), np.int32(fy[i, c])
+            m = gx * gx + gy * gy
+            if m > best:
+                best, bx, by = m, gx, gy
+        dx[i] = bx
+        dy[i] = by
+    return dx.reshape(H, W), dy.reshape(H, W)
 
 
 NAMES = (

@@ -385,7 +385,7 @@ class Crop:
         it by more than `wall_allow`."""
         lo2 = np.ascontiguousarray(lo, np.float64).reshape(-1, 2)
         hi2 = np.ascontiguousarray(hi, np.float64).reshape(-1, 2)
-        over = np.ascontiguousarray(np.broadcast_to(np.asarray(overhang_ok, np.float64).reshape(-1), (len(lo2),)))
+        over = np.ascontiguousarray(overhang_ok, np.float64).reshape(-1)  # (1,) or (M,)
         out = kernels.box_misfit(lo2, hi2, over, self.box_f64, self.wall_allow)
         return out if np.ndim(lo) == 2 else float(out[0])
 

@@ -154,6 +154,8 @@ def test_box_misfit_sums_overhang_and_shortfall_per_side(form: str) -> None:
     got = _k("box_misfit", form)(lo, hi, over, box, allow)
     # 1: left overhang 2 - 1 allowed, top short 4 - 3 allowed, right overhang 3 - 1; 2: left short 2
     assert np.allclose(got, [0.0, 1.0 + 1.0 + 2.0, 2.0])
+    # one overhang for all candidates
+    assert np.allclose(_k("box_misfit", form)(lo, hi, np.array([1.0]), box, allow), [0.0, 4.0, 2.0])
 
 
 @pytest.mark.parametrize("form", FORMS)
