@@ -45,6 +45,7 @@ from edgegrasp.grasp.extract import (
     extract_grasp_geometry,
     extract_grasps,
     extract_grasps_geometry,
+    warm_up,
 )
 from edgegrasp.grasp.params import GraspParams
 from edgegrasp.grasp.pick_order import GripperSpec, PickPlan, PickStep, plan_picks
@@ -70,4 +71,5 @@ __all__ = [
     "rotation_z",
     "top_surface_depth",
     "transform_from_xz_rotations",
+    "warm_up",
 ]

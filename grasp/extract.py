@@ -364,3 +364,21 @@ def extract_grasps(
     """One `Grasp` per detection, in order. shapes: the shape type of each class id (a list indexed
     by class id, or a dict); class ids without one are treated as irregular."""
     return extract_grasps_geometry(image, detections, shapes, depth, camera, cam_to_robot, params)[0]
+
+
+def warm_up(params: GraspParams | None = None) -> float:
+    """Run one extraction of every shape type on a drawn dish (with depth), so that the first real
+    frame does not pay for compiling (or loading from the disk cache) the numba kernels; seconds taken.
+    Without numba it only touches OpenCV's lazy initialisation, in a few milliseconds."""
+    import time
+
+    t0 = time.perf_counter()
+    img = np.full((96, 96, 3), 90, np.uint8)
+    cv2.circle(img, (48, 48), 30, (220, 210, 200), -1)
+    cv2.rectangle(img, (38, 38), (58, 58), (120, 60, 40), -1)
+    depth = np.full((96, 96), 600, np.uint16)
+    cam = CameraIntrinsics(fx=100.0, fy=100.0, cx=48.0, cy=48.0, width=96, height=96)
+    for shape in ShapeType:
+        extract_grasp_geometry(img, (17.5, 17.5, 79.5, 79.5), shape, depth=depth, camera=cam, params=params)
+        extract_grasp_geometry(img[:, :, 0], (17.5, 17.5, 79.5, 79.5), shape, params=params)  # gray frames
+    return time.perf_counter() - t0

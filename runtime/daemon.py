@@ -181,7 +181,7 @@ def create_app(
     @contextlib.asynccontextmanager
     async def lifespan(app):
         # Warm up off the event loop so the first real frame is not slow.
-        await asyncio.get_running_loop().run_in_executor(service.executor, pipeline.detector.warmup)
+        await asyncio.get_running_loop().run_in_executor(service.executor, pipeline.warmup)
         yield
         service.executor.shutdown(wait=False, cancel_futures=True)
 

@@ -294,7 +294,7 @@ def run_demo(
     det = model if isinstance(model, Detector) else Detector(model, threads=threads, conf=conf, iou=iou)
     T = demo_cam_to_robot()
     pipeline = GraspPipeline(det, cam_to_robot=T)
-    det.warmup()  # the first frame should not pay for onnxruntime's lazy initialisation
+    pipeline.warmup()  # the first frame should not pay for lazy initialisation (onnxruntime, grasp kernels)
     out_dir = Path(out) if out is not None else None
     if out_dir is not None:
         out_dir.mkdir(parents=True, exist_ok=True)

@@ -136,6 +136,16 @@ class GraspPipeline:
     def info(self):
         return self.detector.info
 
+    def warmup(self) -> None:
+        """Run the detector on a blank frame and grasp extraction on a drawn dish, so the first real
+        frame pays neither onnxruntime's lazy initialisation nor the loading of the compiled grasp
+        kernels (seconds when numba compiles them for the first time on a machine)."""
+        self.detector.warmup()
+        if self.grasps_enabled:
+            from edgegrasp.grasp import warm_up
+
+            warm_up(self.grasp_params)
+
     def _check_camera(self, image: np.ndarray) -> list[str]:
         cam = self.camera
         if cam is not None and (cam.width, cam.height) != (image.shape[1], image.shape[0]):

@@ -101,6 +101,7 @@ def _worker_main(conn, make: Callable[[int], Detector], threads: int, pipeline_o
 
         cv2.setNumThreads(threads)  # a one-thread pipeline: OpenCV must not spread over the other workers' cores
         pipeline = GraspPipeline(make(threads), **pipeline_options)
+        pipeline.warmup()
         conn.send(("ready", pipeline.info))
     except BaseException as e:  # noqa: BLE001 - handed to the parent, which raises it
         conn.send(("error", _sendable(e)))
@@ -267,6 +268,8 @@ class StreamPipeline:
         self._next = 0  # the process worker that gets the next frame (round robin)
         if workers == "threads":
             self.pipelines = [GraspPipeline(make(threads_per_stream), **pipeline_options) for _ in range(streams)]
+            for p in self.pipelines:
+                p.warmup()
             # a pipeline is used by one frame at a time: the session is thread-safe, the camera warning state is not
             self._free: queue.Queue[GraspPipeline] = queue.Queue()
             for p in self.pipelines:

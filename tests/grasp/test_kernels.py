@@ -3,6 +3,8 @@ independent references of the same steps."""
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import cv2
 import numpy as np
 import pytest
@@ -226,3 +228,40 @@ def test_extraction_gives_the_same_grasps_with_the_numpy_forms(monkeypatch) -> N
     for a, b in zip(loops, run()):
         assert a.ok and b.ok
         assert (a.u, a.v, a.yaw_deg) == pytest.approx((b.u, b.v, b.yaw_deg), abs=1e-9)
+
+
+def test_warm_up_compiles_every_kernel_that_extraction_uses() -> None:
+    """In a fresh process: after warm_up, real extractions (colour and gray, every shape, with depth)
+    need no new compiled signature, so the first real frame does not wait for numba."""
+    if not K.COMPILED:
+        pytest.skip("numba is not installed: nothing to compile")
+    import subprocess
+    import sys
+    import textwrap
+
+    code = textwrap.dedent(
+        """
+        import sys
+        sys.path.insert(0, %r)
+        import numpy as np, drawing as D
+        from edgegrasp.grasp import warm_up, extract_grasp, CameraIntrinsics, kernels as K
+        assert warm_up() > 0
+        n = {k: len(getattr(K, k).signatures) for k in K.NAMES}
+        assert all(n.values()), n
+        rng = np.random.default_rng(0)
+        cam = CameraIntrinsics(fx=300.0, fy=300.0, cx=120.0, cy=100.0, width=240, height=200)
+        for shape, pts in (("circle", D.circle_pts(120, 100, 70)), ("square", D.regular_polygon_pts(120, 100, 80, 4, 20)),
+                           ("polygon", D.regular_polygon_pts(120, 100, 40, 6, 0)), ("ellipse", D.ellipse_pts(120, 100, 60, 35, 20)),
+                           ("irregular", D.leaf_pts(120, 100, 110, 50, 25))):
+            img = D.background(200, 240, rng)
+            D.dish(img, pts, rng)
+            depth = np.full((200, 240), 700, np.uint16)
+            assert extract_grasp(img, D.bbox(pts), shape, depth=depth, camera=cam).ok
+            extract_grasp(img[:, :, 1], D.bbox(pts), shape)
+        new = {k: len(getattr(K, k).signatures) - n[k] for k in K.NAMES}
+        assert not any(new.values()), new
+        print("ok")
+        """
+    ) % str(Path(__file__).parent)
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=240)
+    assert out.returncode == 0 and out.stdout.strip() == "ok", out.stderr[-2000:]

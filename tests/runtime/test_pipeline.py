@@ -73,3 +73,15 @@ def test_bad_camera_file(circle_model, tmp_path):
     bad.write_text('{"fx": 1}')
     with pytest.raises(ValueError, match="cam.json"):
         GraspPipeline(circle_model, camera=bad)
+
+
+def test_warmup_runs_the_detector_and_grasp_extraction(circle_model, monkeypatch):
+    import edgegrasp.grasp as G
+
+    calls = []
+    monkeypatch.setattr(G, "warm_up", lambda params=None: calls.append(params) or 0.0)
+    params = G.GraspParams(work_px=80)
+    GraspPipeline(Detector(circle_model), grasp_params=params).warmup()
+    assert calls == [params]
+    GraspPipeline(Detector(circle_model), grasps=False).warmup()  # detection only: no grasp warm-up
+    assert calls == [params]
