@@ -168,7 +168,54 @@ def ellipse_samples_np(E, cos_t, sin_t):
     return pts, nrm, E[:, :2] - half, E[:, :2] + half
 
 
+_LUT_BIN = (np.arange(256) >> 5).astype(np.uint8)  # 8 colour levels per channel
+_LUT_HI3 = (_LUT_BIN << 3).astype(np.uint8)
+
+
+def colour_mask_np(img, box_mask, ratio):
+    """numpy / OpenCV form of `colour_mask`: a 64 x 8 histogram of ((c0, c1) bins, c2 bin) and its
+    back projection."""
+    c0, c1, c2 = cv2.split(img)
+    code = cv2.add(cv2.LUT(c0, _LUT_HI3), cv2.LUT(c1, _LUT_BIN))
+    imgs, ch, bins, rng = [code, cv2.LUT(c2, _LUT_BIN)], [0, 1], [64, 8], [0, 64, 0, 8]
+    n_in = cv2.countNonZero(box_mask)
+    n_out = box_mask.size - n_in
+    h_all = cv2.calcHist(imgs, ch, None, bins, rng)
+    h_in = cv2.calcHist(imgs, ch, box_mask, bins, rng)
+    fg = ((h_in / n_in) > ratio * ((h_all - h_in) / n_out) + 0.002).astype(np.float32) * 255
+    return cv2.bitwise_and(cv2.calcBackProject(imgs, ch, fg, rng, 1), box_mask)
+
+
 # ---------------------------------------------------------------- loop forms
+
+
+@_loop
+def colour_mask_loop(img, box_mask, ratio):
+    """255 where a pixel's colour (8 levels per channel of an HxWx3 uint8 image: 512 colours) is more
+    common inside the box (box_mask non-zero) than `ratio` times its share outside, plus 0.002;
+    0 elsewhere and outside the box. Needs pixels both inside and outside the box."""
+    H, W = box_mask.shape
+    h_in = np.zeros(512)
+    h_out = np.zeros(512)
+    code = np.empty((H, W), np.int32)
+    for y in range(H):
+        for x in range(W):
+            k = (np.int32(img[y, x, 0]) >> 5) * 64 + (np.int32(img[y, x, 1]) >> 5) * 8 + (np.int32(img[y, x, 2]) >> 5)
+            code[y, x] = k
+            if box_mask[y, x]:
+                h_in[k] += 1.0
+            else:
+                h_out[k] += 1.0
+    n_in, n_out = h_in.sum(), h_out.sum()
+    fg = np.zeros(512, np.bool_)
+    for k in range(512):
+        fg[k] = h_in[k] / n_in > ratio * (h_out[k] / n_out) + 0.002
+    out = np.zeros((H, W), np.uint8)
+    for y in range(H):
+        for x in range(W):
+            if box_mask[y, x] and fg[code[y, x]]:
+                out[y, x] = 255
+    return out
 
 
 @_loop
@@ -396,7 +443,7 @@ def strongest_channel_loop(dx3, dy3):
 
 NAMES = (
     "outline_support", "polylines_samples", "radial_profiles", "strongest_channel", "box_misfit",
-    "circle_refine", "ellipse_samples",
+    "circle_refine", "ellipse_samples", "colour_mask",
 )  # fmt: skip
 """The kernels: each is `<name>_loop` when COMPILED, else `<name>_np`."""
 globals().update({name: globals()[f"{name}_{'loop' if COMPILED else 'np'}"] for name in NAMES})

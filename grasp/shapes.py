@@ -104,8 +104,6 @@ class ShapeFit:
 
 
 _KERNELS: dict = {}
-_LUT_BIN = (np.arange(256) >> 5).astype(np.uint8)  # 8 colour levels per channel
-_LUT_HI3 = (_LUT_BIN << 3).astype(np.uint8)
 
 
 def _ellipse_kernel(k: int) -> np.ndarray:
@@ -189,11 +187,6 @@ class Crop:
     def blurred_color(self) -> np.ndarray | None:
         return None if self.color is None else self._blur(self.color)
 
-    @cached_property
-    def blurred_channels(self) -> tuple[np.ndarray, ...]:
-        """The blurred colour crop's channels (for the colour mask)."""
-        return tuple(cv2.split(self.blurred_color))
-
     @property
     def edge_source(self) -> np.ndarray:
         """What Canny runs on: the blurred colour crop, or the blurred gray."""
@@ -252,18 +245,14 @@ class Crop:
         n_out = bm.size - n_in
         if n_in == 0 or n_out < 8:
             return np.zeros(self.hw, np.uint8)
-        if self.color is not None:
-            # per pixel: bin code (c0, c1) in 0..63 and c2's bin: a 64 x 8 histogram = 8 levels per channel
-            c0, c1, c2 = self.blurred_channels
-            code = cv2.add(cv2.LUT(c0, _LUT_HI3), cv2.LUT(c1, _LUT_BIN))
-            imgs, ch, bins, rng = [code, cv2.LUT(c2, _LUT_BIN)], [0, 1], [64, 8], [0, 64, 0, 8]
+        if self.color is not None:  # 8 levels per channel: 512 colours
+            m = kernels.colour_mask(self.blurred_color, bm, float(self.params.color_ratio))
         else:
             imgs, ch, bins, rng = [self.blurred], [0], [8], [0, 256]
-        h_all = cv2.calcHist(imgs, ch, None, bins, rng)
-        h_in = cv2.calcHist(imgs, ch, bm, bins, rng)
-        fg = ((h_in / n_in) > self.params.color_ratio * ((h_all - h_in) / n_out) + 0.002).astype(np.float32) * 255
-        m = cv2.calcBackProject(imgs, ch, fg, rng, 1)
-        m = cv2.bitwise_and(m, bm)
+            h_all = cv2.calcHist(imgs, ch, None, bins, rng)
+            h_in = cv2.calcHist(imgs, ch, bm, bins, rng)
+            fg = ((h_in / n_in) > self.params.color_ratio * ((h_all - h_in) / n_out) + 0.002).astype(np.float32) * 255
+            m = cv2.bitwise_and(cv2.calcBackProject(imgs, ch, fg, rng, 1), bm)
         p = self.params.polygon_open_px
         if p > 1:
             m = cv2.morphologyEx(m, cv2.MORPH_OPEN, _ellipse_kernel(p))

@@ -196,6 +196,24 @@ def test_ellipse_samples_lie_on_the_ellipse_with_outward_normals(form: str) -> N
         assert np.allclose(lo[m], (x.min(), y.min()), atol=1e-3) and np.allclose(hi[m], (x.max(), y.max()), atol=1e-3)
 
 
+@pytest.mark.parametrize("form", FORMS)
+def test_colour_mask_marks_the_colours_of_the_box(form: str) -> None:
+    rng = np.random.default_rng(6)
+    img = rng.integers(0, 256, (40, 50, 3)).astype(np.uint8)  # noise: every colour both in and out
+    img[10:30, 15:35] = (200, 40, 90)  # the dish, inside the box only
+    img[12, 17] = (20, 20, 20)  # a dark pixel on the dish, a colour common outside the box too
+    bm = np.zeros((40, 50), np.uint8)
+    bm[8:32, 13:37] = 255
+    got = _k("colour_mask", form)(img, bm, 3.0)
+    q = (img >> 5).astype(np.int64)
+    idx = q[..., 0] * 64 + q[..., 1] * 8 + q[..., 2]
+    h_in = np.bincount(idx[bm > 0], minlength=512) / np.count_nonzero(bm)
+    h_out = np.bincount(idx[bm == 0], minlength=512) / np.count_nonzero(bm == 0)
+    ref = np.where((h_in > 3.0 * h_out + 0.002)[idx] & (bm > 0), 255, 0).astype(np.uint8)
+    assert np.array_equal(got, ref)
+    assert got[10:30, 15:35].mean() > 250 and got[12, 17] == 0 and not got[bm == 0].any()
+
+
 def test_extraction_gives_the_same_grasps_with_the_numpy_forms(monkeypatch) -> None:
     """Whole extractions on drawn dishes of every shape, once per kernel form."""
     import sys
