@@ -186,7 +186,64 @@ def colour_mask_np(img, box_mask, ratio):
     return cv2.bitwise_and(cv2.calcBackProject(imgs, ch, fg, rng, 1), box_mask)
 
 
+def otsu_contrast_np(gray):
+    """numpy / OpenCV form of `otsu_contrast`."""
+    t, m = cv2.threshold(gray, 0, 255, cv2.THRESH_BINARY + cv2.THRESH_OTSU)
+    n_hi = cv2.countNonZero(m)
+    n_lo = m.size - n_hi
+    if n_lo == 0 or n_hi == 0:
+        return float(t), 0.0
+    total = float(cv2.sumElems(gray)[0])
+    s_hi = float(cv2.mean(gray, m)[0]) * n_hi
+    return float(t), s_hi / n_hi - (total - s_hi) / n_lo
+
+
 # ---------------------------------------------------------------- loop forms
+
+
+@_loop
+def otsu_contrast_loop(gray):
+    """Otsu's threshold t of an HxW uint8 image (as cv2.threshold's THRESH_OTSU: the first level that
+    maximises the between-class variance) and the contrast of its two classes: the mean of the
+    pixels above t minus the mean of the rest (0 when one class is empty)."""
+    H, W = gray.shape
+    h = np.zeros(256)
+    for y in range(H):
+        for x in range(W):
+            h[gray[y, x]] += 1.0
+    scale = 1.0 / (H * W)
+    mu = 0.0
+    for i in range(256):
+        mu += i * h[i]
+    mu *= scale
+    mu1 = q1 = 0.0
+    max_sigma = max_val = 0.0
+    eps = 1.1920928955078125e-07  # FLT_EPSILON
+    for i in range(256):
+        p_i = h[i] * scale
+        mu1 *= q1
+        q1 += p_i
+        q2 = 1.0 - q1
+        if min(q1, q2) < eps or max(q1, q2) > 1.0 - eps:
+            continue
+        mu1 = (mu1 + i * p_i) / q1
+        mu2 = (mu - q1 * mu1) / q2
+        sigma = q1 * q2 * (mu1 - mu2) * (mu1 - mu2)
+        if sigma > max_sigma:
+            max_sigma = sigma
+            max_val = float(i)
+    t = int(max_val)
+    n_lo = s_lo = n_hi = s_hi = 0.0
+    for i in range(256):
+        if i > t:
+            n_hi += h[i]
+            s_hi += i * h[i]
+        else:
+            n_lo += h[i]
+            s_lo += i * h[i]
+    if n_lo == 0 or n_hi == 0:
+        return max_val, 0.0
+    return max_val, s_hi / n_hi - s_lo / n_lo
 
 
 @_loop
@@ -443,7 +500,7 @@ def strongest_channel_loop(dx3, dy3):
 
 NAMES = (
     "outline_support", "polylines_samples", "radial_profiles", "strongest_channel", "box_misfit",
-    "circle_refine", "ellipse_samples", "colour_mask",
+    "circle_refine", "ellipse_samples", "colour_mask", "otsu_contrast",
 )  # fmt: skip
 """The kernels: each is `<name>_loop` when COMPILED, else `<name>_np`."""
 globals().update({name: globals()[f"{name}_{'loop' if COMPILED else 'np'}"] for name in NAMES})

@@ -264,15 +264,7 @@ class Crop:
         if not p.canny_auto:
             return p.canny_low, p.canny_high
         # The two Otsu classes' contrast sets the scale of the dish's outline gradient.
-        t, m = self.otsu_raw
-        n_hi = cv2.countNonZero(m)
-        n_lo = m.size - n_hi
-        if n_lo > 0 and n_hi > 0:
-            total = float(cv2.sumElems(self.blurred)[0])
-            s_hi = float(cv2.mean(self.blurred, m)[0]) * n_hi
-            contrast = s_hi / n_hi - (total - s_hi) / n_lo
-        else:
-            contrast = 0.0
+        contrast = kernels.otsu_contrast(self.blurred)[1]
         # A step of height C gives a Sobel-3 gradient of about 4 C: keep edges above a fraction of it.
         high = float(np.clip(p.canny_auto_high * 4.0 * contrast, p.canny_min_high, p.canny_max_high))
         return high * p.canny_low_ratio, high

@@ -214,6 +214,29 @@ def test_colour_mask_marks_the_colours_of_the_box(form: str) -> None:
     assert got[10:30, 15:35].mean() > 250 and got[12, 17] == 0 and not got[bm == 0].any()
 
 
+@pytest.mark.parametrize("form", FORMS)
+def test_otsu_contrast_is_the_step_between_two_levels(form: str) -> None:
+    g = np.full((30, 40), 60, np.uint8)
+    g[:, 25:] = 190
+    t, contrast = _k("otsu_contrast", form)(g)
+    assert 60 <= t < 190 and contrast == pytest.approx(130.0)
+    assert _k("otsu_contrast", form)(np.full((8, 8), 77, np.uint8))[1] == 0.0  # one class only
+
+
+def test_otsu_contrast_loop_takes_opencvs_threshold() -> None:
+    rng = np.random.default_rng(7)
+    for i in range(300):
+        h, w = rng.integers(5, 90, 2)
+        if i % 2:
+            g = rng.integers(0, 256, (h, w)).astype(np.uint8)
+        else:
+            g = np.clip(rng.normal(rng.uniform(30, 220), rng.uniform(1, 40), (h, w)), 0, 255).astype(np.uint8)
+        t_cv = cv2.threshold(g, 0, 255, cv2.THRESH_BINARY + cv2.THRESH_OTSU)[0]
+        t, c = K.otsu_contrast_loop(g)
+        assert t == t_cv
+        assert c == pytest.approx(K.otsu_contrast_np(g)[1], abs=1e-9)
+
+
 def test_extraction_gives_the_same_grasps_with_the_numpy_forms(monkeypatch) -> None:
     """Whole extractions on drawn dishes of every shape, once per kernel form."""
     import sys
