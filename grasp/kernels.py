@@ -88,13 +88,29 @@ def polylines_samples_np(P, starts, ends, frac, smooth):
     return q, nrm, lo, hi, area
 
 
-def radial_profiles_np(pts, centres, rmin, rmax, r0, nb):
-    """numpy form of `radial_profiles`."""
+def radial_peaks_np(pts, centres, rmin, rmax, support):
+    """numpy form of `radial_peaks`."""
     C = len(centres)
+    r0 = int(np.floor(rmin))
+    nb = int(np.ceil(rmax)) - r0 + 1
     d = np.hypot(pts[:, 0] - centres[:, :1], pts[:, 1] - centres[:, 1:])  # (C, N)
     ok = (d >= rmin) & (d < rmax)
     idx = (d - r0).astype(np.intp) + np.arange(C)[:, None] * nb
-    return np.bincount(idx[ok], minlength=C * nb).reshape(C, nb).astype(np.float64)
+    hist = np.bincount(idx[ok], minlength=C * nb).reshape(C, nb).astype(np.float64)
+    radii = r0 + np.arange(nb) + 0.5
+    sm = hist.copy()  # hist convolved with [1, 1, 1] ("same")
+    sm[:, 1:] += hist[:, :-1]
+    sm[:, :-1] += hist[:, 1:]
+    hr = hist * radii
+    wr = hr.copy()
+    wr[:, 1:] += hr[:, :-1]
+    wr[:, :-1] += hr[:, 1:]
+    frac = sm / (2 * np.pi * np.maximum(radii, 1.0))
+    mid = sm[:, 1:-1]
+    peak = (frac[:, 1:-1] >= support) & (mid >= sm[:, :-2]) & (mid > sm[:, 2:])
+    ci, i = np.nonzero(peak)
+    i = i + 1
+    return ci.astype(np.int64), wr[ci, i] / np.maximum(sm[ci, i], 1e-9)
 
 
 def strongest_channel_np(dx3, dy3):
@@ -461,10 +477,14 @@ def polylines_samples_loop(P, starts, ends, frac, smooth):
 
 
 @_loop
-def radial_profiles_loop(pts, centres, rmin, rmax, r0, nb):
-    """Histogram of the distances in [rmin, rmax) of (N, 2) edge points from each of (C, 2) centres:
-    (C, nb) counts in 1-px bins starting at the integer r0 <= rmin."""
+def radial_peaks_loop(pts, centres, rmin, rmax, support):
+    """Concentric circles with strong edge support about each of (C, 2) centres: the peaks of each
+    centre's radial profile of the (N, 2) edge points (1-px bins from floor(rmin), distances in
+    [rmin, rmax), smoothed over 3 bins) that cover at least `support` of their circumference.
+    Returns the centre index and the radius (edge-weighted mean over the 3 bins) of each peak."""
     C = centres.shape[0]
+    r0 = int(math.floor(rmin))
+    nb = int(math.ceil(rmax)) - r0 + 1
     hist = np.zeros((C, nb))
     for c in range(C):
         cx, cy = centres[c, 0], centres[c, 1]
@@ -472,7 +492,22 @@ def radial_profiles_loop(pts, centres, rmin, rmax, r0, nb):
             d = math.hypot(pts[i, 0] - cx, pts[i, 1] - cy)
             if d >= rmin and d < rmax:
                 hist[c, int(d - r0)] += 1.0
-    return hist
+    ci = np.zeros(C * nb, np.int64)
+    rr = np.zeros(C * nb)
+    n = 0
+    for c in range(C):
+        for i in range(1, nb - 1):
+            s0 = hist[c, i - 1] + hist[c, i]
+            s1 = s0 + hist[c, i + 1]
+            sl = s0 + (hist[c, i - 2] if i >= 2 else 0.0)  # the smoothed bins either side
+            sr = hist[c, i] + hist[c, i + 1] + (hist[c, i + 2] if i + 2 < nb else 0.0)
+            r = r0 + i + 0.5
+            if s1 / (2 * np.pi * max(r, 1.0)) >= support and s1 >= sl and s1 > sr:
+                w = hist[c, i - 1] * (r - 1.0) + hist[c, i] * r + hist[c, i + 1] * (r + 1.0)
+                ci[n] = c
+                rr[n] = w / max(s1, 1e-9)
+                n += 1
+    return ci[:n], rr[:n]
 
 
 @_loop
@@ -499,7 +534,7 @@ def strongest_channel_loop(dx3, dy3):
 
 
 NAMES = (
-    "outline_support", "polylines_samples", "radial_profiles", "strongest_channel", "box_misfit",
+    "outline_support", "polylines_samples", "radial_peaks", "strongest_channel", "box_misfit",
     "circle_refine", "ellipse_samples", "colour_mask", "otsu_contrast",
 )  # fmt: skip
 """The kernels: each is `<name>_loop` when COMPILED, else `<name>_np`."""

@@ -525,23 +525,7 @@ def _radial_peaks(crop: Crop, centres: np.ndarray, rmin: float, rmax: float) -> 
     C = len(centres)
     if len(pts) == 0 or rmax <= rmin or C == 0:
         return np.zeros(0, np.intp), np.zeros(0)
-    r0 = int(np.floor(rmin))
-    nb = int(np.ceil(rmax)) - r0 + 1
-    hist = kernels.radial_profiles(pts, np.ascontiguousarray(centres, np.float64), float(rmin), float(rmax), r0, nb)
-    radii = r0 + np.arange(nb) + 0.5
-    sm = hist.copy()  # hist convolved with [1, 1, 1] ("same")
-    sm[:, 1:] += hist[:, :-1]
-    sm[:, :-1] += hist[:, 1:]
-    hr = hist * radii
-    wr = hr.copy()
-    wr[:, 1:] += hr[:, :-1]
-    wr[:, :-1] += hr[:, 1:]
-    frac = sm / (2 * np.pi * np.maximum(radii, 1.0))
-    mid = sm[:, 1:-1]
-    peak = (frac[:, 1:-1] >= crop.params.circle_peak_support) & (mid >= sm[:, :-2]) & (mid > sm[:, 2:])
-    ci, i = np.nonzero(peak)
-    i = i + 1
-    return ci, wr[ci, i] / np.maximum(sm[ci, i], 1e-9)
+    return kernels.radial_peaks(pts, np.ascontiguousarray(centres, np.float64), float(rmin), float(rmax), float(crop.params.circle_peak_support))
 
 
 def _refine_circle(crop: Crop, circ: tuple[float, float, float]) -> tuple[float, float, float]:

@@ -120,17 +120,29 @@ def test_polylines_samples_equal_a_reference(form: str) -> None:
 
 
 @pytest.mark.parametrize("form", FORMS)
-def test_radial_profiles_equal_per_centre_bincounts(form: str) -> None:
+def test_radial_peaks_find_concentric_rims(form: str) -> None:
     rng = np.random.default_rng(2)
-    pts = rng.uniform(0, 60, (500, 2))
-    centres = rng.uniform(20, 40, (4, 2))
-    rmin, rmax = 7.3, 21.6
-    r0, nb = 7, 23 - 7
-    got = _k("radial_profiles", form)(pts, centres, rmin, rmax, r0, nb)
-    d = np.hypot(pts[:, 0] - centres[:, :1], pts[:, 1] - centres[:, 1:])
-    for c in range(len(centres)):
-        sel = (d[c] >= rmin) & (d[c] < rmax)
-        assert np.array_equal(got[c], np.bincount((d[c][sel] - r0).astype(int), minlength=nb))
+    rims = []
+    for r in (12.3, 20.6):  # about one edge pixel per pixel of rim, as Canny gives
+        t = rng.uniform(0, 2 * np.pi, int(2 * np.pi * r))
+        rims.append(np.stack([30 + r * np.cos(t), 30 + r * np.sin(t)], 1))
+    pts = np.concatenate(rims + [rng.uniform(0, 60, (40, 2))])
+    centres = np.array([[30.0, 30.0], [5.0, 5.0]])
+    ci, rr = _k("radial_peaks", form)(pts, centres, 8.0, 26.0, 0.25)
+    assert np.allclose(rr[ci == 0], [12.3, 20.6], atol=0.35)  # both rims about the true centre
+    # about a centre off the rims the profile is flat: no peak passes the support of a whole rim
+    assert len(_k("radial_peaks", form)(pts, centres[1:], 8.0, 26.0, 0.25)[0]) == 0
+
+
+def test_radial_peaks_forms_agree() -> None:
+    rng = np.random.default_rng(3)
+    for _ in range(30):
+        pts = rng.uniform(0, 60, (rng.integers(1, 600), 2))
+        centres = rng.uniform(20, 40, (rng.integers(1, 7), 2))
+        rmin = rng.uniform(3, 10)
+        rmax = rmin + rng.uniform(2, 30)
+        a, b = K.radial_peaks_np(pts, centres, rmin, rmax, 0.1), K.radial_peaks_loop(pts, centres, rmin, rmax, 0.1)
+        assert np.array_equal(a[0], b[0]) and np.allclose(a[1], b[1])
 
 
 @pytest.mark.parametrize("form", FORMS)
