@@ -214,7 +214,214 @@ def otsu_contrast_np(gray):
     return float(t), s_hi / n_hi - (total - s_hi) / n_lo
 
 
+def _fit_lines(feat: np.ndarray, w: np.ndarray):
+    """Total least-squares lines through K weighted point sets at once: feat (N, 5) columns x, y,
+    x^2, y^2, xy of N points; w (K, N) 0/1 weights -> (K, 2) centroids, (K, 2) unit directions and
+    (K,) point counts."""
+    S = w @ feat
+    n = w.sum(axis=1)
+    nn = np.maximum(n, 1)
+    mx, my = S[:, 0] / nn, S[:, 1] / nn
+    sxx, syy, sxy = S[:, 2] / nn - mx * mx, S[:, 3] / nn - my * my, S[:, 4] / nn - mx * my
+    th = 0.5 * np.arctan2(2 * sxy, sxx - syy)
+    return np.stack([mx, my], 1), np.stack([np.cos(th), np.sin(th)], 1), n
+
+
+def snap_sides_np(pts, rects, snap_frac, snap_support, band):
+    """numpy form of `snap_sides`."""
+    M = len(rects)
+    c = rects.reshape(4 * M, 2)  # side j runs from corner j to corner j+1
+    nxt = np.arange(4 * M) + 1
+    nxt[3::4] -= 4
+    e = c[nxt] - c
+    L = np.hypot(e[:, 0], e[:, 1])
+    e = e / np.maximum(L, 1e-9)[:, None]
+    nrm = np.stack([-e[:, 1], e[:, 0]], axis=1)
+    ctr = np.repeat(c.reshape(M, 4, 2).mean(axis=1), 4, axis=0)
+    flip = np.einsum("ij,ij->i", nrm, c - ctr) < 0
+    nrm[flip] = -nrm[flip]
+    reach = snap_frac * L[nxt]  # the other side's length
+    along = pts @ e.T - np.einsum("ij,ij->i", c, e)  # (N, 4M)
+    off = pts @ nrm.T - np.einsum("ij,ij->i", c, nrm)
+    sel = (along >= 0.15 * L) & (along <= 0.85 * L) & (np.abs(off) <= reach)
+    cnt = np.count_nonzero(sel, axis=0)
+    if cnt.max() < 8:
+        return rects.copy(), np.zeros(M, np.bool_)
+    # 1-px offset histograms of all sides on one integer grid (zero bins outside each side's range)
+    fo = np.floor(off)
+    fs = fo[sel]
+    g0 = int(fs.min())
+    nb = int(fs.max()) - g0 + 1
+    idx = (fo - g0).astype(np.intp) + np.arange(4 * M) * nb
+    hist = np.bincount(idx[sel], minlength=4 * M * nb).reshape(4 * M, nb).astype(np.float64)
+    sm = hist.copy()
+    sm[:, 1:] += hist[:, :-1]
+    sm[:, :-1] += hist[:, 1:]
+    pk = sm >= (snap_support * 0.7 * L)[:, None]
+    pk[:, 1:] &= sm[:, 1:] >= sm[:, :-1]
+    pk[:, :-1] &= sm[:, :-1] >= sm[:, 1:]
+    has = pk.any(axis=1) & (cnt >= 8)
+    t0 = g0 + (nb - 1 - np.argmax(pk[:, ::-1], axis=1)) + 0.5  # the outermost strong parallel edge
+    near = sel & (np.abs(off - t0) <= band) & has
+    x, y = pts[:, 0], pts[:, 1]
+    feat = np.stack([x, y, x * x, y * y, x * y], axis=1)
+    m, d, n = _fit_lines(feat, near.T.astype(np.float64))
+    r = np.abs((pts[:, 0:1] - m[:, 0]) * -d[:, 1] + (pts[:, 1:2] - m[:, 1]) * d[:, 0])  # (N, 4M)
+    m2, d2, n2 = _fit_lines(feat, (near & (r <= 1.0)).T.astype(np.float64))
+    again = n2 >= 8
+    m[again], d[again] = m2[again], d2[again]
+    ok = (n >= 8) & (np.abs(np.einsum("ij,ij->i", d, e)) >= math.cos(math.radians(8)))
+    P0 = np.where(ok[:, None], m, c)
+    D = np.where(ok[:, None], d, e)
+    # corner j is where side j - 1 meets side j
+    prv = np.arange(4 * M) - 1
+    prv[0::4] += 4
+    P1, D1 = P0[prv], D[prv]
+    cross = D1[:, 0] * D[:, 1] - D1[:, 1] * D[:, 0]
+    bad = np.abs(cross) < 1e-9
+    w = P0 - P1
+    s_ = (w[:, 0] * D[:, 1] - w[:, 1] * D[:, 0]) / np.where(bad, 1.0, cross)
+    corners = (P1 + s_[:, None] * D1).reshape(M, 4, 2)
+    moved = ~((L.reshape(M, 4).min(axis=1) < 4) | bad.reshape(M, 4).any(axis=1))
+    return np.where(moved[:, None, None], corners, rects), moved
+
+
 # ---------------------------------------------------------------- loop forms
+
+
+@_loop
+def snap_sides_loop(pts, rects, snap_frac, snap_support, band):
+    """Move each side of M rectangles ((M, 4, 2) corners, side j from corner j to j+1) to the
+    outermost straight edge parallel to it. Per side: the (N, 2) edge points over its middle 70 %
+    and within snap_frac of the other side's length of it; their 1-px histogram of outward offsets
+    (3-bin smoothing); the outermost peak with at least snap_support of the middle 70 % covered;
+    a total least-squares line through the points within `band` px of it, refitted without those
+    more than 1 px off (when 8 stay). A side with fewer than 8 points, or whose fit turns more than
+    8 deg, stays. Returns the new corners (where two sides meet) and whether each rectangle moved
+    (not when a side is shorter than 4 px or two neighbouring sides are parallel)."""
+    M = rects.shape[0]
+    N = pts.shape[0]
+    S4 = 4 * M
+    c = rects.reshape(S4, 2)
+    e = np.zeros((S4, 2))
+    nrm = np.zeros((S4, 2))
+    L = np.zeros(S4)
+    for j in range(S4):
+        jn = j + 1 if (j % 4) != 3 else j - 3
+        ex, ey = c[jn, 0] - c[j, 0], c[jn, 1] - c[j, 1]
+        L[j] = math.hypot(ex, ey)
+        ln = max(L[j], 1e-9)
+        e[j, 0], e[j, 1] = ex / ln, ey / ln
+    for k in range(M):
+        cx = (c[4 * k, 0] + c[4 * k + 1, 0] + c[4 * k + 2, 0] + c[4 * k + 3, 0]) / 4.0
+        cy = (c[4 * k, 1] + c[4 * k + 1, 1] + c[4 * k + 2, 1] + c[4 * k + 3, 1]) / 4.0
+        for j in range(4 * k, 4 * k + 4):
+            nx, ny = -e[j, 1], e[j, 0]
+            if nx * (c[j, 0] - cx) + ny * (c[j, 1] - cy) < 0:
+                nx, ny = -nx, -ny
+            nrm[j, 0], nrm[j, 1] = nx, ny
+    off = np.zeros((S4, N))
+    sel = np.zeros((S4, N), np.bool_)
+    cnt = np.zeros(S4, np.int64)
+    gmin, gmax = 1 << 30, -(1 << 30)
+    for j in range(S4):
+        jn = j + 1 if (j % 4) != 3 else j - 3
+        reach = snap_frac * L[jn]
+        ce = c[j, 0] * e[j, 0] + c[j, 1] * e[j, 1]
+        cn = c[j, 0] * nrm[j, 0] + c[j, 1] * nrm[j, 1]
+        for i in range(N):
+            a = (pts[i, 0] * e[j, 0] + pts[i, 1] * e[j, 1]) - ce
+            o = (pts[i, 0] * nrm[j, 0] + pts[i, 1] * nrm[j, 1]) - cn
+            off[j, i] = o
+            if a >= 0.15 * L[j] and a <= 0.85 * L[j] and abs(o) <= reach:
+                sel[j, i] = True
+                cnt[j] += 1
+                f = int(math.floor(o))
+                gmin, gmax = min(gmin, f), max(gmax, f)
+    if cnt.max() < 8:
+        return rects.copy(), np.zeros(M, np.bool_)
+    nb = gmax - gmin + 1
+    P0 = np.zeros((S4, 2))
+    D = np.zeros((S4, 2))
+    cos8 = math.cos(math.radians(8))
+    hist = np.zeros(nb)
+    for j in range(S4):
+        P0[j, 0], P0[j, 1], D[j, 0], D[j, 1] = c[j, 0], c[j, 1], e[j, 0], e[j, 1]
+        if cnt[j] < 8:
+            continue
+        hist[:] = 0.0
+        for i in range(N):
+            if sel[j, i]:
+                hist[int(math.floor(off[j, i])) - gmin] += 1.0
+        need = snap_support * 0.7 * L[j]
+        t0 = 0.0
+        found = False
+        for b in range(nb - 1, -1, -1):  # the outermost strong parallel edge
+            sm = hist[b] + (hist[b - 1] if b > 0 else 0.0) + (hist[b + 1] if b + 1 < nb else 0.0)
+            if sm < need:
+                continue
+            if b > 0 and sm < hist[b - 1] + hist[b] + (hist[b - 2] if b > 1 else 0.0):
+                continue
+            if b + 1 < nb and sm < hist[b] + hist[b + 1] + (hist[b + 2] if b + 2 < nb else 0.0):
+                continue
+            t0 = gmin + b + 0.5
+            found = True
+            break
+        if not found:
+            continue
+        mx = my = fmx = fmy = 0.0
+        dx_, dy_, fdx, fdy = 1.0, 0.0, 1.0, 0.0
+        ok = False
+        for it in range(2):  # total least squares, then again without the points more than 1 px off
+            n = 0
+            sx = sy = sxx = syy = sxy = 0.0
+            for i in range(N):
+                if not sel[j, i] or abs(off[j, i] - t0) > band:
+                    continue
+                x, y = pts[i, 0], pts[i, 1]
+                if it == 1 and abs((x - mx) * -dy_ + (y - my) * dx_) > 1.0:
+                    continue
+                n += 1
+                sx += x
+                sy += y
+                sxx += x * x
+                syy += y * y
+                sxy += x * y
+            if it == 0:
+                if n < 8:
+                    break
+                ok = True
+            elif n < 8:
+                break
+            nn = max(n, 1)
+            mx, my = sx / nn, sy / nn
+            vxx, vyy, vxy = sxx / nn - mx * mx, syy / nn - my * my, sxy / nn - mx * my
+            th = 0.5 * math.atan2(2 * vxy, vxx - vyy)
+            dx_, dy_ = math.cos(th), math.sin(th)
+            fmx, fmy, fdx, fdy = mx, my, dx_, dy_
+        if ok and abs(fdx * e[j, 0] + fdy * e[j, 1]) >= cos8:
+            P0[j, 0], P0[j, 1], D[j, 0], D[j, 1] = fmx, fmy, fdx, fdy
+    out = rects.copy()
+    moved = np.zeros(M, np.bool_)
+    for k in range(M):
+        good = True
+        crn = np.zeros((4, 2))
+        for q in range(4):
+            j = 4 * k + q
+            jp = j - 1 if q > 0 else j + 3
+            if L[j] < 4:
+                good = False
+            cross = D[jp, 0] * D[j, 1] - D[jp, 1] * D[j, 0]
+            if abs(cross) < 1e-9:
+                good = False
+                break
+            wx, wy = P0[j, 0] - P0[jp, 0], P0[j, 1] - P0[jp, 1]
+            s_ = (wx * D[j, 1] - wy * D[j, 0]) / cross
+            crn[q, 0], crn[q, 1] = P0[jp, 0] + s_ * D[jp, 0], P0[jp, 1] + s_ * D[jp, 1]
+        if good:
+            out[k] = crn
+            moved[k] = True
+    return out, moved
 
 
 @_loop
@@ -535,7 +742,7 @@ def strongest_channel_loop(dx3, dy3):
 
 NAMES = (
     "outline_support", "polylines_samples", "radial_peaks", "strongest_channel", "box_misfit",
-    "circle_refine", "ellipse_samples", "colour_mask", "otsu_contrast",
+    "circle_refine", "ellipse_samples", "colour_mask", "otsu_contrast", "snap_sides",
 )  # fmt: skip
 """The kernels: each is `<name>_loop` when COMPILED, else `<name>_np`."""
 globals().update({name: globals()[f"{name}_{'loop' if COMPILED else 'np'}"] for name in NAMES})

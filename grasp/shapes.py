@@ -296,12 +296,6 @@ class Crop:
         return pts[(pts[:, 0] >= b[0] - 2) & (pts[:, 0] <= b[2] + 2) & (pts[:, 1] >= b[1] - 2) & (pts[:, 1] <= b[3] + 2)]
 
     @cached_property
-    def edge_features_in_box(self) -> np.ndarray:
-        """(N, 5) x, y, x^2, y^2, xy of `edge_points_in_box` (moment sums of any subset by one product)."""
-        x, y = self.edge_points_in_box[:, 0], self.edge_points_in_box[:, 1]
-        return np.stack([x, y, x * x, y * y, x * y], axis=1)
-
-    @cached_property
     def support_edges(self) -> np.ndarray:
         """Canny at `support_canny_scale` times the thresholds: the edge map candidates are scored on
         (weak outline edges count; texture edges that do not run along an outline do not, see support)."""
@@ -661,21 +655,6 @@ def _segment_intersections(lines: np.ndarray, angle_tol_deg: float, reach: float
     return p[i[ok]] + s[ok, None] * d[i[ok]]
 
 
-def _fit_lines(feat: np.ndarray, w: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Total least-squares lines through K weighted point sets at once.
-
-    feat: (N, 5) columns x, y, x^2, y^2, xy of N points; w: (K, N) 0/1 weights. Returns the (K, 2)
-    centroids, (K, 2) unit directions and (K,) point counts.
-    """
-    S = w @ feat
-    n = w.sum(axis=1)
-    nn = np.maximum(n, 1)
-    mx, my = S[:, 0] / nn, S[:, 1] / nn
-    sxx, syy, sxy = S[:, 2] / nn - mx * mx, S[:, 3] / nn - my * my, S[:, 4] / nn - mx * my
-    th = 0.5 * np.arctan2(2 * sxy, sxx - syy)
-    return np.stack([mx, my], 1), np.stack([np.cos(th), np.sin(th)], 1), n
-
-
 def _snap_sides(crop: Crop, rect: cvc.Rect) -> cvc.Rect:
     return _snap_sides_many(crop, [rect])[0]
 
@@ -686,65 +665,15 @@ def _snap_sides_many(crop: Crop, rects: list[cvc.Rect]) -> list[cvc.Rect]:
     rectangles at once; a rectangle that cannot be snapped is returned as it is."""
     p = crop.params
     pts = crop.edge_points_in_box
-    M = len(rects)
-    if M == 0:
-        return []
-    if len(pts) < 8:
+    if not rects or len(pts) < 8:
         return list(rects)
-    c = np.concatenate([r.corners for r in rects])  # (4M, 2): side j runs from corner j to corner j+1
-    nxt = np.arange(4 * M) + 1
-    nxt[3::4] -= 4
-    e = c[nxt] - c
-    L = np.hypot(e[:, 0], e[:, 1])
-    e = e / np.maximum(L, 1e-9)[:, None]
-    nrm = np.stack([-e[:, 1], e[:, 0]], axis=1)
-    ctr = np.repeat(c.reshape(M, 4, 2).mean(axis=1), 4, axis=0)
-    flip = np.einsum("ij,ij->i", nrm, c - ctr) < 0
-    nrm[flip] = -nrm[flip]
-    reach = p.square_snap_frac * L[nxt]  # the other side's length
-    along = pts @ e.T - np.einsum("ij,ij->i", c, e)  # (N, 4M)
-    off = pts @ nrm.T - np.einsum("ij,ij->i", c, nrm)
-    sel = (along >= 0.15 * L) & (along <= 0.85 * L) & (np.abs(off) <= reach)
-    cnt = np.count_nonzero(sel, axis=0)
-    if cnt.max() < 8:
-        return list(rects)
-    # 1-px offset histograms of all sides on one integer grid (zero bins outside each side's range)
-    fo = np.floor(off)
-    fs = fo[sel]
-    g0 = int(fs.min())
-    nb = int(fs.max()) - g0 + 1
-    idx = (fo - g0).astype(np.intp) + np.arange(4 * M) * nb
-    hist = np.bincount(idx[sel], minlength=4 * M * nb).reshape(4 * M, nb).astype(np.float64)
-    sm = hist.copy()
-    sm[:, 1:] += hist[:, :-1]
-    sm[:, :-1] += hist[:, 1:]
-    pk = sm >= (p.square_snap_support * 0.7 * L)[:, None]
-    pk[:, 1:] &= sm[:, 1:] >= sm[:, :-1]
-    pk[:, :-1] &= sm[:, :-1] >= sm[:, 1:]
-    has = pk.any(axis=1) & (cnt >= 8)
-    t0 = g0 + (nb - 1 - np.argmax(pk[:, ::-1], axis=1)) + 0.5  # the outermost strong parallel edge
-    near = sel & (np.abs(off - t0) <= p.square_refine_band_px) & has
-    feat = crop.edge_features_in_box
-    m, d, n = _fit_lines(feat, near.T.astype(np.float64))
-    r = np.abs((pts[:, 0:1] - m[:, 0]) * -d[:, 1] + (pts[:, 1:2] - m[:, 1]) * d[:, 0])  # (N, 4M)
-    m2, d2, n2 = _fit_lines(feat, (near & (r <= 1.0)).T.astype(np.float64))
-    again = n2 >= 8
-    m[again], d[again] = m2[again], d2[again]
-    ok = (n >= 8) & (np.abs(np.einsum("ij,ij->i", d, e)) >= math.cos(math.radians(8)))
-    P0 = np.where(ok[:, None], m, c)
-    D = np.where(ok[:, None], d, e)
-    # corner j is where side j - 1 meets side j
-    prv = np.arange(4 * M) - 1
-    prv[0::4] += 4
-    P1, D1 = P0[prv], D[prv]
-    cross = D1[:, 0] * D[:, 1] - D1[:, 1] * D[:, 0]
-    bad = np.abs(cross) < 1e-9
-    w = P0 - P1
-    s_ = (w[:, 0] * D[:, 1] - w[:, 1] * D[:, 0]) / np.where(bad, 1.0, cross)
-    corners = (P1 + s_[:, None] * D1).reshape(M, 4, 2)
+    c = np.ascontiguousarray(np.stack([r.corners for r in rects]), np.float64)  # (M, 4, 2)
+    corners, moved = kernels.snap_sides(
+        pts, c, float(p.square_snap_frac), float(p.square_snap_support), float(p.square_refine_band_px)
+    )  # fmt: skip
     out = []
     for k, rect in enumerate(rects):
-        if L[4 * k : 4 * k + 4].min() < 4 or bad[4 * k : 4 * k + 4].any():
+        if not moved[k]:
             out.append(rect)
             continue
         new = cvc.Rect(center=corners[k].mean(axis=0), corners=corners[k])

@@ -249,6 +249,42 @@ def test_otsu_contrast_loop_takes_opencvs_threshold() -> None:
         assert c == pytest.approx(K.otsu_contrast_np(g)[1], abs=1e-9)
 
 
+def _square_edges(rng, noise: int = 60):
+    """Edge pixels of an axis-aligned 40 x 30 rectangle [10, 50] x [20, 50] with an inner rim 6 px in,
+    plus scattered noise."""
+    edge = np.zeros((70, 70), np.uint8)
+    cv2.rectangle(edge, (10, 20), (50, 50), 255, 1)
+    cv2.rectangle(edge, (16, 26), (44, 44), 255, 1)  # a rim inside: the outermost edge must win
+    pts = np.argwhere(edge > 0)[:, ::-1].astype(np.float64)
+    return np.concatenate([pts, rng.integers(0, 70, (noise, 2)).astype(np.float64)])
+
+
+@pytest.mark.parametrize("form", FORMS)
+def test_snap_sides_move_each_side_to_the_outermost_parallel_edge(form: str) -> None:
+    pts = _square_edges(np.random.default_rng(8))
+    # a rectangle a little inside and turned 2 degrees; a second one far off (nothing to snap to)
+    t = np.radians(2.0)
+    R = np.array([[np.cos(t), -np.sin(t)], [np.sin(t), np.cos(t)]])
+    r1 = (np.array([[13.0, 23.0], [47.0, 23.0], [47.0, 47.0], [13.0, 47.0]]) - 30) @ R.T + 30
+    r2 = np.array([[60.0, 60.0], [69.0, 60.0], [69.0, 69.0], [60.0, 69.0]])
+    corners, moved = _k("snap_sides", form)(pts, np.stack([r1, r2]), 0.3, 0.4, 3.0)
+    assert moved[0]
+    assert np.allclose(corners[0], [[10, 20], [50, 20], [50, 50], [10, 50]], atol=0.3)
+    assert np.allclose(corners[1], r2)  # no edges near it: its sides stay where they were
+
+
+def test_snap_sides_forms_agree_on_random_rectangles() -> None:
+    rng = np.random.default_rng(9)
+    pts = _square_edges(rng, noise=200)
+    for _ in range(20):
+        c = rng.uniform(25, 35, 2)
+        a, b, t = rng.uniform(10, 25), rng.uniform(10, 25), rng.uniform(-0.3, 0.3)
+        u, v = np.array([np.cos(t), np.sin(t)]), np.array([-np.sin(t), np.cos(t)])
+        r = np.array([c - a * u - b * v, c + a * u - b * v, c + a * u + b * v, c - a * u + b * v])[None]
+        (c1, m1), (c2, m2) = K.snap_sides_np(pts, r, 0.3, 0.4, 3.0), K.snap_sides_loop(pts, r, 0.3, 0.4, 3.0)
+        assert np.array_equal(m1, m2) and np.allclose(c1, c2, atol=1e-9)
+
+
 def test_extraction_gives_the_same_grasps_with_the_numpy_forms(monkeypatch) -> None:
     """Whole extractions on drawn dishes of every shape, once per kernel form."""
     import sys
