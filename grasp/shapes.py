@@ -1084,16 +1084,17 @@ def _hull_centroid_axes(hull: np.ndarray) -> tuple[np.ndarray, float]:
 
 
 def _hull(pts: np.ndarray) -> np.ndarray | None:
+    """Convex hull of (K, 2) points (int32 pixel points are hulled as they are: no float copy)."""
     if len(pts) < 3:
         return None
-    h = cv2.convexHull(pts.astype(np.float32)).reshape(-1, 2).astype(np.float64)
+    h = cv2.convexHull(pts if pts.dtype == np.int32 else pts.astype(np.float32)).reshape(-1, 2).astype(np.float64)
     return h if len(h) >= 3 else None
 
 
 def _mask_hull(crop: Crop, mask: np.ndarray) -> np.ndarray | None:
     """Hull of all sizeable components of a mask (several parts, e.g. a pair of chopsticks)."""
     cs = _contours(mask, 0.02 * _box_area(crop), simple=True)
-    return _hull(np.concatenate([c.reshape(-1, 2) for c in cs]).astype(np.float64)) if cs else None
+    return _hull(np.concatenate([c.reshape(-1, 2) for c in cs])) if cs else None
 
 
 def _long_line_hull(crop: Crop, longest: float | None = None) -> np.ndarray | None:
@@ -1156,7 +1157,7 @@ def fit_irregular(crop: Crop) -> ShapeFit:
             longest = float(np.sqrt(np.max(d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1])))
     else:  # the pixels of the Canny edge chains at least irregular_min_line_px long
         chains = [c for c in cvc.find_contours(crop.edges, cv2.RETR_LIST, cv2.CHAIN_APPROX_NONE) if len(c) >= 2 * p.irregular_min_line_px]
-        pts = np.concatenate(chains).reshape(-1, 2).astype(np.float64) if chains else np.zeros((0, 2))
+        pts = np.concatenate(chains).reshape(-1, 2) if chains else np.zeros((0, 2), np.int32)
         longest = max((len(c) for c in chains), default=0) / 2.0  # a 1-px chain's contour runs along both sides
     b = crop.box
     if len(pts):  # end points inside the detection box (plus a little): the crop margin is background
