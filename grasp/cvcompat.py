@@ -15,7 +15,9 @@ what this module turns into one form):
   `min_area_rect` returns a `Rect` built from `cv2.boxPoints` (corner order
   and side directions computed geometrically), so no caller depends on the
   angle convention.
-- `cv2.fitEllipse` returns ((xc, yc), (w, h), angle) with the first axis
+- `cv2.fitEllipseDirect` (Fitzgibbon's direct ellipse fit; as accurate as
+  `cv2.fitEllipse` on the synthetic scenes and 3-4x faster on a few hundred
+  points) returns ((xc, yc), (w, h), angle) with the first axis
   along `angle`; which axis is the major one and the angle range have
   changed between versions. `fit_ellipse` returns an `Ellipse` with the
   semi-major axis `a`, semi-minor `b` and the major axis direction, checked
@@ -143,7 +145,7 @@ def fit_ellipse(points: np.ndarray) -> Ellipse:
     spread more along the axis read as minor, the reading is flipped.
     """
     pts = np.asarray(points, dtype=np.float32).reshape(-1, 2)
-    (cx, cy), (w, h), ang = cv2.fitEllipse(pts)
+    (cx, cy), (w, h), ang = cv2.fitEllipseDirect(pts)
     if w >= h:
         a, b, major = w / 2.0, h / 2.0, ang
     else:

@@ -89,9 +89,9 @@ def test_fit_ellipse_reports_the_major_axis(deg: float) -> None:
 def test_fit_ellipse_survives_a_swapped_axis_convention(monkeypatch) -> None:
     t = np.linspace(0, 2 * np.pi, 100, endpoint=False)
     pts = np.stack([50 + 30 * np.cos(t), 50 + 10 * np.sin(t)], 1)  # major axis along x
-    real = cv2.fitEllipse
+    real = cv2.fitEllipseDirect
     (c, (w, h), a) = real(pts.astype(np.float32))
-    monkeypatch.setattr(cvc.cv2, "fitEllipse", lambda p: (c, (w, h), a + 90.0))  # a version that mislabels the angle
+    monkeypatch.setattr(cvc.cv2, "fitEllipseDirect", lambda p: (c, (w, h), a + 90.0))  # a version that mislabels the angle
     e = cvc.fit_ellipse(pts)
     assert abs(cvc.fold_deg(e.major_deg)) < 0.5
 
