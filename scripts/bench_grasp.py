@@ -15,6 +15,13 @@ more than --max-occluded), per shape type:
 
 Also reported: how many dishes cut by the image border are rejected ("cut off").
 
+Timings on a shared machine drift by tens of per cent within minutes, so
+compare settings inside one run: --compare JSON times every detection with
+--params (A) and with these overrides (B) in turn and adds B's accuracy and
+the ratio of B's median time to A's; --compare-numpy does the same with B
+running the numpy forms of the grasp kernels instead of the numba-compiled
+loops (edgegrasp.grasp.kernels).
+
 Boxes come from the scene's ground-truth visible boxes, optionally jittered by
 up to --jitter px per coordinate to mimic a detector, or from a detector with
 --model MODEL.onnx (detections matched to the truth by IoU >= 0.5; unmatched
@@ -22,11 +29,13 @@ truth counts as a miss of the detector, not of grasp extraction, and is left out
 
     .venv/bin/python scripts/bench_grasp.py --scenes 300 --jitter 2
     .venv/bin/python scripts/bench_grasp.py --scenes 300 --json results.json
+    .venv/bin/python scripts/bench_grasp.py --scenes 300 --repeat 3 --compare '{"work_px": 0}'
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import sys
 import time
@@ -36,6 +45,7 @@ import cv2
 import numpy as np
 
 from edgegrasp.grasp import CUT_OFF_REASON, CameraIntrinsics, GraspParams, extract_grasp
+from edgegrasp.grasp import kernels
 from edgegrasp.results import ShapeType
 
 TARGETS = {"px_med": 2.0, "px_p95": 6.0, "mm_med": 4.0, "yaw_med": 3.0, "ms_med": 1.0}
@@ -116,10 +126,35 @@ def _yaw_err(a: float, b: float, sym: float) -> float:
     return abs(d)
 
 
+class _NumpyKernels:
+    """Within the block, the grasp kernels are their numpy forms."""
+
+    def __enter__(self):
+        self.saved = {n: getattr(kernels, n) for n in kernels.NAMES}
+        for n in kernels.NAMES:
+            setattr(kernels, n, getattr(kernels, f"{n}_np"))
+
+    def __exit__(self, *exc):
+        for n, f in self.saved.items():
+            setattr(kernels, n, f)
+
+
+def _variant_b(args: argparse.Namespace, params: GraspParams):
+    """(params, context manager factory) of the compared setting B, or None."""
+    if args.compare and args.compare_numpy:
+        sys.exit("--compare and --compare-numpy: choose one")
+    if args.compare:
+        return params.replace(**json.loads(args.compare)), contextlib.nullcontext
+    if args.compare_numpy:
+        return params, _NumpyKernels
+    return None
+
+
 def run(args: argparse.Namespace) -> dict:
     if args.cv_threads is not None and args.cv_threads >= 0:
         cv2.setNumThreads(args.cv_threads)
     params = GraspParams.from_dict(json.loads(args.params)) if args.params else GraspParams()
+    variant = _variant_b(args, params)
     rng = np.random.default_rng(args.seed + 12345)
     model = ModelBoxes(args.model) if args.model else None
     stats: dict[str, dict[str, list]] = defaultdict(lambda: defaultdict(list))
@@ -151,16 +186,27 @@ def run(args: argparse.Namespace) -> dict:
                 cut["touching"] += 1
                 cut["touching_rejected"] += int((not g.ok) and g.reason == CUT_OFF_REASON)
                 continue
-            dt = dc = float("inf")
+            dt = dc = db = float("inf")
+            gb = None
             for _ in range(max(1, args.repeat)):  # the fastest of --repeat runs: less sensitive to other load
                 t0, c0 = time.perf_counter(), time.process_time()
                 g = extract_grasp(sc.image, box, o.shape, depth=sc.depth_mm, camera=cam, params=params)
                 dt = min(dt, (time.perf_counter() - t0) * 1000.0)
                 dc = min(dc, (time.process_time() - c0) * 1000.0)
+                if variant is not None:  # B right after A: both see the same machine
+                    with variant[1]():
+                        t0 = time.perf_counter()
+                        gb = extract_grasp(sc.image, box, o.shape, depth=sc.depth_mm, camera=cam, params=variant[0])
+                        db = min(db, (time.perf_counter() - t0) * 1000.0)
             st = stats[o.shape]
             st["ms"].append(dt)
             st["cpu_ms"].append(dc)
             st["ok"].append(g.ok)
+            if gb is not None:
+                st["ms_b"].append(db)
+                if gb.ok:
+                    cb = np.asarray(o.grasp_candidates_uv, np.float64).reshape(-1, 2)
+                    st["px_b"].append(float(np.min(np.hypot(cb[:, 0] - gb.u, cb[:, 1] - gb.v))))
             if not g.ok:
                 failures.append({"scene": s, "obj": oi, "name": o.name, "reason": g.reason})
                 continue
@@ -192,7 +238,8 @@ def run(args: argparse.Namespace) -> dict:
         "config": {
             "scenes": args.scenes, "seed": args.seed, "imgsz": args.imgsz, "jitter": args.jitter,
             "model": args.model, "max_occluded": args.max_occluded, "cv_threads": cv2.getNumThreads(),
-            "repeat": args.repeat,
+            "repeat": args.repeat, "kernels": "numba" if kernels.COMPILED else "numpy",
+            "compare": args.compare or ("numpy kernels" if args.compare_numpy else None),
         },
         "targets": TARGETS,
         "rows": rows,
@@ -215,11 +262,17 @@ def _row(st: dict, q) -> dict:
         "yaw_p95": q(st["yaw"], 95),
         "ms_med": q(st["ms"], 50),
         "cpu_ms_med": q(st["cpu_ms"], 50),
+        **({
+            "px_med_b": q(st["px_b"], 50), "px_p95_b": q(st["px_b"], 95), "ms_med_b": q(st["ms_b"], 50),
+            "ms_ratio": round(float(np.median(st["ms_b"]) / np.median(st["ms"])), 3),
+        } if st.get("ms_b") else {}),
     }
 
 
 def print_table(res: dict) -> None:
     cols = ["n", "ok", "ok_3d", "px_med", "px_p95", "mm_med", "mm_p95", "yaw_med", "yaw_p95", "ms_med", "cpu_ms_med"]
+    if "ms_ratio" in res["rows"].get("all", {}):
+        cols += ["px_med_b", "px_p95_b", "ms_med_b", "ms_ratio"]
     print(f"{'shape':<10}" + "".join(f"{c:>11}" if c == "cpu_ms_med" else f"{c:>9}" for c in cols))
     for shape, r in res["rows"].items():
         cells = []
@@ -235,7 +288,9 @@ def print_table(res: dict) -> None:
     cfg = res["config"]
     print(f"boxes: {'model ' + cfg['model'] if cfg['model'] else 'truth, jitter +-%g px' % cfg['jitter']}; "
           f"scenes {cfg['scenes']} from seed {cfg['seed']}; OpenCV threads {cfg['cv_threads']}"
-          + (f"; times: fastest of {cfg['repeat']} runs" if cfg.get("repeat", 1) > 1 else ""))
+          + (f"; times: fastest of {cfg['repeat']} runs" if cfg.get("repeat", 1) > 1 else "")
+          + f"; grasp kernels: {cfg['kernels']}"
+          + (f"; B = {cfg['compare']} (ms_ratio = B / A, interleaved)" if cfg.get("compare") else ""))
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -253,6 +308,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--repeat", type=int, default=1,
                     help="time each extraction this many times and keep the fastest (1: a single run, as the "
                     "runtime does; more: timings less disturbed by other load)")
+    ap.add_argument("--compare", default=None, metavar="JSON",
+                    help="also time GraspParams overrides B, interleaved with A, and report B's accuracy and time ratio")
+    ap.add_argument("--compare-numpy", action="store_true",
+                    help="B = the numpy forms of the grasp kernels instead of the numba-compiled loops")
     ap.add_argument("--cache", default=None, help="cache rendered scenes in this folder (for repeated tuning runs)")
     ap.add_argument("--shapes", default=None, help="comma-separated shape types to evaluate (default all)")
     ap.add_argument("--json", default=None, help="write the results here ('-' for stdout)")

@@ -27,3 +27,20 @@ def test_bench_grasp_rows_and_repeat(tmp_path: Path) -> None:
     assert res["config"]["repeat"] == 2 and res["config"]["cv_threads"] == 1
     row = res["rows"]["all"]
     assert row["n"] > 0 and row["ok"] > 0.5 and row["cpu_ms_med"] > 0 and row["px_med"] is not None
+
+
+@pytest.mark.parametrize("flags", [["--compare", '{"work_px": 0}'], ["--compare-numpy"]])
+def test_bench_grasp_compares_a_second_setting_interleaved(tmp_path: Path, flags: list[str]) -> None:
+    pytest.importorskip("edgegrasp.synth")
+    bench = _load()
+    out = tmp_path / "r.json"
+    assert bench.main(["--scenes", "2", "--seed", "5000", "--json", str(out), "--cache", str(tmp_path / "c"), *flags]) == 0
+    res = json.loads(out.read_text())
+    row = res["rows"]["all"]
+    assert row["ms_med_b"] > 0 and row["ms_ratio"] == pytest.approx(row["ms_med_b"] / row["ms_med"], rel=0.02)
+    if "--compare-numpy" in flags:  # the numpy forms give the same grasps
+        assert (row["px_med_b"], row["px_p95_b"]) == (row["px_med"], row["px_p95"])
+        assert res["config"]["compare"] == "numpy kernels"
+    from edgegrasp.grasp import kernels
+
+    assert kernels.outline_support is getattr(kernels, "outline_support_" + ("loop" if kernels.COMPILED else "np"))
