@@ -113,12 +113,11 @@ def radial_peaks_np(pts, centres, rmin, rmax, support):
     return ci.astype(np.int64), wr[ci, i] / np.maximum(sm[ci, i], 1e-9)
 
 
-def strongest_channel_np(dx3, dy3):
-    """numpy form of `strongest_channel` (cv2.magnitude per channel, the first channel on ties)."""
-    bx, by = dx3[..., 0].copy(), dy3[..., 0].copy()
+def strongest_channel_np(x0, x1, x2, y0, y1, y2):
+    """numpy / OpenCV form of `strongest_channel` (cv2.magnitude per channel, the first on ties)."""
+    bx, by = x0.copy(), y0.copy()
     best = cv2.magnitude(bx.astype(np.float32), by.astype(np.float32))
-    for c in range(1, dx3.shape[2]):
-        x, y = np.ascontiguousarray(dx3[..., c]), np.ascontiguousarray(dy3[..., c])
+    for x, y in ((x1, y1), (x2, y2)):
         m = cv2.magnitude(x.astype(np.float32), y.astype(np.float32))
         sel = cv2.compare(m, best, cv2.CMP_GT)
         bx, by = cv2.copyTo(x, sel, bx), cv2.copyTo(y, sel, by)
@@ -718,26 +717,27 @@ def radial_peaks_loop(pts, centres, rmin, rmax, support):
 
 
 @_loop
-def strongest_channel_loop(dx3, dy3):
-    """Per pixel, the (dx, dy) of the channel whose gradient is largest (the first on ties), from
-    HxWxC int16 per-channel gradients: what OpenCV's Canny takes on a colour image. Squared
-    magnitudes are compared as integers: for Sobel-3 on 8-bit images (magnitude < 1443) that orders
-    exactly as cv2.magnitude's float32 values do."""
-    H, W, C = dx3.shape
-    fx, fy = dx3.reshape(H * W, C), dy3.reshape(H * W, C)
-    dx = np.empty(H * W, np.int16)
-    dy = np.empty(H * W, np.int16)
-    for i in range(H * W):
-        bx, by = np.int32(fx[i, 0]), np.int32(fy[i, 0])
-        best = bx * bx + by * by
-        for c in range(1, C):
-            gx, gy = np.int32(fx[i, c]), np.int32(fy[i, c])
-            m = gx * gx + gy * gy
-            if m > best:
-                best, bx, by = m, gx, gy
-        dx[i] = bx
-        dy[i] = by
-    return dx.reshape(H, W), dy.reshape(H, W)
+def strongest_channel_loop(x0, x1, x2, y0, y1, y2):
+    """Per pixel, the (dx, dy) of the colour channel whose gradient is largest (the first on ties),
+    from the three channels' HxW int16 gradients: what OpenCV's Canny takes on a colour image.
+    Squared magnitudes are compared as integers: for Sobel-3 on 8-bit images (magnitude < 1443)
+    that orders exactly as cv2.magnitude's float32 values do. Branch-free, on contiguous planes
+    (the compiler vectorises it)."""
+    n = x0.size
+    fx0, fx1, fx2, fy0, fy1, fy2 = x0.ravel(), x1.ravel(), x2.ravel(), y0.ravel(), y1.ravel(), y2.ravel()
+    dx = np.empty(n, np.int16)
+    dy = np.empty(n, np.int16)
+    for i in range(n):
+        a0, b0 = np.int32(fx0[i]), np.int32(fy0[i])
+        a1, b1 = np.int32(fx1[i]), np.int32(fy1[i])
+        a2, b2 = np.int32(fx2[i]), np.int32(fy2[i])
+        m0, m1, m2 = a0 * a0 + b0 * b0, a1 * a1 + b1 * b1, a2 * a2 + b2 * b2
+        t1 = m1 > m0
+        bx, by, bm = (a1 if t1 else a0), (b1 if t1 else b0), (m1 if t1 else m0)
+        t2 = m2 > bm
+        dx[i] = a2 if t2 else bx
+        dy[i] = b2 if t2 else by
+    return dx.reshape(x0.shape), dy.reshape(x0.shape)
 
 
 NAMES = (

@@ -276,8 +276,12 @@ class Crop:
         brown wood has colour contrast that its gray levels lack. Computed once, shared by both Canny
         maps and the support's orientation check."""
         src = self.edge_source
-        dx, dy = cv2.Sobel(src, cv2.CV_16S, 1, 0, ksize=3), cv2.Sobel(src, cv2.CV_16S, 0, 1, ksize=3)
-        return (dx, dy) if src.ndim == 2 else kernels.strongest_channel(dx, dy)
+        if src.ndim == 2:
+            return cv2.Sobel(src, cv2.CV_16S, 1, 0, ksize=3), cv2.Sobel(src, cv2.CV_16S, 0, 1, ksize=3)
+        ch = cv2.split(src)  # per-plane Sobels: contiguous planes for the kernel (a 3-channel int16 split costs more)
+        return kernels.strongest_channel(
+            *[cv2.Sobel(c, cv2.CV_16S, 1, 0, ksize=3) for c in ch], *[cv2.Sobel(c, cv2.CV_16S, 0, 1, ksize=3) for c in ch]
+        )  # fmt: skip
 
     @cached_property
     def edges(self) -> np.ndarray:
