@@ -94,6 +94,33 @@ only ratios of interleaved runs mean anything; px = median / p95, all shapes):
   (irregular medians worse), an AND of the weak Canny with the strong
   threshold instead of the second Canny, early acceptance at 0.8, long-edge
   prechecks on chain elongation or approxPolyDP (they missed long edges).
+
+Compiled-kernel pass (`edgegrasp.grasp.kernels`, numba; seeds 5000-5299,
+800 detections, each timed interleaved with the previous code in one
+process, fastest of 3; ratios only, the machine's speed drifts by up to 1.5x
+within minutes):
+
+- Outline support (nearest-pixel lookups of the near map and the gradient,
+  no float maps), polyline samples, box misfit, radial peaks, circle
+  refinement, ellipse samples, the colour mask, the Otsu contrast, square
+  side snapping and the strongest-channel gradient (on contiguous planes) as
+  loops: the same grasps on all 800 detections; median 1.17 -> 0.87 ms.
+- Ellipses by cv2.fitEllipseDirect instead of cv2.fitEllipse (3-4x faster on
+  a few hundred points): ellipse px 0.358 / 2.27 -> 0.391 / 1.98 (seeds
+  1000-1299: 0.308 / 1.88 -> 0.327 / 1.91). Hulls of int32 pixel points.
+- Total: 1.17 -> 0.82 ms median (0.70x; circle 0.69x, square 0.68x, polygon
+  0.71x, ellipse 0.66x, irregular 0.75x). The numpy forms of the kernels
+  (installs without numba) take 1.5x the compiled time
+  (`bench_grasp.py --compare-numpy`).
+- Tried and dropped: a Gaussian prefilter and INTER_LINEAR instead of
+  INTER_AREA (0.94x, square p95 4.22 -> 5.08), the long-edge Hough on the
+  edges of the dominant orientation only (irregular p95 6.27 -> 7.37) or on
+  the box only (no faster), `work_px` 80 (0.93x, irregular p95 7.02),
+  chopstick taper (trapezoid bands as candidates, trapezoids fitted to the
+  outer edges in the band, long edges extended to the box: irregular p95
+  6.27 -> 6.74-7.65), `irregular_stick_score` 0.25 (p95 6.00 on seeds 5000
+  but the median on 1000 1.05 -> 1.39), numba versions of the area resize and
+  of the colour Sobel (no faster than OpenCV's).
 """
 
 from __future__ import annotations
