@@ -2,13 +2,15 @@
 
 A crop is small (at most `work_px` on a side), so the numpy forms of these
 steps spend their time in the fixed cost of each array operation, not in
-arithmetic: outline sampling, support scoring and the radial profiles are a
-few dozen numpy calls each, per candidate batch. Each step is written twice:
-a numpy form (`*_np`, what runs with numpy and OpenCV only) and a loop form
-that numba compiles (`edgegrasp[fast]`). The public names are the compiled
-loops when numba imports, else the numpy forms; both give the same numbers
-(tests/grasp/test_kernels.py compares them). EDGEGRASP_NO_NUMBA=1 forces the
-numpy forms (for comparing speed).
+arithmetic: outline sampling and scoring, radial profiles, rim and side
+refits, the colour mask are a few dozen numpy / OpenCV calls each, per
+candidate batch. Each step is written twice: a loop form that numba
+compiles (`edgegrasp[fast]`; its docstring says what the step computes) and
+a numpy form (`*_np`, what runs with numpy and OpenCV only). The public name
+is the compiled loop when numba imports, else the numpy form; both give the
+same numbers (tests/grasp/test_kernels.py compares them, and both against
+independent references). EDGEGRASP_NO_NUMBA=1 forces the numpy forms (for
+comparing speed: `scripts/bench_grasp.py --compare-numpy`).
 
 Compiled on first use and cached on disk (`cache=True`: a new process loads
 the machine code instead of compiling again); `nogil`, so detections may run
@@ -42,7 +44,48 @@ def _loop(fn):
     return _njit(cache=True, nogil=True)(fn)
 
 
-# ---------------------------------------------------------------- numpy forms
+def _pick(np_form, loop_form):
+    """The public form of a kernel."""
+    return loop_form if COMPILED else np_form
+
+
+# ---------------------------------------------------------------- outline support
+
+
+@_loop
+def outline_support_loop(near, dx, dy, pts, normals, cos_min):
+    """Share of each outline's sample points that are supported.
+
+    near: HxW uint8, non-zero within `support_px` of a support edge. dx, dy:
+    HxW int16 Sobel gradients. pts: (M, K, 2) float64 sample points; normals:
+    (M, K, 2) or (1, K, 2) unit normals. A point counts when its nearest
+    pixel (rounded half to even, as cv2.remap's INTER_NEAREST; off the crop:
+    no) is near an edge and the gradient there runs within acos(cos_min) of
+    the normal (either sign). Returns (M,) float64.
+    """
+    M, K = pts.shape[0], pts.shape[1]
+    H, W = near.shape
+    shared = normals.shape[0] == 1
+    out = np.zeros(M)
+    if K == 0:
+        return out
+    for m in range(M):
+        mn = 0 if shared else m
+        cnt = 0
+        for k in range(K):
+            ix = int(np.rint(pts[m, k, 0]))
+            iy = int(np.rint(pts[m, k, 1]))
+            if ix < 0 or iy < 0 or ix >= W or iy >= H or near[iy, ix] == 0:
+                continue
+            gx = np.float32(dx[iy, ix])
+            gy = np.float32(dy[iy, ix])
+            mag = np.float32(math.sqrt(gx * gx + gy * gy)) + np.float32(1e-6)
+            ux, uy = gx / mag, gy / mag
+            dot = ux * normals[mn, k, 0] + uy * normals[mn, k, 1]
+            if abs(dot) >= cos_min:
+                cnt += 1
+        out[m] = cnt / K
+    return out
 
 
 def outline_support_np(near, dx, dy, pts, normals, cos_min):
@@ -55,6 +98,67 @@ def outline_support_np(near, dx, dy, pts, normals, cos_min):
                   borderMode=cv2.BORDER_CONSTANT, borderValue=0)  # fmt: skip
     dot = (g * normals).sum(axis=-1)
     return np.count_nonzero(np.abs(dot) >= cos_min, axis=-1) / max(pts.shape[1], 1)
+
+
+outline_support = _pick(outline_support_np, outline_support_loop)
+
+
+# ---------------------------------------------------------------- outline samples of polygons
+
+
+@_loop
+def polylines_samples_loop(P, starts, ends, frac, smooth):
+    """n points evenly spaced (by arc length) along each of M closed polygons, with unit normals.
+
+    P: (N, 2) float64, the polygons' vertices one after another; polygon i is
+    P[starts[i]:ends[i]] and closes on itself. frac: (n,) arc-length fractions
+    in [0, 1). Normals are (-dy, dx) of the chord between the samples
+    `smooth` ahead and behind (pixel contours zig-zag). Also returns each
+    polygon's vertex extent lo, hi (M, 2) and its area (M,).
+    """
+    M = starts.shape[0]
+    n = frac.shape[0]
+    q = np.zeros((M, n, 2))
+    nrm = np.zeros((M, n, 2))
+    lo = np.zeros((M, 2))
+    hi = np.zeros((M, 2))
+    area = np.zeros(M)
+    for m in range(M):
+        s0, s1 = starts[m], ends[m]
+        nv = s1 - s0
+        cum = np.zeros(nv + 1)
+        xmin, ymin, xmax, ymax = P[s0, 0], P[s0, 1], P[s0, 0], P[s0, 1]
+        a2 = 0.0
+        for j in range(nv):
+            x0, y0 = P[s0 + j, 0], P[s0 + j, 1]
+            jn = s0 + j + 1 if j + 1 < nv else s0
+            x1, y1 = P[jn, 0], P[jn, 1]
+            cum[j + 1] = cum[j] + math.hypot(x1 - x0, y1 - y0)
+            a2 += x0 * y1 - x1 * y0
+            xmin, xmax = min(xmin, x0), max(xmax, x0)
+            ymin, ymax = min(ymin, y0), max(ymax, y0)
+        lo[m, 0], lo[m, 1], hi[m, 0], hi[m, 1] = xmin, ymin, xmax, ymax
+        area[m] = 0.5 * abs(a2)
+        total = cum[nv]
+        j = 0
+        for t in range(n):
+            s = total * frac[t]
+            while j + 1 < nv and cum[j + 1] <= s:
+                j += 1
+            jn = s0 + j + 1 if j + 1 < nv else s0
+            L = cum[j + 1] - cum[j]
+            f = (s - cum[j]) / max(L, 1e-12)
+            x0, y0 = P[s0 + j, 0], P[s0 + j, 1]
+            q[m, t, 0] = x0 + (P[jn, 0] - x0) * f
+            q[m, t, 1] = y0 + (P[jn, 1] - y0) * f
+        if total <= 0 or smooth <= 0:
+            continue
+        for t in range(n):
+            a, b = (t + smooth) % n, (t - smooth) % n
+            ddx, ddy = q[m, a, 0] - q[m, b, 0], q[m, a, 1] - q[m, b, 1]
+            d = max(math.hypot(ddx, ddy), 1e-9)
+            nrm[m, t, 0], nrm[m, t, 1] = -ddy / d, ddx / d
+    return q, nrm, lo, hi, area
 
 
 def polylines_samples_np(P, starts, ends, frac, smooth):
@@ -88,6 +192,79 @@ def polylines_samples_np(P, starts, ends, frac, smooth):
     return q, nrm, lo, hi, area
 
 
+polylines_samples = _pick(polylines_samples_np, polylines_samples_loop)
+
+
+# ---------------------------------------------------------------- box misfit
+
+
+@_loop
+def box_misfit_loop(lo, hi, overhang, box, allow):
+    """How far (px, summed over the four sides) each of M candidate extents lo = (xmin, ymin),
+    hi = (xmax, ymax) ((M, 2) each) disagrees with the box (x1, y1, x2, y2): overhanging a side by
+    more than overhang ((M,), or (1,) for all), or falling short of it by more than allow (4,:
+    left, top, right, bottom)."""
+    M = lo.shape[0]
+    out = np.zeros(M)
+    shared = overhang.shape[0] == 1
+    for m in range(M):
+        ov = overhang[0] if shared else overhang[m]
+        tot = 0.0
+        for j in range(4):
+            g = lo[m, j] - box[j] if j < 2 else box[j] - hi[m, j - 2]
+            tot += max(-g - ov, 0.0) + max(g - allow[j], 0.0)
+        out[m] = tot
+    return out
+
+
+def box_misfit_np(lo, hi, overhang, box, allow):
+    """numpy form of `box_misfit`."""
+    gaps = np.concatenate([lo - box[:2], box[2:] - hi], axis=-1)
+    over = np.maximum(-gaps - overhang.reshape(-1, 1), 0.0)
+    over += np.maximum(gaps - allow, 0.0)
+    return over.sum(axis=-1)
+
+
+box_misfit = _pick(box_misfit_np, box_misfit_loop)
+
+
+# ---------------------------------------------------------------- radial peaks
+
+
+@_loop
+def radial_peaks_loop(pts, centres, rmin, rmax, support):
+    """Concentric circles with strong edge support about each of (C, 2) centres: the peaks of each
+    centre's radial profile of the (N, 2) edge points (1-px bins from floor(rmin), distances in
+    [rmin, rmax), smoothed over 3 bins) that cover at least `support` of their circumference.
+    Returns the centre index and the radius (edge-weighted mean over the 3 bins) of each peak."""
+    C = centres.shape[0]
+    r0 = int(math.floor(rmin))
+    nb = int(math.ceil(rmax)) - r0 + 1
+    hist = np.zeros((C, nb))
+    for c in range(C):
+        cx, cy = centres[c, 0], centres[c, 1]
+        for i in range(pts.shape[0]):
+            d = math.hypot(pts[i, 0] - cx, pts[i, 1] - cy)
+            if d >= rmin and d < rmax:
+                hist[c, int(d - r0)] += 1.0
+    ci = np.zeros(C * nb, np.int64)
+    rr = np.zeros(C * nb)
+    n = 0
+    for c in range(C):
+        for i in range(1, nb - 1):
+            s0 = hist[c, i - 1] + hist[c, i]
+            s1 = s0 + hist[c, i + 1]
+            sl = s0 + (hist[c, i - 2] if i >= 2 else 0.0)  # the smoothed bins either side
+            sr = hist[c, i] + hist[c, i + 1] + (hist[c, i + 2] if i + 2 < nb else 0.0)
+            r = r0 + i + 0.5
+            if s1 / (2 * np.pi * max(r, 1.0)) >= support and s1 >= sl and s1 > sr:
+                w = hist[c, i - 1] * (r - 1.0) + hist[c, i] * r + hist[c, i + 1] * (r + 1.0)
+                ci[n] = c
+                rr[n] = w / max(s1, 1e-9)
+                n += 1
+    return ci[:n], rr[:n]
+
+
 def radial_peaks_np(pts, centres, rmin, rmax, support):
     """numpy form of `radial_peaks`."""
     C = len(centres)
@@ -113,24 +290,56 @@ def radial_peaks_np(pts, centres, rmin, rmax, support):
     return ci.astype(np.int64), wr[ci, i] / np.maximum(sm[ci, i], 1e-9)
 
 
-def strongest_channel_np(x0, x1, x2, y0, y1, y2):
-    """numpy / OpenCV form of `strongest_channel` (cv2.magnitude per channel, the first on ties)."""
-    bx, by = x0.copy(), y0.copy()
-    best = cv2.magnitude(bx.astype(np.float32), by.astype(np.float32))
-    for x, y in ((x1, y1), (x2, y2)):
-        m = cv2.magnitude(x.astype(np.float32), y.astype(np.float32))
-        sel = cv2.compare(m, best, cv2.CMP_GT)
-        bx, by = cv2.copyTo(x, sel, bx), cv2.copyTo(y, sel, by)
-        best = cv2.max(best, m)
-    return bx, by
+radial_peaks = _pick(radial_peaks_np, radial_peaks_loop)
 
 
-def box_misfit_np(lo, hi, overhang, box, allow):
-    """numpy form of `box_misfit`."""
-    gaps = np.concatenate([lo - box[:2], box[2:] - hi], axis=-1)
-    over = np.maximum(-gaps - overhang.reshape(-1, 1), 0.0)
-    over += np.maximum(gaps - allow, 0.0)
-    return over.sum(axis=-1)
+# ---------------------------------------------------------------- circle refinement
+
+
+@_loop
+def circle_refine_loop(pts, xc, yc, r, band, iters):
+    """Refine a circle on the (N, 2) edge points near it: up to `iters` Kasa fits to the points within
+    `band` px of the current circle (then within max(1.5, 0.6 band)); stops when fewer than
+    max(12, r / 2) points are near (too little of the rim to trust a fit), the fit fails, or it moves
+    the centre or radius by more than 2 band. Returns (xc, yc, r)."""
+    N = pts.shape[0]
+    for it in range(max(0, iters)):
+        bw = band if it == 0 else max(1.5, band * 0.6)
+        n = 0
+        mx = 0.0
+        my = 0.0
+        for i in range(N):
+            if abs(math.hypot(pts[i, 0] - xc, pts[i, 1] - yc) - r) <= bw:
+                n += 1
+                mx += pts[i, 0]
+                my += pts[i, 1]
+        if n < max(12, 0.5 * r) or n < 3:
+            break
+        mx /= n
+        my /= n
+        sxx = sxy = syy = sxz = syz = sz = 0.0
+        for i in range(N):
+            if abs(math.hypot(pts[i, 0] - xc, pts[i, 1] - yc) - r) <= bw:
+                qx, qy = pts[i, 0] - mx, pts[i, 1] - my
+                z = qx * qx + qy * qy
+                sxx += qx * qx
+                sxy += qx * qy
+                syy += qy * qy
+                sxz += qx * z
+                syz += qy * z
+                sz += z
+        det = sxx * syy - sxy * sxy
+        if not det > 1e-9 * max(sxx * syy, 1e-300):
+            break
+        cx, cy = (syy * sxz - sxy * syz) / (2 * det), (sxx * syz - sxy * sxz) / (2 * det)
+        r2 = sz / n + cx * cx + cy * cy
+        if not np.isfinite(r2) or r2 <= 0:
+            break
+        fx, fy, fr = cx + mx, cy + my, math.sqrt(r2)
+        if math.hypot(fx - xc, fy - yc) > 2 * band or abs(fr - r) > 2 * band:
+            break
+        xc, yc, r = fx, fy, fr
+    return xc, yc, r
 
 
 def kasa_circle(points):
@@ -167,6 +376,41 @@ def circle_refine_np(pts, xc, yc, r, band, iters):
     return xc, yc, r
 
 
+circle_refine = _pick(circle_refine_np, circle_refine_loop)
+
+
+# ---------------------------------------------------------------- ellipse samples
+
+
+@_loop
+def ellipse_samples_loop(E, cos_t, sin_t):
+    """Points at the parameter angles (cos_t, sin_t) (K,) on each of M ellipses E = (xc, yc, a, b,
+    major axis direction in degrees) (M, 5), the outline's unit normals there, and each ellipse's
+    exact extent lo, hi: (M, K, 2), (M, K, 2), (M, 2), (M, 2)."""
+    M, K = E.shape[0], cos_t.shape[0]
+    pts = np.empty((M, K, 2))
+    nrm = np.empty((M, K, 2))
+    lo = np.empty((M, 2))
+    hi = np.empty((M, 2))
+    for m in range(M):
+        xc, yc, a, b = E[m, 0], E[m, 1], E[m, 2], E[m, 3]
+        th = math.radians(E[m, 4])
+        c, s_ = math.cos(th), math.sin(th)
+        ia, ib = 1.0 / max(a, 1e-9), 1.0 / max(b, 1e-9)
+        for k in range(K):
+            x, y = a * cos_t[k], b * sin_t[k]
+            pts[m, k, 0] = xc + x * c - y * s_
+            pts[m, k, 1] = yc + x * s_ + y * c
+            nx, ny = cos_t[k] * ia, sin_t[k] * ib
+            nn = math.hypot(nx, ny)
+            nrm[m, k, 0] = (nx * c - ny * s_) / nn
+            nrm[m, k, 1] = (nx * s_ + ny * c) / nn
+        hx = math.sqrt((a * c) ** 2 + (b * s_) ** 2)
+        hy = math.sqrt((a * s_) ** 2 + (b * c) ** 2)
+        lo[m, 0], lo[m, 1], hi[m, 0], hi[m, 1] = xc - hx, yc - hy, xc + hx, yc + hy
+    return pts, nrm, lo, hi
+
+
 def ellipse_samples_np(E, cos_t, sin_t):
     """numpy form of `ellipse_samples`."""
     th = np.radians(E[:, 4])
@@ -183,8 +427,85 @@ def ellipse_samples_np(E, cos_t, sin_t):
     return pts, nrm, E[:, :2] - half, E[:, :2] + half
 
 
+ellipse_samples = _pick(ellipse_samples_np, ellipse_samples_loop)
+
+
+# ---------------------------------------------------------------- strongest channel
+
+
+@_loop
+def strongest_channel_loop(x0, x1, x2, y0, y1, y2):
+    """Per pixel, the (dx, dy) of the colour channel whose gradient is largest (the first on ties),
+    from the three channels' HxW int16 gradients: what OpenCV's Canny takes on a colour image.
+    Squared magnitudes are compared as integers: for Sobel-3 on 8-bit images (magnitude < 1443)
+    that orders exactly as cv2.magnitude's float32 values do. Branch-free, on contiguous planes
+    (the compiler vectorises it)."""
+    n = x0.size
+    fx0, fx1, fx2, fy0, fy1, fy2 = x0.ravel(), x1.ravel(), x2.ravel(), y0.ravel(), y1.ravel(), y2.ravel()
+    dx = np.empty(n, np.int16)
+    dy = np.empty(n, np.int16)
+    for i in range(n):
+        a0, b0 = np.int32(fx0[i]), np.int32(fy0[i])
+        a1, b1 = np.int32(fx1[i]), np.int32(fy1[i])
+        a2, b2 = np.int32(fx2[i]), np.int32(fy2[i])
+        m0, m1, m2 = a0 * a0 + b0 * b0, a1 * a1 + b1 * b1, a2 * a2 + b2 * b2
+        t1 = m1 > m0
+        bx, by, bm = (a1 if t1 else a0), (b1 if t1 else b0), (m1 if t1 else m0)
+        t2 = m2 > bm
+        dx[i] = a2 if t2 else bx
+        dy[i] = b2 if t2 else by
+    return dx.reshape(x0.shape), dy.reshape(x0.shape)
+
+
+def strongest_channel_np(x0, x1, x2, y0, y1, y2):
+    """numpy / OpenCV form of `strongest_channel` (cv2.magnitude per channel, the first on ties)."""
+    bx, by = x0.copy(), y0.copy()
+    best = cv2.magnitude(bx.astype(np.float32), by.astype(np.float32))
+    for x, y in ((x1, y1), (x2, y2)):
+        m = cv2.magnitude(x.astype(np.float32), y.astype(np.float32))
+        sel = cv2.compare(m, best, cv2.CMP_GT)
+        bx, by = cv2.copyTo(x, sel, bx), cv2.copyTo(y, sel, by)
+        best = cv2.max(best, m)
+    return bx, by
+
+
+strongest_channel = _pick(strongest_channel_np, strongest_channel_loop)
+
+
+# ---------------------------------------------------------------- colour mask
+
+
 _LUT_BIN = (np.arange(256) >> 5).astype(np.uint8)  # 8 colour levels per channel
 _LUT_HI3 = (_LUT_BIN << 3).astype(np.uint8)
+
+
+@_loop
+def colour_mask_loop(img, box_mask, ratio):
+    """255 where a pixel's colour (8 levels per channel of an HxWx3 uint8 image: 512 colours) is more
+    common inside the box (box_mask non-zero) than `ratio` times its share outside, plus 0.002;
+    0 elsewhere and outside the box. Needs pixels both inside and outside the box."""
+    H, W = box_mask.shape
+    h_in = np.zeros(512)
+    h_out = np.zeros(512)
+    code = np.empty((H, W), np.int32)
+    for y in range(H):
+        for x in range(W):
+            k = (np.int32(img[y, x, 0]) >> 5) * 64 + (np.int32(img[y, x, 1]) >> 5) * 8 + (np.int32(img[y, x, 2]) >> 5)
+            code[y, x] = k
+            if box_mask[y, x]:
+                h_in[k] += 1.0
+            else:
+                h_out[k] += 1.0
+    n_in, n_out = h_in.sum(), h_out.sum()
+    fg = np.zeros(512, np.bool_)
+    for k in range(512):
+        fg[k] = h_in[k] / n_in > ratio * (h_out[k] / n_out) + 0.002
+    out = np.zeros((H, W), np.uint8)
+    for y in range(H):
+        for x in range(W):
+            if box_mask[y, x] and fg[code[y, x]]:
+                out[y, x] = 255
+    return out
 
 
 def colour_mask_np(img, box_mask, ratio):
@@ -201,6 +522,57 @@ def colour_mask_np(img, box_mask, ratio):
     return cv2.bitwise_and(cv2.calcBackProject(imgs, ch, fg, rng, 1), box_mask)
 
 
+colour_mask = _pick(colour_mask_np, colour_mask_loop)
+
+
+# ---------------------------------------------------------------- Otsu contrast
+
+
+@_loop
+def otsu_contrast_loop(gray):
+    """Otsu's threshold t of an HxW uint8 image (as cv2.threshold's THRESH_OTSU: the first level that
+    maximises the between-class variance) and the contrast of its two classes: the mean of the
+    pixels above t minus the mean of the rest (0 when one class is empty)."""
+    H, W = gray.shape
+    h = np.zeros(256)
+    for y in range(H):
+        for x in range(W):
+            h[gray[y, x]] += 1.0
+    scale = 1.0 / (H * W)
+    mu = 0.0
+    for i in range(256):
+        mu += i * h[i]
+    mu *= scale
+    mu1 = q1 = 0.0
+    max_sigma = max_val = 0.0
+    eps = 1.1920928955078125e-07  # FLT_EPSILON
+    for i in range(256):
+        p_i = h[i] * scale
+        mu1 *= q1
+        q1 += p_i
+        q2 = 1.0 - q1
+        if min(q1, q2) < eps or max(q1, q2) > 1.0 - eps:
+            continue
+        mu1 = (mu1 + i * p_i) / q1
+        mu2 = (mu - q1 * mu1) / q2
+        sigma = q1 * q2 * (mu1 - mu2) * (mu1 - mu2)
+        if sigma > max_sigma:
+            max_sigma = sigma
+            max_val = float(i)
+    t = int(max_val)
+    n_lo = s_lo = n_hi = s_hi = 0.0
+    for i in range(256):
+        if i > t:
+            n_hi += h[i]
+            s_hi += i * h[i]
+        else:
+            n_lo += h[i]
+            s_lo += i * h[i]
+    if n_lo == 0 or n_hi == 0:
+        return max_val, 0.0
+    return max_val, s_hi / n_hi - s_lo / n_lo
+
+
 def otsu_contrast_np(gray):
     """numpy / OpenCV form of `otsu_contrast`."""
     t, m = cv2.threshold(gray, 0, 255, cv2.THRESH_BINARY + cv2.THRESH_OTSU)
@@ -213,79 +585,10 @@ def otsu_contrast_np(gray):
     return float(t), s_hi / n_hi - (total - s_hi) / n_lo
 
 
-def _fit_lines(feat: np.ndarray, w: np.ndarray):
-    """Total least-squares lines through K weighted point sets at once: feat (N, 5) columns x, y,
-    x^2, y^2, xy of N points; w (K, N) 0/1 weights -> (K, 2) centroids, (K, 2) unit directions and
-    (K,) point counts."""
-    S = w @ feat
-    n = w.sum(axis=1)
-    nn = np.maximum(n, 1)
-    mx, my = S[:, 0] / nn, S[:, 1] / nn
-    sxx, syy, sxy = S[:, 2] / nn - mx * mx, S[:, 3] / nn - my * my, S[:, 4] / nn - mx * my
-    th = 0.5 * np.arctan2(2 * sxy, sxx - syy)
-    return np.stack([mx, my], 1), np.stack([np.cos(th), np.sin(th)], 1), n
+otsu_contrast = _pick(otsu_contrast_np, otsu_contrast_loop)
 
 
-def snap_sides_np(pts, rects, snap_frac, snap_support, band):
-    """numpy form of `snap_sides`."""
-    M = len(rects)
-    c = rects.reshape(4 * M, 2)  # side j runs from corner j to corner j+1
-    nxt = np.arange(4 * M) + 1
-    nxt[3::4] -= 4
-    e = c[nxt] - c
-    L = np.hypot(e[:, 0], e[:, 1])
-    e = e / np.maximum(L, 1e-9)[:, None]
-    nrm = np.stack([-e[:, 1], e[:, 0]], axis=1)
-    ctr = np.repeat(c.reshape(M, 4, 2).mean(axis=1), 4, axis=0)
-    flip = np.einsum("ij,ij->i", nrm, c - ctr) < 0
-    nrm[flip] = -nrm[flip]
-    reach = snap_frac * L[nxt]  # the other side's length
-    along = pts @ e.T - np.einsum("ij,ij->i", c, e)  # (N, 4M)
-    off = pts @ nrm.T - np.einsum("ij,ij->i", c, nrm)
-    sel = (along >= 0.15 * L) & (along <= 0.85 * L) & (np.abs(off) <= reach)
-    cnt = np.count_nonzero(sel, axis=0)
-    if cnt.max() < 8:
-        return rects.copy(), np.zeros(M, np.bool_)
-    # 1-px offset histograms of all sides on one integer grid (zero bins outside each side's range)
-    fo = np.floor(off)
-    fs = fo[sel]
-    g0 = int(fs.min())
-    nb = int(fs.max()) - g0 + 1
-    idx = (fo - g0).astype(np.intp) + np.arange(4 * M) * nb
-    hist = np.bincount(idx[sel], minlength=4 * M * nb).reshape(4 * M, nb).astype(np.float64)
-    sm = hist.copy()
-    sm[:, 1:] += hist[:, :-1]
-    sm[:, :-1] += hist[:, 1:]
-    pk = sm >= (snap_support * 0.7 * L)[:, None]
-    pk[:, 1:] &= sm[:, 1:] >= sm[:, :-1]
-    pk[:, :-1] &= sm[:, :-1] >= sm[:, 1:]
-    has = pk.any(axis=1) & (cnt >= 8)
-    t0 = g0 + (nb - 1 - np.argmax(pk[:, ::-1], axis=1)) + 0.5  # the outermost strong parallel edge
-    near = sel & (np.abs(off - t0) <= band) & has
-    x, y = pts[:, 0], pts[:, 1]
-    feat = np.stack([x, y, x * x, y * y, x * y], axis=1)
-    m, d, n = _fit_lines(feat, near.T.astype(np.float64))
-    r = np.abs((pts[:, 0:1] - m[:, 0]) * -d[:, 1] + (pts[:, 1:2] - m[:, 1]) * d[:, 0])  # (N, 4M)
-    m2, d2, n2 = _fit_lines(feat, (near & (r <= 1.0)).T.astype(np.float64))
-    again = n2 >= 8
-    m[again], d[again] = m2[again], d2[again]
-    ok = (n >= 8) & (np.abs(np.einsum("ij,ij->i", d, e)) >= math.cos(math.radians(8)))
-    P0 = np.where(ok[:, None], m, c)
-    D = np.where(ok[:, None], d, e)
-    # corner j is where side j - 1 meets side j
-    prv = np.arange(4 * M) - 1
-    prv[0::4] += 4
-    P1, D1 = P0[prv], D[prv]
-    cross = D1[:, 0] * D[:, 1] - D1[:, 1] * D[:, 0]
-    bad = np.abs(cross) < 1e-9
-    w = P0 - P1
-    s_ = (w[:, 0] * D[:, 1] - w[:, 1] * D[:, 0]) / np.where(bad, 1.0, cross)
-    corners = (P1 + s_[:, None] * D1).reshape(M, 4, 2)
-    moved = ~((L.reshape(M, 4).min(axis=1) < 4) | bad.reshape(M, 4).any(axis=1))
-    return np.where(moved[:, None, None], corners, rects), moved
-
-
-# ---------------------------------------------------------------- loop forms
+# ---------------------------------------------------------------- square side snapping
 
 
 @_loop
@@ -423,326 +726,83 @@ def snap_sides_loop(pts, rects, snap_frac, snap_support, band):
     return out, moved
 
 
-@_loop
-def otsu_contrast_loop(gray):
-    """Otsu's threshold t of an HxW uint8 image (as cv2.threshold's THRESH_OTSU: the first level that
-    maximises the between-class variance) and the contrast of its two classes: the mean of the
-    pixels above t minus the mean of the rest (0 when one class is empty)."""
-    H, W = gray.shape
-    h = np.zeros(256)
-    for y in range(H):
-        for x in range(W):
-            h[gray[y, x]] += 1.0
-    scale = 1.0 / (H * W)
-    mu = 0.0
-    for i in range(256):
-        mu += i * h[i]
-    mu *= scale
-    mu1 = q1 = 0.0
-    max_sigma = max_val = 0.0
-    eps = 1.1920928955078125e-07  # FLT_EPSILON
-    for i in range(256):
-        p_i = h[i] * scale
-        mu1 *= q1
-        q1 += p_i
-        q2 = 1.0 - q1
-        if min(q1, q2) < eps or max(q1, q2) > 1.0 - eps:
-            continue
-        mu1 = (mu1 + i * p_i) / q1
-        mu2 = (mu - q1 * mu1) / q2
-        sigma = q1 * q2 * (mu1 - mu2) * (mu1 - mu2)
-        if sigma > max_sigma:
-            max_sigma = sigma
-            max_val = float(i)
-    t = int(max_val)
-    n_lo = s_lo = n_hi = s_hi = 0.0
-    for i in range(256):
-        if i > t:
-            n_hi += h[i]
-            s_hi += i * h[i]
-        else:
-            n_lo += h[i]
-            s_lo += i * h[i]
-    if n_lo == 0 or n_hi == 0:
-        return max_val, 0.0
-    return max_val, s_hi / n_hi - s_lo / n_lo
+def _fit_lines(feat: np.ndarray, w: np.ndarray):
+    """Total least-squares lines through K weighted point sets at once: feat (N, 5) columns x, y,
+    x^2, y^2, xy of N points; w (K, N) 0/1 weights -> (K, 2) centroids, (K, 2) unit directions and
+    (K,) point counts."""
+    S = w @ feat
+    n = w.sum(axis=1)
+    nn = np.maximum(n, 1)
+    mx, my = S[:, 0] / nn, S[:, 1] / nn
+    sxx, syy, sxy = S[:, 2] / nn - mx * mx, S[:, 3] / nn - my * my, S[:, 4] / nn - mx * my
+    th = 0.5 * np.arctan2(2 * sxy, sxx - syy)
+    return np.stack([mx, my], 1), np.stack([np.cos(th), np.sin(th)], 1), n
 
 
-@_loop
-def colour_mask_loop(img, box_mask, ratio):
-    """255 where a pixel's colour (8 levels per channel of an HxWx3 uint8 image: 512 colours) is more
-    common inside the box (box_mask non-zero) than `ratio` times its share outside, plus 0.002;
-    0 elsewhere and outside the box. Needs pixels both inside and outside the box."""
-    H, W = box_mask.shape
-    h_in = np.zeros(512)
-    h_out = np.zeros(512)
-    code = np.empty((H, W), np.int32)
-    for y in range(H):
-        for x in range(W):
-            k = (np.int32(img[y, x, 0]) >> 5) * 64 + (np.int32(img[y, x, 1]) >> 5) * 8 + (np.int32(img[y, x, 2]) >> 5)
-            code[y, x] = k
-            if box_mask[y, x]:
-                h_in[k] += 1.0
-            else:
-                h_out[k] += 1.0
-    n_in, n_out = h_in.sum(), h_out.sum()
-    fg = np.zeros(512, np.bool_)
-    for k in range(512):
-        fg[k] = h_in[k] / n_in > ratio * (h_out[k] / n_out) + 0.002
-    out = np.zeros((H, W), np.uint8)
-    for y in range(H):
-        for x in range(W):
-            if box_mask[y, x] and fg[code[y, x]]:
-                out[y, x] = 255
-    return out
+def snap_sides_np(pts, rects, snap_frac, snap_support, band):
+    """numpy form of `snap_sides`."""
+    M = len(rects)
+    c = rects.reshape(4 * M, 2)  # side j runs from corner j to corner j+1
+    nxt = np.arange(4 * M) + 1
+    nxt[3::4] -= 4
+    e = c[nxt] - c
+    L = np.hypot(e[:, 0], e[:, 1])
+    e = e / np.maximum(L, 1e-9)[:, None]
+    nrm = np.stack([-e[:, 1], e[:, 0]], axis=1)
+    ctr = np.repeat(c.reshape(M, 4, 2).mean(axis=1), 4, axis=0)
+    flip = np.einsum("ij,ij->i", nrm, c - ctr) < 0
+    nrm[flip] = -nrm[flip]
+    reach = snap_frac * L[nxt]  # the other side's length
+    along = pts @ e.T - np.einsum("ij,ij->i", c, e)  # (N, 4M)
+    off = pts @ nrm.T - np.einsum("ij,ij->i", c, nrm)
+    sel = (along >= 0.15 * L) & (along <= 0.85 * L) & (np.abs(off) <= reach)
+    cnt = np.count_nonzero(sel, axis=0)
+    if cnt.max() < 8:
+        return rects.copy(), np.zeros(M, np.bool_)
+    # 1-px offset histograms of all sides on one integer grid (zero bins outside each side's range)
+    fo = np.floor(off)
+    fs = fo[sel]
+    g0 = int(fs.min())
+    nb = int(fs.max()) - g0 + 1
+    idx = (fo - g0).astype(np.intp) + np.arange(4 * M) * nb
+    hist = np.bincount(idx[sel], minlength=4 * M * nb).reshape(4 * M, nb).astype(np.float64)
+    sm = hist.copy()
+    sm[:, 1:] += hist[:, :-1]
+    sm[:, :-1] += hist[:, 1:]
+    pk = sm >= (snap_support * 0.7 * L)[:, None]
+    pk[:, 1:] &= sm[:, 1:] >= sm[:, :-1]
+    pk[:, :-1] &= sm[:, :-1] >= sm[:, 1:]
+    has = pk.any(axis=1) & (cnt >= 8)
+    t0 = g0 + (nb - 1 - np.argmax(pk[:, ::-1], axis=1)) + 0.5  # the outermost strong parallel edge
+    near = sel & (np.abs(off - t0) <= band) & has
+    x, y = pts[:, 0], pts[:, 1]
+    feat = np.stack([x, y, x * x, y * y, x * y], axis=1)
+    m, d, n = _fit_lines(feat, near.T.astype(np.float64))
+    r = np.abs((pts[:, 0:1] - m[:, 0]) * -d[:, 1] + (pts[:, 1:2] - m[:, 1]) * d[:, 0])  # (N, 4M)
+    m2, d2, n2 = _fit_lines(feat, (near & (r <= 1.0)).T.astype(np.float64))
+    again = n2 >= 8
+    m[again], d[again] = m2[again], d2[again]
+    ok = (n >= 8) & (np.abs(np.einsum("ij,ij->i", d, e)) >= math.cos(math.radians(8)))
+    P0 = np.where(ok[:, None], m, c)
+    D = np.where(ok[:, None], d, e)
+    # corner j is where side j - 1 meets side j
+    prv = np.arange(4 * M) - 1
+    prv[0::4] += 4
+    P1, D1 = P0[prv], D[prv]
+    cross = D1[:, 0] * D[:, 1] - D1[:, 1] * D[:, 0]
+    bad = np.abs(cross) < 1e-9
+    w = P0 - P1
+    s_ = (w[:, 0] * D[:, 1] - w[:, 1] * D[:, 0]) / np.where(bad, 1.0, cross)
+    corners = (P1 + s_[:, None] * D1).reshape(M, 4, 2)
+    moved = ~((L.reshape(M, 4).min(axis=1) < 4) | bad.reshape(M, 4).any(axis=1))
+    return np.where(moved[:, None, None], corners, rects), moved
 
 
-@_loop
-def circle_refine_loop(pts, xc, yc, r, band, iters):
-    """Refine a circle on the (N, 2) edge points near it: up to `iters` Kasa fits to the points within
-    `band` px of the current circle (then within max(1.5, 0.6 band)); stops when fewer than
-    max(12, r / 2) points are near (too little of the rim to trust a fit), the fit fails, or it moves
-    the centre or radius by more than 2 band. Returns (xc, yc, r)."""
-    N = pts.shape[0]
-    for it in range(max(0, iters)):
-        bw = band if it == 0 else max(1.5, band * 0.6)
-        n = 0
-        mx = 0.0
-        my = 0.0
-        for i in range(N):
-            if abs(math.hypot(pts[i, 0] - xc, pts[i, 1] - yc) - r) <= bw:
-                n += 1
-                mx += pts[i, 0]
-                my += pts[i, 1]
-        if n < max(12, 0.5 * r) or n < 3:
-            break
-        mx /= n
-        my /= n
-        sxx = sxy = syy = sxz = syz = sz = 0.0
-        for i in range(N):
-            if abs(math.hypot(pts[i, 0] - xc, pts[i, 1] - yc) - r) <= bw:
-                qx, qy = pts[i, 0] - mx, pts[i, 1] - my
-                z = qx * qx + qy * qy
-                sxx += qx * qx
-                sxy += qx * qy
-                syy += qy * qy
-                sxz += qx * z
-                syz += qy * z
-                sz += z
-        det = sxx * syy - sxy * sxy
-        if not det > 1e-9 * max(sxx * syy, 1e-300):
-            break
-        cx, cy = (syy * sxz - sxy * syz) / (2 * det), (sxx * syz - sxy * sxz) / (2 * det)
-        r2 = sz / n + cx * cx + cy * cy
-        if not np.isfinite(r2) or r2 <= 0:
-            break
-        fx, fy, fr = cx + mx, cy + my, math.sqrt(r2)
-        if math.hypot(fx - xc, fy - yc) > 2 * band or abs(fr - r) > 2 * band:
-            break
-        xc, yc, r = fx, fy, fr
-    return xc, yc, r
-
-
-@_loop
-def ellipse_samples_loop(E, cos_t, sin_t):
-    """Points at the parameter angles (cos_t, sin_t) (K,) on each of M ellipses E = (xc, yc, a, b,
-    major axis direction in degrees) (M, 5), the outline's unit normals there, and each ellipse's
-    exact extent lo, hi: (M, K, 2), (M, K, 2), (M, 2), (M, 2)."""
-    M, K = E.shape[0], cos_t.shape[0]
-    pts = np.empty((M, K, 2))
-    nrm = np.empty((M, K, 2))
-    lo = np.empty((M, 2))
-    hi = np.empty((M, 2))
-    for m in range(M):
-        xc, yc, a, b = E[m, 0], E[m, 1], E[m, 2], E[m, 3]
-        th = math.radians(E[m, 4])
-        c, s_ = math.cos(th), math.sin(th)
-        ia, ib = 1.0 / max(a, 1e-9), 1.0 / max(b, 1e-9)
-        for k in range(K):
-            x, y = a * cos_t[k], b * sin_t[k]
-            pts[m, k, 0] = xc + x * c - y * s_
-            pts[m, k, 1] = yc + x * s_ + y * c
-            nx, ny = cos_t[k] * ia, sin_t[k] * ib
-            nn = math.hypot(nx, ny)
-            nrm[m, k, 0] = (nx * c - ny * s_) / nn
-            nrm[m, k, 1] = (nx * s_ + ny * c) / nn
-        hx = math.sqrt((a * c) ** 2 + (b * s_) ** 2)
-        hy = math.sqrt((a * s_) ** 2 + (b * c) ** 2)
-        lo[m, 0], lo[m, 1], hi[m, 0], hi[m, 1] = xc - hx, yc - hy, xc + hx, yc + hy
-    return pts, nrm, lo, hi
-
-
-@_loop
-def box_misfit_loop(lo, hi, overhang, box, allow):
-    """How far (px, summed over the four sides) each of M candidate extents lo = (xmin, ymin),
-    hi = (xmax, ymax) ((M, 2) each) disagrees with the box (x1, y1, x2, y2): overhanging a side by
-    more than overhang ((M,), or (1,) for all), or falling short of it by more than allow (4,:
-    left, top, right, bottom)."""
-    M = lo.shape[0]
-    out = np.zeros(M)
-    shared = overhang.shape[0] == 1
-    for m in range(M):
-        ov = overhang[0] if shared else overhang[m]
-        tot = 0.0
-        for j in range(4):
-            g = lo[m, j] - box[j] if j < 2 else box[j] - hi[m, j - 2]
-            tot += max(-g - ov, 0.0) + max(g - allow[j], 0.0)
-        out[m] = tot
-    return out
-
-
-@_loop
-def outline_support_loop(near, dx, dy, pts, normals, cos_min):
-    """Share of each outline's sample points that are supported.
-
-    near: HxW uint8, non-zero within `support_px` of a support edge. dx, dy:
-    HxW int16 Sobel gradients. pts: (M, K, 2) float64 sample points; normals:
-    (M, K, 2) or (1, K, 2) unit normals. A point counts when its nearest
-    pixel (rounded half to even, as cv2.remap's INTER_NEAREST; off the crop:
-    no) is near an edge and the gradient there runs within acos(cos_min) of
-    the normal (either sign). Returns (M,) float64.
-    """
-    M, K = pts.shape[0], pts.shape[1]
-    H, W = near.shape
-    shared = normals.shape[0] == 1
-    out = np.zeros(M)
-    if K == 0:
-        return out
-    for m in range(M):
-        mn = 0 if shared else m
-        cnt = 0
-        for k in range(K):
-            ix = int(np.rint(pts[m, k, 0]))
-            iy = int(np.rint(pts[m, k, 1]))
-            if ix < 0 or iy < 0 or ix >= W or iy >= H or near[iy, ix] == 0:
-                continue
-            gx = np.float32(dx[iy, ix])
-            gy = np.float32(dy[iy, ix])
-            mag = np.float32(math.sqrt(gx * gx + gy * gy)) + np.float32(1e-6)
-            ux, uy = gx / mag, gy / mag
-            dot = ux * normals[mn, k, 0] + uy * normals[mn, k, 1]
-            if abs(dot) >= cos_min:
-                cnt += 1
-        out[m] = cnt / K
-    return out
-
-
-@_loop
-def polylines_samples_loop(P, starts, ends, frac, smooth):
-    """n points evenly spaced (by arc length) along each of M closed polygons, with unit normals.
-
-    P: (N, 2) float64, the polygons' vertices one after another; polygon i is
-    P[starts[i]:ends[i]] and closes on itself. frac: (n,) arc-length fractions
-    in [0, 1). Normals are (-dy, dx) of the chord between the samples
-    `smooth` ahead and behind (pixel contours zig-zag). Also returns each
-    polygon's vertex extent lo, hi (M, 2) and its area (M,).
-    """
-    M = starts.shape[0]
-    n = frac.shape[0]
-    q = np.zeros((M, n, 2))
-    nrm = np.zeros((M, n, 2))
-    lo = np.zeros((M, 2))
-    hi = np.zeros((M, 2))
-    area = np.zeros(M)
-    for m in range(M):
-        s0, s1 = starts[m], ends[m]
-        nv = s1 - s0
-        cum = np.zeros(nv + 1)
-        xmin, ymin, xmax, ymax = P[s0, 0], P[s0, 1], P[s0, 0], P[s0, 1]
-        a2 = 0.0
-        for j in range(nv):
-            x0, y0 = P[s0 + j, 0], P[s0 + j, 1]
-            jn = s0 + j + 1 if j + 1 < nv else s0
-            x1, y1 = P[jn, 0], P[jn, 1]
-            cum[j + 1] = cum[j] + math.hypot(x1 - x0, y1 - y0)
-            a2 += x0 * y1 - x1 * y0
-            xmin, xmax = min(xmin, x0), max(xmax, x0)
-            ymin, ymax = min(ymin, y0), max(ymax, y0)
-        lo[m, 0], lo[m, 1], hi[m, 0], hi[m, 1] = xmin, ymin, xmax, ymax
-        area[m] = 0.5 * abs(a2)
-        total = cum[nv]
-        j = 0
-        for t in range(n):
-            s = total * frac[t]
-            while j + 1 < nv and cum[j + 1] <= s:
-                j += 1
-            jn = s0 + j + 1 if j + 1 < nv else s0
-            L = cum[j + 1] - cum[j]
-            f = (s - cum[j]) / max(L, 1e-12)
-            x0, y0 = P[s0 + j, 0], P[s0 + j, 1]
-            q[m, t, 0] = x0 + (P[jn, 0] - x0) * f
-            q[m, t, 1] = y0 + (P[jn, 1] - y0) * f
-        if total <= 0 or smooth <= 0:
-            continue
-        for t in range(n):
-            a, b = (t + smooth) % n, (t - smooth) % n
-            ddx, ddy = q[m, a, 0] - q[m, b, 0], q[m, a, 1] - q[m, b, 1]
-            d = max(math.hypot(ddx, ddy), 1e-9)
-            nrm[m, t, 0], nrm[m, t, 1] = -ddy / d, ddx / d
-    return q, nrm, lo, hi, area
-
-
-@_loop
-def radial_peaks_loop(pts, centres, rmin, rmax, support):
-    """Concentric circles with strong edge support about each of (C, 2) centres: the peaks of each
-    centre's radial profile of the (N, 2) edge points (1-px bins from floor(rmin), distances in
-    [rmin, rmax), smoothed over 3 bins) that cover at least `support` of their circumference.
-    Returns the centre index and the radius (edge-weighted mean over the 3 bins) of each peak."""
-    C = centres.shape[0]
-    r0 = int(math.floor(rmin))
-    nb = int(math.ceil(rmax)) - r0 + 1
-    hist = np.zeros((C, nb))
-    for c in range(C):
-        cx, cy = centres[c, 0], centres[c, 1]
-        for i in range(pts.shape[0]):
-            d = math.hypot(pts[i, 0] - cx, pts[i, 1] - cy)
-            if d >= rmin and d < rmax:
-                hist[c, int(d - r0)] += 1.0
-    ci = np.zeros(C * nb, np.int64)
-    rr = np.zeros(C * nb)
-    n = 0
-    for c in range(C):
-        for i in range(1, nb - 1):
-            s0 = hist[c, i - 1] + hist[c, i]
-            s1 = s0 + hist[c, i + 1]
-            sl = s0 + (hist[c, i - 2] if i >= 2 else 0.0)  # the smoothed bins either side
-            sr = hist[c, i] + hist[c, i + 1] + (hist[c, i + 2] if i + 2 < nb else 0.0)
-            r = r0 + i + 0.5
-            if s1 / (2 * np.pi * max(r, 1.0)) >= support and s1 >= sl and s1 > sr:
-                w = hist[c, i - 1] * (r - 1.0) + hist[c, i] * r + hist[c, i + 1] * (r + 1.0)
-                ci[n] = c
-                rr[n] = w / max(s1, 1e-9)
-                n += 1
-    return ci[:n], rr[:n]
-
-
-@_loop
-def strongest_channel_loop(x0, x1, x2, y0, y1, y2):
-    """Per pixel, the (dx, dy) of the colour channel whose gradient is largest (the first on ties),
-    from the three channels' HxW int16 gradients: what OpenCV's Canny takes on a colour image.
-    Squared magnitudes are compared as integers: for Sobel-3 on 8-bit images (magnitude < 1443)
-    that orders exactly as cv2.magnitude's float32 values do. Branch-free, on contiguous planes
-    (the compiler vectorises it)."""
-    n = x0.size
-    fx0, fx1, fx2, fy0, fy1, fy2 = x0.ravel(), x1.ravel(), x2.ravel(), y0.ravel(), y1.ravel(), y2.ravel()
-    dx = np.empty(n, np.int16)
-    dy = np.empty(n, np.int16)
-    for i in range(n):
-        a0, b0 = np.int32(fx0[i]), np.int32(fy0[i])
-        a1, b1 = np.int32(fx1[i]), np.int32(fy1[i])
-        a2, b2 = np.int32(fx2[i]), np.int32(fy2[i])
-        m0, m1, m2 = a0 * a0 + b0 * b0, a1 * a1 + b1 * b1, a2 * a2 + b2 * b2
-        t1 = m1 > m0
-        bx, by, bm = (a1 if t1 else a0), (b1 if t1 else b0), (m1 if t1 else m0)
-        t2 = m2 > bm
-        dx[i] = a2 if t2 else bx
-        dy[i] = b2 if t2 else by
-    return dx.reshape(x0.shape), dy.reshape(x0.shape)
+snap_sides = _pick(snap_sides_np, snap_sides_loop)
 
 
 NAMES = (
-    "outline_support", "polylines_samples", "radial_peaks", "strongest_channel", "box_misfit",
-    "circle_refine", "ellipse_samples", "colour_mask", "otsu_contrast", "snap_sides",
+    "outline_support", "polylines_samples", "box_misfit", "radial_peaks", "circle_refine",
+    "ellipse_samples", "strongest_channel", "colour_mask", "otsu_contrast", "snap_sides",
 )  # fmt: skip
-"""The kernels: each is `<name>_loop` when COMPILED, else `<name>_np`."""
-globals().update({name: globals()[f"{name}_{'loop' if COMPILED else 'np'}"] for name in NAMES})
+"""The kernels: each is `<name>_loop` when COMPILED, else `<name>_np` (tests and the bench swap them by name)."""
