@@ -120,7 +120,12 @@ within minutes):
   outer edges in the band, long edges extended to the box: irregular p95
   6.27 -> 6.74-7.65), `irregular_stick_score` 0.25 (p95 6.00 on seeds 5000
   but the median on 1000 1.05 -> 1.39), numba versions of the area resize and
-  of the colour Sobel (no faster than OpenCV's).
+  of the colour Sobel (no faster than OpenCV's). For the irregular outlines
+  nothing fits (fish dishes in scales, sticks across dishes): a band only when
+  it beats the hulls by a margin (p95 6.01-6.82 over margins 0.1-0.3, not
+  monotonic), the "nothing fits" test without the area term (6.01-7.05), the
+  band cut to the best hull or the candidate nearest the median centroid
+  (7.6-10.7), cv2.grabCut in the box (median 0.84 -> 0.83, p95 10.8-14).
 """
 
 from __future__ import annotations
