@@ -73,8 +73,10 @@ def outline_support_loop(near, dx, dy, pts, normals, cos_min):
         mn = 0 if shared else m
         cnt = 0
         for k in range(K):
-            ix = int(np.rint(pts[m, k, 0]))
-            iy = int(np.rint(pts[m, k, 1]))
+            x, y = pts[m, k, 0], pts[m, k, 1]
+            if not (x > -1.0 and x < W and y > -1.0 and y < H):  # off the crop (NaN too)
+                continue
+            ix, iy = int(np.rint(x)), int(np.rint(y))
             if ix < 0 or iy < 0 or ix >= W or iy >= H or near[iy, ix] == 0:
                 continue
             gx = np.float32(dx[iy, ix])
@@ -94,7 +96,9 @@ def outline_support_np(near, dx, dy, pts, normals, cos_min):
     mag = cv2.magnitude(gx, gy)
     mag += 1e-6
     k = (near > 0).astype(np.float32) / mag
-    g = cv2.remap(cv2.merge([gx * k, gy * k]), pts.astype(np.float32), None, cv2.INTER_NEAREST,
+    with np.errstate(over="ignore", invalid="ignore"):  # far-off points: inf, still off the crop
+        xy = pts.astype(np.float32)
+    g = cv2.remap(cv2.merge([gx * k, gy * k]), xy, None, cv2.INTER_NEAREST,
                   borderMode=cv2.BORDER_CONSTANT, borderValue=0)  # fmt: skip
     dot = (g * normals).sum(axis=-1)
     return np.count_nonzero(np.abs(dot) >= cos_min, axis=-1) / max(pts.shape[1], 1)

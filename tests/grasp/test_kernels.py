@@ -83,6 +83,9 @@ def test_outline_support_counts_gradients_along_the_normal_only(form: str) -> No
     assert f(near, dx, dy, pts, across, COS25)[0] == 0.0
     near[2, 2] = 0
     assert f(near, dx, dy, pts, along, COS25)[0] == pytest.approx(1 / 3)
+    # non-finite or far-off points are off the crop
+    bad = np.array([[[1.0, 3.0], [np.nan, 1.0], [np.inf, 2.0], [-np.inf, np.nan], [1e300, 2.0]]])
+    assert f(near, dx, dy, bad, np.array([[[1.0, 0.0]] * 5]), COS25)[0] == pytest.approx(1 / 5)
 
 
 def _polyline_reference(poly: np.ndarray, n: int, smooth: int):
