@@ -805,8 +805,82 @@ def snap_sides_np(pts, rects, snap_frac, snap_support, band):
 snap_sides = _pick(snap_sides_np, snap_sides_loop)
 
 
+# ---------------------------------------------------------------- square corners
+
+
+@_loop
+def segment_intersections_loop(lines, angle_tol_deg, reach):
+    """Intersections of the pairs of (N, 4) segments x1, y1, x2, y2 that cross at 90 +- angle_tol_deg
+    and lie within `reach` px of both segments (beyond a segment's ends counts): (K, 2), pairs in
+    order i < j. Zero-length segments are skipped."""
+    N = lines.shape[0]
+    px = np.empty(N)
+    py = np.empty(N)
+    dx = np.empty(N)
+    dy = np.empty(N)
+    ln = np.empty(N)
+    ang = np.empty(N)
+    n = 0
+    for k in range(N):
+        ddx, ddy = lines[k, 2] - lines[k, 0], lines[k, 3] - lines[k, 1]
+        L = math.hypot(ddx, ddy)
+        if L > 0:
+            px[n], py[n], dx[n], dy[n], ln[n] = lines[k, 0], lines[k, 1], ddx, ddy, L
+            ang[n] = math.degrees(math.atan2(ddy, ddx)) % 180.0
+            n += 1
+    out = np.empty((n * (n - 1) // 2 if n > 1 else 0, 2))
+    m = 0
+    for i in range(n):
+        for j in range(i + 1, n):
+            if abs(((ang[i] - ang[j]) % 180.0) - 90.0) > angle_tol_deg:
+                continue
+            cross = dx[i] * dy[j] - dy[i] * dx[j]
+            wx, wy = px[j] - px[i], py[j] - py[i]
+            s_ = (wx * dy[j] - wy * dx[j]) / cross
+            t_ = (wx * dy[i] - wy * dx[i]) / cross
+            if max(0.0, max(-s_, s_ - 1)) * ln[i] <= reach and max(0.0, max(-t_, t_ - 1)) * ln[j] <= reach:
+                out[m, 0], out[m, 1] = px[i] + s_ * dx[i], py[i] + s_ * dy[i]
+                m += 1
+    return out[:m]
+
+
+_PAIRS: dict = {}
+
+
+def segment_intersections_np(lines, angle_tol_deg, reach):
+    """numpy form of `segment_intersections`."""
+    if len(lines) < 2:
+        return np.zeros((0, 2))
+    p = lines[:, :2]
+    d = lines[:, 2:] - lines[:, :2]
+    length = np.hypot(d[:, 0], d[:, 1])
+    keep = length > 0
+    p, d, length = p[keep], d[keep], length[keep]
+    ang = np.degrees(np.arctan2(d[:, 1], d[:, 0])) % 180.0
+    if len(p) not in _PAIRS:
+        _PAIRS[len(p)] = np.triu_indices(len(p), k=1)
+    i, j = _PAIRS[len(p)]
+    diff = np.abs(((ang[i] - ang[j]) % 180.0) - 90.0)
+    sel = diff <= angle_tol_deg
+    i, j = i[sel], j[sel]
+    if len(i) == 0:
+        return np.zeros((0, 2))
+    cross = d[i, 0] * d[j, 1] - d[i, 1] * d[j, 0]
+    w = p[j] - p[i]
+    s = (w[:, 0] * d[j, 1] - w[:, 1] * d[j, 0]) / cross
+    t = (w[:, 0] * d[i, 1] - w[:, 1] * d[i, 0]) / cross
+    beyond_i = np.maximum(0, np.maximum(-s, s - 1)) * length[i]
+    beyond_j = np.maximum(0, np.maximum(-t, t - 1)) * length[j]
+    ok = (beyond_i <= reach) & (beyond_j <= reach)
+    return p[i[ok]] + s[ok, None] * d[i[ok]]
+
+
+segment_intersections = _pick(segment_intersections_np, segment_intersections_loop)
+
+
 NAMES = (
     "outline_support", "polylines_samples", "box_misfit", "radial_peaks", "circle_refine",
     "ellipse_samples", "strongest_channel", "colour_mask", "otsu_contrast", "snap_sides",
+    "segment_intersections",
 )  # fmt: skip
 """The kernels: each is `<name>_loop` when COMPILED, else `<name>_np` (tests and the bench swap them by name)."""

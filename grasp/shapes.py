@@ -623,40 +623,11 @@ def fit_circle(crop: Crop) -> ShapeFit:
 # ---------------------------------------------------------------- square
 
 
-_PAIRS: dict = {}
-
-
-def _pairs(n: int) -> tuple[np.ndarray, np.ndarray]:
-    """All index pairs i < j of n items (cached)."""
-    if n not in _PAIRS:
-        _PAIRS[n] = np.triu_indices(n, k=1)
-    return _PAIRS[n]
 
 
 def _segment_intersections(lines: np.ndarray, angle_tol_deg: float, reach: float) -> np.ndarray:
     """Intersections of segment pairs that cross at 90 +- tol degrees and lie within `reach` of both."""
-    if len(lines) < 2:
-        return np.zeros((0, 2))
-    p = lines[:, :2].astype(np.float64)
-    d = (lines[:, 2:] - lines[:, :2]).astype(np.float64)
-    length = np.hypot(d[:, 0], d[:, 1])
-    keep = length > 0
-    p, d, length = p[keep], d[keep], length[keep]
-    ang = np.degrees(np.arctan2(d[:, 1], d[:, 0])) % 180.0
-    i, j = _pairs(len(p))
-    diff = np.abs(((ang[i] - ang[j]) % 180.0) - 90.0)
-    sel = diff <= angle_tol_deg
-    i, j = i[sel], j[sel]
-    if len(i) == 0:
-        return np.zeros((0, 2))
-    cross = d[i, 0] * d[j, 1] - d[i, 1] * d[j, 0]
-    w = p[j] - p[i]
-    s = (w[:, 0] * d[j, 1] - w[:, 1] * d[j, 0]) / cross
-    t = (w[:, 0] * d[i, 1] - w[:, 1] * d[i, 0]) / cross
-    beyond_i = np.maximum(0, np.maximum(-s, s - 1)) * length[i]
-    beyond_j = np.maximum(0, np.maximum(-t, t - 1)) * length[j]
-    ok = (beyond_i <= reach) & (beyond_j <= reach)
-    return p[i[ok]] + s[ok, None] * d[i[ok]]
+    return kernels.segment_intersections(np.ascontiguousarray(lines, np.float64).reshape(-1, 4), float(angle_tol_deg), float(reach))
 
 
 def _snap_sides(crop: Crop, rect: cvc.Rect) -> cvc.Rect:

@@ -290,6 +290,22 @@ def test_snap_sides_forms_agree_on_random_rectangles() -> None:
         assert np.array_equal(m1, m2) and np.allclose(c1, c2, atol=1e-9)
 
 
+@pytest.mark.parametrize("form", FORMS)
+def test_segment_intersections_are_the_corners_of_right_angles(form: str) -> None:
+    lines = np.array([
+        [0.0, 0.0, 10.0, 0.0],   # along x
+        [12.0, 2.0, 12.0, 20.0],  # along y, 2 px beyond the first's end: corner (12, 0)
+        [0.0, 5.0, 10.0, 5.5],   # nearly parallel to the first: no corner with it; one with the second
+        [30.0, 30.0, 30.0, 40.0],  # along y but far beyond the first's end
+        [3.0, 3.0, 3.0, 3.0],    # zero length: skipped
+    ])
+    got = _k("segment_intersections", form)(lines, 5.0, 4.0)
+    assert np.allclose(got, [[12.0, 0.0], [12.0, 5.6]])  # the third line meets the second at x = 12
+    rng = np.random.default_rng(10)
+    many = np.round(rng.uniform(0, 60, (40, 4)))
+    assert np.allclose(K.segment_intersections_np(many, 5.0, 6.0), K.segment_intersections_loop(many, 5.0, 6.0))
+
+
 def test_extraction_gives_the_same_grasps_with_the_numpy_forms(monkeypatch) -> None:
     """Whole extractions on drawn dishes of every shape, once per kernel form."""
     import sys
