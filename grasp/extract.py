@@ -103,8 +103,9 @@ within minutes):
 - Outline support (nearest-pixel lookups of the near map and the gradient,
   no float maps), polyline samples, box misfit, radial peaks, circle
   refinement, ellipse samples, the colour mask, the Otsu contrast, square
-  side snapping and the strongest-channel gradient (on contiguous planes) as
-  loops: the same grasps on all 800 detections; median 1.17 -> 0.87 ms.
+  corners and side snapping and the strongest-channel gradient (on
+  contiguous planes) as loops: the same grasps on all 800 detections; median
+  1.17 -> 0.87 ms.
 - Ellipses by cv2.fitEllipseDirect instead of cv2.fitEllipse (3-4x faster on
   a few hundred points): ellipse px 0.358 / 2.27 -> 0.391 / 1.98 (seeds
   1000-1299: 0.308 / 1.88 -> 0.327 / 1.91). Hulls of int32 pixel points.
