@@ -138,6 +138,7 @@ class Crop:
     color: np.ndarray | None = None  # uint8 HxWx3, same pixels as gray (for colour edges)
 
     def __post_init__(self) -> None:
+        self.box = np.ascontiguousarray(self.box, np.float64)  # the kernels take float64 boxes
         if self.gray is None:
             if self.color is None:
                 raise ValueError("a crop needs gray or colour pixels")
@@ -154,10 +155,6 @@ class Crop:
     @cached_property
     def side(self) -> float:
         return float(max(1.0, min(self.box[2] - self.box[0], self.box[3] - self.box[1])))
-
-    @cached_property
-    def box_f64(self) -> np.ndarray:
-        return np.ascontiguousarray(self.box, np.float64)
 
     @cached_property
     def box_center(self) -> np.ndarray:
@@ -203,8 +200,14 @@ class Crop:
         return m
 
     @cached_property
+    def otsu_split(self) -> tuple[float, float]:
+        """Otsu's threshold of the blurred gray levels and the contrast of its two classes."""
+        return kernels.otsu_contrast(self.blurred)
+
+    @cached_property
     def otsu_raw(self) -> tuple[float, np.ndarray]:
-        return cv2.threshold(self.blurred, 0, 255, cv2.THRESH_BINARY + cv2.THRESH_OTSU)
+        t = self.otsu_split[0]  # OpenCV's Otsu threshold (kernels.otsu_contrast), not computed again
+        return t, cv2.threshold(self.blurred, t, 255, cv2.THRESH_BINARY)[1]
 
     @cached_property
     def otsu(self) -> tuple[float, np.ndarray]:
@@ -264,7 +267,7 @@ class Crop:
         if not p.canny_auto:
             return p.canny_low, p.canny_high
         # The two Otsu classes' contrast sets the scale of the dish's outline gradient.
-        contrast = kernels.otsu_contrast(self.blurred)[1]
+        contrast = self.otsu_split[1]
         # A step of height C gives a Sobel-3 gradient of about 4 C: keep edges above a fraction of it.
         high = float(np.clip(p.canny_auto_high * 4.0 * contrast, p.canny_min_high, p.canny_max_high))
         return high * p.canny_low_ratio, high
@@ -365,7 +368,7 @@ class Crop:
         lo2 = np.ascontiguousarray(lo, np.float64).reshape(-1, 2)
         hi2 = np.ascontiguousarray(hi, np.float64).reshape(-1, 2)
         over = np.ascontiguousarray(overhang_ok, np.float64).reshape(-1)  # (1,) or (M,)
-        out = kernels.box_misfit(lo2, hi2, over, self.box_f64, self.wall_allow)
+        out = kernels.box_misfit(lo2, hi2, over, self.box, self.wall_allow)
         return out if np.ndim(lo) == 2 else float(out[0])
 
     def score(self, pts: np.ndarray, lo, hi, overhang_ok: "float | np.ndarray" = 0.0, *, normals) -> "float | np.ndarray":
