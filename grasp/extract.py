@@ -127,6 +127,35 @@ within minutes):
   monotonic), the "nothing fits" test without the area term (6.01-7.05), the
   band cut to the best hull or the candidate nearest the median centroid
   (7.6-10.7), cv2.grabCut in the box (median 0.84 -> 0.83, p95 10.8-14).
+
+Held out. Everything above was tuned on seeds 1000-1299 and 5000-5299, and
+the irregular figures flatter the code there: on 300 scenes from each of
+seeds 3000, 9000 and 11000, never used to choose a value, irregular p95 is
+7.66 / 6.93 / 6.66 (pooled 7.29, median 1.21; seeds 5000: 6.27); the other
+shapes keep their targets (pooled p95 circle 3.03, square 3.42, polygon 3.62,
+ellipse 4.22). `bench_grasp.py --seed 3000,9000,11000` gives these. Of the
+pooled irregular misses (> 6 px, tuning and held-out ranges together, 106 of
+1157) 75 are the band fallback, which grasps the box centre: a chopstick
+pair's hull centroid lies 0.026-0.050 of the box diagonal from it toward the
+thick end, a fish's toward the tail fan. Tried on seeds 1000 / 5000 / 7000
+and kept only if the held-out ranges agreed (none did):
+
+- A stick-pair trapezoid as a candidate (the crop sampled on a strip along
+  the band's diagonal, stick pixels by colour distance to the strip's outer
+  columns, both outer edges fitted by lines): on a plain table it finds the
+  thick end (1-2 px), and with dishes that fill their box scored without the
+  area term, p95 on 1000 / 5000 / 7000 went 6.89 / 6.27 / 6.24 -> 6.63 /
+  5.97 / 6.09, but held out 7.66 / 6.93 / 6.66 -> 8.32 / 7.08 / 6.50
+  (trapezoid alone 7.77 / 7.08 / 6.70; the no-area scoring alone 8.21 /
+  6.93 / 6.31). The taper is 1-2 px of width at 416 px; strips across
+  textured tables and dish rims mislead it.
+- The thick end from colour mass or spread in that strip: right for 74-81 %
+  of the pairs (a wrong side costs ~11 px, the box centre ~6).
+- Scoring mask candidates on their own contours instead of their hulls, or
+  asking several candidates to agree before the box-centre fallback: worse
+  or no better already on 1000 / 5000 / 7000. A limit on a hull centroid's
+  distance from the box centre (0.06-0.12 of the diagonal; the truth never
+  exceeds 0.062) with area weights 0-0.6: held-out pooled p95 7.29 -> 7.29-8.2.
 """
 
 from __future__ import annotations

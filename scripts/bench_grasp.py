@@ -22,6 +22,9 @@ the ratio of B's median time to A's; --compare-numpy does the same with B
 running the numpy forms of the grasp kernels instead of the numba-compiled
 loops (edgegrasp.grasp.kernels).
 
+GraspParams were tuned on seeds 1000-1299 and 5000-5299; 3000, 9000 and 11000
+(--seed 3000,9000,11000) were never used to choose a value.
+
 Boxes come from the scene's ground-truth visible boxes, optionally jittered by
 up to --jitter px per coordinate to mimic a detector, or from a detector with
 --model MODEL.onnx (detections matched to the truth by IoU >= 0.5; unmatched
@@ -115,6 +118,17 @@ class ModelBoxes:
         return out
 
 
+def _seed_starts(spec: "str | int") -> list[int]:
+    """--seed: one start or several comma-separated starts."""
+    try:
+        out = [int(x) for x in str(spec).split(",") if x.strip()]
+    except ValueError:
+        sys.exit(f"--seed {spec!r}: expected an integer or comma-separated integers")
+    if not out:
+        sys.exit("--seed: no seed given")
+    return out
+
+
 def _touches_border(box, shape, params: GraspParams) -> bool:
     H, W = shape[:2]
     m = params.border_margin_px
@@ -155,12 +169,13 @@ def run(args: argparse.Namespace) -> dict:
         cv2.setNumThreads(args.cv_threads)
     params = GraspParams.from_dict(json.loads(args.params)) if args.params else GraspParams()
     variant = _variant_b(args, params)
-    rng = np.random.default_rng(args.seed + 12345)
+    seeds = _seed_starts(args.seed)
+    rng = np.random.default_rng(seeds[0] + 12345)
     model = ModelBoxes(args.model) if args.model else None
     stats: dict[str, dict[str, list]] = defaultdict(lambda: defaultdict(list))
     cut = {"n": 0, "rejected": 0, "touching": 0, "touching_rejected": 0}
     failures: list[dict] = []
-    for s in range(args.seed, args.seed + args.scenes):
+    for s in (start + i for start in seeds for i in range(args.scenes)):
         sc = _render(s, args.imgsz, args.cache)
         cam = CameraIntrinsics.from_dict(sc.camera.to_dict())
         objs = sc.objects
@@ -236,7 +251,7 @@ def run(args: argparse.Namespace) -> dict:
     rows["all"] = _row(allst, q)
     return {
         "config": {
-            "scenes": args.scenes, "seed": args.seed, "imgsz": args.imgsz, "jitter": args.jitter,
+            "scenes": args.scenes, "seed": seeds[0] if len(seeds) == 1 else seeds, "imgsz": args.imgsz, "jitter": args.jitter,
             "model": args.model, "max_occluded": args.max_occluded, "cv_threads": cv2.getNumThreads(),
             "repeat": args.repeat, "kernels": "numba" if kernels.COMPILED else "numpy",
             "compare": args.compare or ("numpy kernels" if args.compare_numpy else None),
@@ -287,7 +302,9 @@ def print_table(res: dict) -> None:
           f"inside but touching it: {c['touching_rejected']}/{c['touching']} rejected (by design, not counted above)")
     cfg = res["config"]
     print(f"boxes: {'model ' + cfg['model'] if cfg['model'] else 'truth, jitter +-%g px' % cfg['jitter']}; "
-          f"scenes {cfg['scenes']} from seed {cfg['seed']}; OpenCV threads {cfg['cv_threads']}"
+          + (f"scenes {cfg['scenes']} from seed {cfg['seed']}" if isinstance(cfg["seed"], int)
+             else f"scenes {cfg['scenes']} from each of seeds {', '.join(map(str, cfg['seed']))}")
+          + f"; OpenCV threads {cfg['cv_threads']}"
           + (f"; times: fastest of {cfg['repeat']} runs" if cfg.get("repeat", 1) > 1 else "")
           + f"; grasp kernels: {cfg['kernels']}"
           + (f"; B = {cfg['compare']} (ms_ratio = B / A, interleaved)" if cfg.get("compare") else ""))
@@ -296,7 +313,9 @@ def print_table(res: dict) -> None:
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--scenes", type=int, default=200)
-    ap.add_argument("--seed", type=int, default=1000)
+    ap.add_argument("--seed", default="1000",
+                    help="first scene seed, or several comma-separated (each starts a range of --scenes scenes, "
+                    "pooled: e.g. the held-out ranges 3000,9000,11000)")
     ap.add_argument("--imgsz", type=int, default=416)
     ap.add_argument("--jitter", type=float, default=0.0, help="uniform box jitter per coordinate, px")
     ap.add_argument("--model", default=None, help="ONNX detector for the boxes instead of the truth")

@@ -44,3 +44,20 @@ def test_bench_grasp_compares_a_second_setting_interleaved(tmp_path: Path, flags
     from edgegrasp.grasp import kernels
 
     assert kernels.outline_support is getattr(kernels, "outline_support_" + ("loop" if kernels.COMPILED else "np"))
+
+
+def test_bench_grasp_pools_several_seed_ranges(tmp_path: Path) -> None:
+    """--seed A,B evaluates --scenes scenes from each start, pooled: the counts add up."""
+    pytest.importorskip("edgegrasp.synth")
+    bench = _load()
+    cache = str(tmp_path / "c")
+    n = {}
+    for seeds in ("5000", "9000", "5000,9000"):
+        out = tmp_path / f"r{seeds}.json"
+        assert bench.main(["--scenes", "2", "--seed", seeds, "--json", str(out), "--cache", cache]) == 0
+        res = json.loads(out.read_text())
+        n[seeds] = {shape: row["n"] for shape, row in res["rows"].items()}
+    assert res["config"]["seed"] == [5000, 9000]
+    assert n["5000,9000"]["all"] == n["5000"]["all"] + n["9000"]["all"] > 0
+    with pytest.raises(SystemExit, match="--seed"):
+        bench.main(["--scenes", "1", "--seed", "5000,x"])
