@@ -170,6 +170,9 @@ def run(args: argparse.Namespace) -> dict:
     params = GraspParams.from_dict(json.loads(args.params)) if args.params else GraspParams()
     variant = _variant_b(args, params)
     seeds = _seed_starts(args.seed)
+    ordered = sorted(seeds)
+    if any(b - a < args.scenes for a, b in zip(ordered, ordered[1:])):
+        sys.exit(f"--seed {args.seed}: ranges of {args.scenes} scenes overlap (a scene would count twice)")
     rng = np.random.default_rng(seeds[0] + 12345)
     model = ModelBoxes(args.model) if args.model else None
     stats: dict[str, dict[str, list]] = defaultdict(lambda: defaultdict(list))

@@ -61,3 +61,5 @@ def test_bench_grasp_pools_several_seed_ranges(tmp_path: Path) -> None:
     assert n["5000,9000"]["all"] == n["5000"]["all"] + n["9000"]["all"] > 0
     with pytest.raises(SystemExit, match="--seed"):
         bench.main(["--scenes", "1", "--seed", "5000,x"])
+    with pytest.raises(SystemExit, match="overlap"):
+        bench.main(["--scenes", "300", "--seed", "5000,5200"])
