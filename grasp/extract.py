@@ -155,7 +155,9 @@ and kept only if the held-out ranges agreed (none did):
   asking several candidates to agree before the box-centre fallback: worse
   or no better already on 1000 / 5000 / 7000. A limit on a hull centroid's
   distance from the box centre (0.06-0.12 of the diagonal; the truth never
-  exceeds 0.062) with area weights 0-0.6: held-out pooled p95 7.29 -> 7.29-8.2.
+  exceeds 0.062) with area weights 0-0.6, alone or with the no-area scoring of
+  dishes that fill their box: held-out pooled p95 7.29 -> 7.29-8.2 (fewer
+  misses over 6 px in some, 72 -> 61 of 679, but larger ones).
 """
 
 from __future__ import annotations
