@@ -135,6 +135,12 @@ def _touches_border(box, shape, params: GraspParams) -> bool:
     return bool(box[0] <= m or box[1] <= m or box[2] >= W - 1 - m or box[3] >= H - 1 - m)
 
 
+def _px_error(obj, g) -> float:
+    """Distance (px) from grasp g to the nearest of the object's valid grasp points."""
+    c = np.asarray(obj.grasp_candidates_uv, np.float64).reshape(-1, 2)
+    return float(np.min(np.hypot(c[:, 0] - g.u, c[:, 1] - g.v)))
+
+
 def _yaw_err(a: float, b: float, sym: float) -> float:
     d = (a - b + sym / 2.0) % sym - sym / 2.0
     return abs(d)
@@ -223,13 +229,11 @@ def run(args: argparse.Namespace) -> dict:
             if gb is not None:
                 st["ms_b"].append(db)
                 if gb.ok:
-                    cb = np.asarray(o.grasp_candidates_uv, np.float64).reshape(-1, 2)
-                    st["px_b"].append(float(np.min(np.hypot(cb[:, 0] - gb.u, cb[:, 1] - gb.v))))
+                    st["px_b"].append(_px_error(o, gb))
             if not g.ok:
                 failures.append({"scene": s, "obj": oi, "name": o.name, "reason": g.reason})
                 continue
-            cands = np.asarray(o.grasp_candidates_uv, np.float64).reshape(-1, 2)
-            e = float(np.min(np.hypot(cands[:, 0] - g.u, cands[:, 1] - g.v)))
+            e = _px_error(o, g)
             st["px"].append(e)
             if e > args.show_over:
                 failures.append({"scene": s, "obj": oi, "name": o.name, "px": round(e, 2), "note": g.reason})
