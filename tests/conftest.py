@@ -17,6 +17,8 @@ fixture `toy_models` (a namespace):
 - `toy_models.pred_rows(rows, num_classes, anchors=None)`: rows of
   (cx, cy, w, h, objectness, class id, class probability) in input pixels
   -> predictions [A, 5 + C]; padding anchors score 0.
+
+The fixture `load_script` loads a module of scripts/ by name.
 """
 
 from __future__ import annotations
@@ -95,3 +97,19 @@ def pred_rows(rows, num_classes: int, anchors: int | None = None) -> np.ndarray:
 def toy_models() -> SimpleNamespace:
     """The toy-model helpers above (constant_onnx, contract_metadata, pred_rows)."""
     return SimpleNamespace(constant_onnx=constant_onnx, contract_metadata=contract_metadata, pred_rows=pred_rows)
+
+
+@pytest.fixture(scope="session")
+def load_script():
+    """load_script("name") -> the module scripts/name.py (the scripts are not a package)."""
+    import importlib.util
+
+    root = Path(__file__).resolve().parents[1] / "scripts"
+
+    def load(name: str):
+        spec = importlib.util.spec_from_file_location(name, root / f"{name}.py")
+        mod = importlib.util.module_from_spec(spec)
+        spec.loader.exec_module(mod)
+        return mod
+
+    return load

@@ -145,14 +145,8 @@ def test_exported_yolo_gs_has_no_shuffle_left(fp32_path, ckpt_path):
     assert five_d_transposes(model) == 0
 
 
-def test_int8_variants_script_writes_the_timing_variants(tmp_path, ckpt_path, calib_dir):
-    import importlib.util
-    from pathlib import Path
-
-    script = Path(__file__).resolve().parents[2] / "scripts" / "int8_variants.py"
-    spec = importlib.util.spec_from_file_location("int8_variants", script)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
+def test_int8_variants_script_writes_the_timing_variants(tmp_path, ckpt_path, calib_dir, load_script):
+    mod = load_script("int8_variants")
     assert mod.main([str(ckpt_path), "--out", str(tmp_path), "--calib", str(calib_dir), "--calib-images", "4"]) == 0
     models = {p.stem: onnx.load(str(p)) for p in tmp_path.glob("*.onnx")}
     variants = ("shipped", "shuffles-kept", "head-int8", "relu", "relu-head-int8")

@@ -2,25 +2,16 @@
 
 from __future__ import annotations
 
-import importlib.util
 import json
 from pathlib import Path
 
 import pytest
 
-SCRIPT = Path(__file__).resolve().parents[2] / "scripts" / "bench_grasp.py"
 
 
-def _load():
-    spec = importlib.util.spec_from_file_location("bench_grasp", SCRIPT)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
-
-
-def test_bench_grasp_rows_and_repeat(tmp_path: Path) -> None:
+def test_bench_grasp_rows_and_repeat(tmp_path: Path, load_script) -> None:
     pytest.importorskip("edgegrasp.synth")
-    bench = _load()
+    bench = load_script("bench_grasp")
     out = tmp_path / "r.json"
     assert bench.main(["--scenes", "2", "--seed", "5000", "--repeat", "2", "--json", str(out), "--cache", str(tmp_path / "c")]) == 0
     res = json.loads(out.read_text())
@@ -30,9 +21,9 @@ def test_bench_grasp_rows_and_repeat(tmp_path: Path) -> None:
 
 
 @pytest.mark.parametrize("flags", [["--compare", '{"work_px": 0}'], ["--compare-numpy"]])
-def test_bench_grasp_compares_a_second_setting_interleaved(tmp_path: Path, flags: list[str]) -> None:
+def test_bench_grasp_compares_a_second_setting_interleaved(tmp_path: Path, flags: list[str], load_script) -> None:
     pytest.importorskip("edgegrasp.synth")
-    bench = _load()
+    bench = load_script("bench_grasp")
     out = tmp_path / "r.json"
     assert bench.main(["--scenes", "2", "--seed", "5000", "--json", str(out), "--cache", str(tmp_path / "c"), *flags]) == 0
     res = json.loads(out.read_text())
@@ -46,10 +37,10 @@ def test_bench_grasp_compares_a_second_setting_interleaved(tmp_path: Path, flags
     assert kernels.outline_support is getattr(kernels, "outline_support_" + ("loop" if kernels.COMPILED else "np"))
 
 
-def test_bench_grasp_pools_several_seed_ranges(tmp_path: Path) -> None:
+def test_bench_grasp_pools_several_seed_ranges(tmp_path: Path, load_script) -> None:
     """--seed A,B evaluates --scenes scenes from each start, pooled: the counts add up."""
     pytest.importorskip("edgegrasp.synth")
-    bench = _load()
+    bench = load_script("bench_grasp")
     cache = str(tmp_path / "c")
     n = {}
     for seeds in ("5000", "9000", "5000,9000"):
