@@ -1,7 +1,9 @@
 """edgegrasp.grasp: per-shape grasp points, depth, camera and robot geometry, pick order.
 
-Pure geometry on arrays and boxes (numpy + OpenCV); never imports torch,
-model_zoo, export or runtime.
+Geometry on arrays and boxes (numpy + OpenCV); never imports torch,
+model_zoo, export or runtime. One small ONNX network (the centroid of
+irregular dishes, `edgegrasp.grasp.centroid_net`) runs in onnxruntime,
+opened on first use.
 
 Public API
 ----------

@@ -169,6 +169,7 @@ from typing import Sequence
 import cv2
 import numpy as np
 
+from edgegrasp.grasp import centroid_net
 from edgegrasp.grasp import shapes as _shapes
 from edgegrasp.grasp.camera import CameraIntrinsics, as_transform, camera_to_robot
 from edgegrasp.grasp.depth import depth_at, top_surface_depth
@@ -254,33 +255,7 @@ def extract_grasp_geometry(
         bx1, by1, bx2, by2 = max(x1, 0.0), max(y1, 0.0), min(x2, W - 1.0), min(y2, H - 1.0)
         if min(bx2 - bx1, by2 - by1) < p.min_box_px:
             return Grasp.failed(shape, "box too small"), None
-        margin = max(p.crop_margin_min_px, p.crop_margin_frac * min(bx2 - bx1, by2 - by1))
-        cx0, cy0 = max(0, math.floor(bx1 - margin)), max(0, math.floor(by1 - margin))
-        cx1, cy1 = min(W, math.ceil(bx2 + margin) + 1), min(H, math.ceil(by2 + margin) + 1)
-        col = _to_u8(img[cy0:cy1, cx0:cx1])
-        half = 0.5 if p.box_pixel_edges else 0.0
-        crop_box = [bx1 - cx0 - half, by1 - cy0 - half, bx2 - cx0 - half, by2 - cy0 - half]
-        if camera is not None:
-            ppx, ppy = camera.cx - cx0, camera.cy - cy0
-        else:
-            ppx, ppy = (W - 1) / 2.0 - cx0, (H - 1) / 2.0 - cy0
-        # Work at reduced resolution on big boxes (speed); coordinates map by pixel centres.
-        sx = sy = 1.0
-        big = max(bx2 - bx1, by2 - by1)
-        if p.work_px > 0 and big > p.work_px:
-            h0, w0 = col.shape[:2]
-            nw, nh = max(1, round(w0 * p.work_px / big)), max(1, round(h0 * p.work_px / big))
-            col = cv2.resize(col, (nw, nh), interpolation=cv2.INTER_AREA)
-            sx, sy = nw / w0, nh / h0
-            crop_box = [(crop_box[0] + 0.5) * sx - 0.5, (crop_box[1] + 0.5) * sy - 0.5,
-                        (crop_box[2] + 0.5) * sx - 0.5, (crop_box[3] + 0.5) * sy - 0.5]  # fmt: skip
-            ppx, ppy = (ppx + 0.5) * sx - 0.5, (ppy + 0.5) * sy - 0.5
-        crop_box = np.array(crop_box)
-        pp = np.array([ppx, ppy])
-        if col.ndim == 3:
-            crop = _shapes.Crop(gray=None, box=crop_box, params=p, pp=pp, color=col)
-        else:
-            crop = _shapes.Crop(gray=col, box=crop_box, params=p, pp=pp)
+        crop, (cx0, cy0), (sx, sy) = _work_crop(img, (bx1, by1, bx2, by2), camera, p)
         fit = _shapes.FITTERS[shape.value](crop)
         if sx != 1.0 or sy != 1.0:
             scale = np.array([sx, sy])
@@ -310,6 +285,42 @@ def extract_grasp_geometry(
         camera_xyz=cam_xyz, robot_xyz=rob_xyz, reason=_join(fit.note if p.note_method else None, depth_note),
     )  # fmt: skip
     return g, geom
+
+
+def _work_crop(img: np.ndarray, box, camera: CameraIntrinsics | None, p: GraspParams):
+    """The `Crop` that the shape fitters see for a pixel-edge box inside the image: the box plus a
+    margin, as uint8, downscaled to `work_px`; also the crop's origin (cx0, cy0) in the image and
+    the scale (sx, sy) from crop to work pixels."""
+    H, W = img.shape[:2]
+    bx1, by1, bx2, by2 = box
+    margin = max(p.crop_margin_min_px, p.crop_margin_frac * min(bx2 - bx1, by2 - by1))
+    cx0, cy0 = max(0, math.floor(bx1 - margin)), max(0, math.floor(by1 - margin))
+    cx1, cy1 = min(W, math.ceil(bx2 + margin) + 1), min(H, math.ceil(by2 + margin) + 1)
+    col = _to_u8(img[cy0:cy1, cx0:cx1])
+    half = 0.5 if p.box_pixel_edges else 0.0
+    crop_box = [bx1 - cx0 - half, by1 - cy0 - half, bx2 - cx0 - half, by2 - cy0 - half]
+    if camera is not None:
+        ppx, ppy = camera.cx - cx0, camera.cy - cy0
+    else:
+        ppx, ppy = (W - 1) / 2.0 - cx0, (H - 1) / 2.0 - cy0
+    # Work at reduced resolution on big boxes (speed); coordinates map by pixel centres.
+    sx = sy = 1.0
+    big = max(bx2 - bx1, by2 - by1)
+    if p.work_px > 0 and big > p.work_px:
+        h0, w0 = col.shape[:2]
+        nw, nh = max(1, round(w0 * p.work_px / big)), max(1, round(h0 * p.work_px / big))
+        col = cv2.resize(col, (nw, nh), interpolation=cv2.INTER_AREA)
+        sx, sy = nw / w0, nh / h0
+        crop_box = [(crop_box[0] + 0.5) * sx - 0.5, (crop_box[1] + 0.5) * sy - 0.5,
+                    (crop_box[2] + 0.5) * sx - 0.5, (crop_box[3] + 0.5) * sy - 0.5]  # fmt: skip
+        ppx, ppy = (ppx + 0.5) * sx - 0.5, (ppy + 0.5) * sy - 0.5
+    crop_box = np.array(crop_box)
+    pp = np.array([ppx, ppy])
+    if col.ndim == 3:
+        crop = _shapes.Crop(gray=None, box=crop_box, params=p, pp=pp, color=col)
+    else:
+        crop = _shapes.Crop(gray=col, box=crop_box, params=p, pp=pp)
+    return crop, (cx0, cy0), (sx, sy)
 
 
 def _grasp_depth(depth, u, v, center, rim, outline, scale, p: GraspParams):
@@ -432,8 +443,9 @@ def extract_grasps(
 
 def warm_up(params: GraspParams | None = None) -> float:
     """Run one extraction of every shape type on a drawn dish (with depth), so that the first real
-    frame does not pay for compiling (or loading from the disk cache) the numba kernels; seconds taken.
-    Without numba it only touches OpenCV's lazy initialisation, in a few milliseconds."""
+    frame does not pay for compiling (or loading from the disk cache) the numba kernels or for opening
+    the centroid network's session (a missing or broken model raises `CentroidModelError` here);
+    seconds taken. Without numba it only touches OpenCV's lazy initialisation, in a few milliseconds."""
     import time
 
     t0 = time.perf_counter()
@@ -445,4 +457,9 @@ def warm_up(params: GraspParams | None = None) -> float:
     for shape in ShapeType:
         extract_grasp_geometry(img, (17.5, 17.5, 79.5, 79.5), shape, depth=depth, camera=cam, params=params)
         extract_grasp_geometry(img[:, :, 0], (17.5, 17.5, 79.5, 79.5), shape, params=params)  # gray frames
+    p = params or _DEFAULT_PARAMS
+    if p.use_fallbacks and p.irregular_centroid_model:  # whether or not the drawn dish needed it
+        net = centroid_net.load(p.irregular_centroid_model)
+        for pixels in (img, img[:, :, 0]):
+            net.point(pixels, np.array([17.0, 17.0, 79.0, 79.0]))
     return time.perf_counter() - t0

@@ -878,9 +878,74 @@ def segment_intersections_np(lines, angle_tol_deg, reach):
 segment_intersections = _pick(segment_intersections_np, segment_intersections_loop)
 
 
+# ---------------------------------------------------------------- centroid network input
+
+
+@_loop
+def centroid_maps_loop(c, k):
+    """The centroid network's input maps from an S0 x S1 x C crop (uint8, C = 1 or 3).
+
+    The channel mean; the colour distance (Euclidean over the channels) to the
+    per-channel median of the ring `k` pixels wide along the border; the
+    chroma (max - min channel). Each map standardised as (map - mean) /
+    (std + 4) (population std; + 4: a flat map stays near zero). Returns
+    (3, S0, S1) float32.
+    """
+    S0, S1, C = c.shape
+    vals = np.empty(S0 * S1)
+    bg = np.empty(C)
+    for ch in range(C):
+        n = 0
+        for i in range(S0):
+            for j in range(S1):
+                if i < k or i >= S0 - k or j < k or j >= S1 - k:
+                    vals[n] = c[i, j, ch]
+                    n += 1
+        bg[ch] = np.median(vals[:n])
+    m = np.empty((3, S0, S1))
+    for i in range(S0):
+        for j in range(S1):
+            tot, dist, hi, lo = 0.0, 0.0, -1.0, 1e9
+            for ch in range(C):
+                v = float(c[i, j, ch])
+                tot += v
+                e = v - bg[ch]
+                dist += e * e
+                hi = max(hi, v)
+                lo = min(lo, v)
+            m[0, i, j] = tot / C
+            m[1, i, j] = math.sqrt(dist)
+            m[2, i, j] = hi - lo
+    out = np.empty((3, S0, S1), np.float32)
+    for q in range(3):
+        mean = m[q].mean()
+        var = 0.0
+        for i in range(S0):
+            for j in range(S1):
+                var += (m[q, i, j] - mean) ** 2
+        sd = math.sqrt(var / (S0 * S1)) + 4.0
+        for i in range(S0):
+            for j in range(S1):
+                out[q, i, j] = (m[q, i, j] - mean) / sd
+    return out
+
+
+def centroid_maps_np(c, k):
+    c = c.astype(np.float64)
+    ring = np.ones(c.shape[:2], bool)
+    ring[k : c.shape[0] - k, k : c.shape[1] - k] = False
+    bg = np.median(c[ring], axis=0)
+    m = np.stack([c.mean(axis=2), np.sqrt(((c - bg) ** 2).sum(axis=2)), c.max(axis=2) - c.min(axis=2)])
+    mean = m.mean(axis=(1, 2), keepdims=True)
+    return ((m - mean) / (m.std(axis=(1, 2), keepdims=True) + 4.0)).astype(np.float32)
+
+
+centroid_maps = _pick(centroid_maps_np, centroid_maps_loop)
+
+
 NAMES = (
     "outline_support", "polylines_samples", "box_misfit", "radial_peaks", "circle_refine",
     "ellipse_samples", "strongest_channel", "colour_mask", "otsu_contrast", "snap_sides",
-    "segment_intersections",
+    "segment_intersections", "centroid_maps",
 )  # fmt: skip
 """The kernels: each is `<name>_loop` when COMPILED, else `<name>_np` (tests and the bench swap them by name)."""

@@ -162,6 +162,19 @@ class GraspParams:
     """Widths (fractions of the box diagonal) of those bands."""
     irregular_area_weight: float = 0.6
     """Irregular hulls: score penalty per box area of hull (background only ever adds area)."""
+    irregular_centroid_model: str = "shipped"
+    """Where the grasp point of an irregular dish comes from: "shipped" (the centroid network
+    weights/grasp-centroid.onnx, `edgegrasp.grasp.centroid_net`), the path of another such ONNX model,
+    or "" (the area centroid of the fitted hull, as the paper). The fitted hull still gives the yaw,
+    the extents and the outline. Only with use_fallbacks. See the module notes of
+    `edgegrasp.grasp.extract` ("Centroid network") for the figures."""
+    irregular_centroid_below: float = 0.5
+    """The network's centroid is taken when the fitted hull scores below this (its outline is doubtful)
+    or only a band fits; a hull that fits better keeps its own centroid (the network learned synthetic
+    dishes; a clean outline is right on any dish). -inf: only for bands; inf: always."""
+    irregular_centroid_agree: float = 0.015
+    """...and when the network's centroid lies farther than this (fraction of the box diagonal) from the
+    fitted hull's: closer, the two agree and the hull's centroid stays (0: the network's always wins)."""
 
     color_ratio: float = 3.0
     """Colour mask: a colour belongs to the dish when its share inside the box is this many times its

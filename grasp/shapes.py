@@ -39,7 +39,7 @@ alternatives (box-inscribed outlines) are scored with the paper's candidate.
 | square | Canny -> HoughLinesP -> intersections of pairs crossing at 90 +- 5 deg -> minAreaRect | minAreaRect of the `square_mask_outlines` (colour); rectangles on the outer straight edges of each dominant line direction; the rectangle of that direction inscribed in the box; the best three also with each side snapped to the outermost parallel edge (line fits) | midpoint of an edge (CONTRACTS rule) | the edge normal |
 | polygon | Gaussian -> Otsu -> opening -> largest contour -> minAreaRect | contour of the closed Canny outline; of the colour mask | the rectangle's centre | the rectangle's shorter side |
 | ellipse | Canny -> closing -> largest contour -> fitEllipseDirect | ellipses fitted to the `ellipse_max_chains` longest edge chains and to the `ellipse_mask_outlines` (colour); concentric copies through outer edge peaks; the ellipse inscribed in the box | an axis end (CONTRACTS rule) | radial (centre -> point) |
-| irregular | Canny -> convex hull of the edge chains (`irregular_hull_source` "chains"; "hough": the paper's short HoughLinesP segments' end points) | hull of the long parallel edges (sticks); hull of the Otsu / colour mask / closed Canny outline; smaller hulls preferred (`irregular_area_weight`); when none fits (`irregular_stick_score`), a band along a box diagonal | area centroid of the hull | the hull's minor principal axis |
+| irregular | Canny -> convex hull of the edge chains (`irregular_hull_source` "chains"; "hough": the paper's short HoughLinesP segments' end points) | hull of the long parallel edges (sticks); hull of the Otsu / colour mask / closed Canny outline; smaller hulls preferred (`irregular_area_weight`); when none fits (`irregular_stick_score`), a band along a box diagonal | the centroid network's estimate of the hull centroid (`irregular_centroid_model`, `edgegrasp.grasp.centroid_net`); "": the area centroid of the fitted hull | the fitted hull's minor principal axis |
 
 CONTRACTS rule for several equally valid points: the smallest v; ties
 within 1 px go to the smaller u.
@@ -53,6 +53,7 @@ from dataclasses import dataclass, field
 import cv2
 import numpy as np
 
+from edgegrasp.grasp import centroid_net
 from edgegrasp.grasp import cvcompat as cvc
 from edgegrasp.grasp import kernels
 from edgegrasp.grasp.params import GraspParams
@@ -1166,6 +1167,7 @@ def fit_irregular(crop: Crop) -> ShapeFit:
     scores = _contour_scores(crop, [h for h, _ in cands], area_weight=p.irregular_area_weight)
     k = pick_best(scores, [n for _, n in cands], p.prefer_paper_margin)
     hull, note = cands[k]
+    fit_score = float(scores[k])
     if p.use_fallbacks and float(scores[k]) < p.irregular_stick_score:
         # Nothing fits the box: the best straight band along a box diagonal (centroid: the box centre),
         # when it scores better.
@@ -1174,8 +1176,20 @@ def fit_irregular(crop: Crop) -> ShapeFit:
             sb = _contour_scores(crop, bands, area_weight=p.irregular_area_weight)
             if float(sb.max()) > float(scores[k]):
                 hull, note = bands[int(np.argmax(sb))], "band along the box diagonal (no outline fits)"
+                fit_score = -np.inf  # a band is a guess at the extent, never an outline
     center, yaw = _hull_centroid_axes(hull)
     ec, ea = _extents(hull, yaw)
+    if p.use_fallbacks and p.irregular_centroid_model:
+        net = centroid_net.load(p.irregular_centroid_model)  # a bad model file fails on every dish, not on some
+        if fit_score < p.irregular_centroid_below:
+            # A doubtful outline (or only a band: thin sticks, scale patterns) still gives the yaw and
+            # the extents, but its centroid is biased: the network's estimate replaces it unless the two
+            # agree (then the outline is right after all, and it is the answer that needs no training).
+            pixels = crop.color if crop.color is not None else crop.gray
+            est = np.clip(net.point(pixels, b), b[:2], b[2:])  # a centroid lies inside its dish's box
+            if math.hypot(*(est - center)) > p.irregular_centroid_agree * math.hypot(b[2] - b[0], b[3] - b[1]):
+                center = est
+                note = "centroid network" + (f" (yaw from the {note})" if note else "")
     return ShapeFit(center, yaw, center.copy(), ec, ea, rim=False, note=note, outline=hull)
 
 

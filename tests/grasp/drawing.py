@@ -99,3 +99,15 @@ def hull_centroid(pts):
     cr = x * y1 - x1 * y
     A = cr.sum() / 2
     return np.array([((x + x1) * cr).sum() / (6 * A), ((y + y1) * cr).sum() / (6 * A)]), h
+
+
+def stick_scene(seed: int = 700, h: int = 200, w: int = 240):
+    """A straight stick 6 px wide across a textured table: (image, stick corners, box, unit direction)."""
+    rng = np.random.default_rng(seed)
+    img = background(h, w, rng)
+    a, b = np.array([60.0, 150.0]), np.array([180.0, 50.0])
+    d = (b - a) / np.linalg.norm(b - a)
+    n = np.array([-d[1], d[0]]) * 3.0
+    stick = np.array([a - n, b - n, b + n, a + n])
+    dish(img, stick, rng)
+    return noise(img, rng), stick, bbox(stick), d

@@ -306,6 +306,31 @@ def test_segment_intersections_are_the_corners_of_right_angles(form: str) -> Non
     assert np.allclose(K.segment_intersections_np(many, 5.0, 6.0), K.segment_intersections_loop(many, 5.0, 6.0))
 
 
+@pytest.mark.parametrize("form", FORMS)
+def test_centroid_maps_of_a_block_on_a_plain_ground(form: str) -> None:
+    """Ground (50, 60, 70) with a (200, 100, 100) block: the known mean, distance and chroma, standardised."""
+    c = np.empty((16, 16, 3), np.uint8)
+    c[:] = (50, 60, 70)
+    c[5:11, 4:12] = (200, 100, 100)
+    m = _k("centroid_maps", form)(c, 3)
+    inside = np.zeros((16, 16), bool)
+    inside[5:11, 4:12] = True
+    f = inside.mean()
+    for q, (ground, block) in enumerate(((60.0, 400 / 3), (0.0, float(np.sqrt(150**2 + 40**2 + 30**2))), (20.0, 100.0))):
+        mean = ground + f * (block - ground)
+        sd = abs(block - ground) * np.sqrt(f * (1 - f)) + 4.0
+        np.testing.assert_allclose(m[q][inside], (block - mean) / sd, rtol=1e-5)
+        np.testing.assert_allclose(m[q][~inside], (ground - mean) / sd, rtol=1e-5)
+    assert m.dtype == np.float32 and m.shape == (3, 16, 16)
+
+
+def test_centroid_maps_forms_agree_on_random_crops() -> None:
+    rng = np.random.default_rng(2)
+    for shape in ((32, 32, 3), (32, 32, 1), (20, 27, 3)):
+        c = rng.integers(0, 256, shape).astype(np.uint8)
+        np.testing.assert_allclose(K.centroid_maps_loop(c, 4), K.centroid_maps_np(c, 4), atol=1e-5)
+
+
 def test_extraction_gives_the_same_grasps_with_the_numpy_forms(monkeypatch) -> None:
     """Whole extractions on drawn dishes of every shape, once per kernel form."""
     import sys

@@ -200,15 +200,8 @@ def test_irregular_hull_sources(source: str, precheck: float) -> None:
 
 def test_irregular_falls_back_to_the_box_diagonal_when_nothing_fits() -> None:
     """A thin stick on a textured table: forced onto the band path it grasps the box centre across the stick."""
-    img, rng = _scene(700)
-    a, b = np.array([60.0, 150.0]), np.array([180.0, 50.0])
-    d = (b - a) / np.linalg.norm(b - a)
-    n = np.array([-d[1], d[0]]) * 3.0
-    stick = np.array([a - n, b - n, b + n, a + n])
-    D.dish(img, stick, rng)
-    img = D.noise(img, rng)
-    box = D.bbox(stick)
-    p = GraspParams(irregular_stick_score=10.0, note_method=True)
+    img, _, box, d = D.stick_scene(700)
+    p = GraspParams(irregular_stick_score=10.0, note_method=True, irregular_centroid_model="")
     g = extract_grasp(img, box, "irregular", params=p)
     assert g.ok and "band along the box diagonal" in (g.reason or "")
     assert np.hypot(g.u - (box[0] + box[2]) / 2 + 0.5, g.v - (box[1] + box[3]) / 2 + 0.5) < 0.5

@@ -1,0 +1,144 @@
+"""A small network that estimates an irregular dish's hull centroid from its box crop.
+
+Why: when no outline fits an irregular dish's box (a chopstick pair across a
+textured table, a fish dish in its scale pattern), `fit_irregular` falls back
+to a band along the box diagonal, whose centroid is the box centre. That is a
+biased answer: a chopstick pair's hull centroid lies 0.026-0.050 of the box
+diagonal toward the thick end, a fish's toward its tail fan, and the classical
+cues for the side (the 1-2 px taper, colour mass) were right only 74-81 % of
+the time. The synthetic generator knows the centroid exactly, so a network
+trained on generated scenes takes the band's place.
+
+Input (`network_input`): the work crop's box plus `MARGIN` of its size on each
+side (clipped to the crop), area-resized to `INPUT_PX` square, as three maps
+that do not depend on the channel order (BGR and RGB frames give the same
+input): the mean of the channels, the colour distance to the median colour of
+the margin ring, and the chroma (max - min channel); each map standardised.
+Output: the centroid in that grid, (-1, -1) .. (1, 1) corner to corner.
+
+The shipped model (`weights/grasp-centroid.onnx`, made by
+`scripts/train_grasp_centroid.py`, described in weights/MODEL_CARD.md)
+averages, inside its graph, its answers for the crop and for the crop turned
+by 180 degrees, so that it has no bias toward either end of a dish. It runs
+in onnxruntime on one CPU thread; the session is opened on first use
+(importing edgegrasp.grasp does not load onnxruntime).
+
+`fit_irregular` asks it only when the fitted hull is doubtful
+(`GraspParams.irregular_centroid_below`, `irregular_centroid_agree`).
+"""
+
+from __future__ import annotations
+
+import threading
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from edgegrasp.grasp import kernels
+
+INPUT_PX = 32
+MARGIN = 0.15
+SHIPPED_NAME = "grasp-centroid.onnx"
+
+_SESSIONS: dict[str, "CentroidNet"] = {}
+_LOCK = threading.Lock()
+
+
+def input_region(box: np.ndarray, hw: tuple[int, int]) -> tuple[int, int, int, int]:
+    """Integer pixel region x0, y0, x1, y1 (end exclusive) of a centre-coordinate box plus `MARGIN`
+    of its width and height on each side (pixel i covers i - 0.5 .. i + 0.5), clipped to hw."""
+    w, h = box[2] - box[0], box[3] - box[1]
+    x0 = int(np.floor(box[0] + 0.5 - MARGIN * w))
+    x1 = int(np.ceil(box[2] + 0.5 + MARGIN * w))
+    y0 = int(np.floor(box[1] + 0.5 - MARGIN * h))
+    y1 = int(np.ceil(box[3] + 0.5 + MARGIN * h))
+    return max(x0, 0), max(y0, 0), min(x1, hw[1]), min(y1, hw[0])
+
+
+def network_input(pixels: np.ndarray, box: np.ndarray) -> tuple[np.ndarray, tuple[int, int, int, int]]:
+    """(3, INPUT_PX, INPUT_PX) float32 maps for the box (centre coordinates) in `pixels` (HxW or
+    HxWx3 uint8), and the pixel region they cover."""
+    reg = input_region(np.asarray(box, np.float64), pixels.shape[:2])
+    x0, y0, x1, y1 = reg
+    if x1 - x0 < 2 or y1 - y0 < 2:
+        raise ValueError("box region too small for the centroid network")
+    c = cv2.resize(pixels[y0:y1, x0:x1], (INPUT_PX, INPUT_PX), interpolation=cv2.INTER_AREA)
+    if c.ndim == 2:
+        c = c[:, :, None]
+    k = max(1, int(round(INPUT_PX * MARGIN / (1 + 2 * MARGIN))))
+    return kernels.centroid_maps(c, k), reg
+
+
+def to_grid(pt: np.ndarray, reg: tuple[int, int, int, int]) -> np.ndarray:
+    """Pixel-centre coordinates (..., 2) -> the network's grid coordinates (-1..1 edge to edge)."""
+    x0, y0, x1, y1 = reg
+    pt = np.asarray(pt, np.float64)
+    return np.stack([2.0 * (pt[..., 0] + 0.5 - x0) / (x1 - x0) - 1.0, 2.0 * (pt[..., 1] + 0.5 - y0) / (y1 - y0) - 1.0], -1)
+
+
+def from_grid(q: np.ndarray, reg: tuple[int, int, int, int]) -> np.ndarray:
+    """Inverse of `to_grid`."""
+    x0, y0, x1, y1 = reg
+    q = np.asarray(q, np.float64)
+    return np.stack([(q[..., 0] + 1.0) * 0.5 * (x1 - x0) + x0 - 0.5, (q[..., 1] + 1.0) * 0.5 * (y1 - y0) + y0 - 0.5], -1)
+
+
+class CentroidModelError(RuntimeError):
+    """The centroid model is missing or unusable: a configuration error, so `extract_grasp` lets it
+    through instead of failing every irregular grasp with it."""
+
+
+class CentroidNet:
+    """An onnxruntime session of a centroid model: input "maps" (N, 3, S, S), output "xy" (N, 2)."""
+
+    def __init__(self, path: "str | Path") -> None:
+        import onnxruntime as ort  # only when a model is used: edgegrasp.grasp imports without it
+
+        path = Path(path)
+        if not path.is_file():
+            raise CentroidModelError(f"centroid model {path} not found (GraspParams.irregular_centroid_model)")
+        so = ort.SessionOptions()
+        so.intra_op_num_threads = 1
+        so.inter_op_num_threads = 1
+        so.log_severity_level = 3
+        try:
+            self.session = ort.InferenceSession(str(path), so, providers=["CPUExecutionProvider"])
+        except Exception as e:  # onnxruntime raises its own exception types for a bad file
+            raise CentroidModelError(f"centroid model {path} cannot be loaded: {str(e).strip()[:160]}") from e
+        shape = self.session.get_inputs()[0].shape
+        if len(shape) != 4 or shape[1:] != [3, INPUT_PX, INPUT_PX]:
+            raise CentroidModelError(f"centroid model {path} takes input {shape}, expected [N, 3, {INPUT_PX}, {INPUT_PX}]")
+        self.input_name = self.session.get_inputs()[0].name
+        self.path = path
+
+    def grid_point(self, maps: np.ndarray) -> np.ndarray:
+        """The centroid in grid coordinates for (3, S, S) maps."""
+        out = np.asarray(self.session.run(None, {self.input_name: maps[None]})[0], np.float64).reshape(-1)
+        if out.size != 2 or not np.isfinite(out).all():
+            raise ValueError(f"centroid model {self.path.name} gave {out[:4]} instead of a point")
+        return out
+
+    def point(self, pixels: np.ndarray, box: np.ndarray) -> np.ndarray:
+        """The estimated centroid (centre coordinates of `pixels`) of the dish in `box`."""
+        maps, reg = network_input(pixels, box)
+        return from_grid(self.grid_point(maps), reg)
+
+
+def shipped_path() -> Path:
+    from edgegrasp.weights import WEIGHTS_DIR
+
+    return WEIGHTS_DIR / SHIPPED_NAME
+
+
+def load(model: str) -> CentroidNet:
+    """The (cached, one per path and process) network for `GraspParams.irregular_centroid_model`:
+    "shipped" or a path."""
+    path = str(shipped_path() if model == "shipped" else Path(model).resolve())
+    net = _SESSIONS.get(path)
+    if net is None:
+        with _LOCK:
+            net = _SESSIONS.get(path)
+            if net is None:
+                net = _SESSIONS[path] = CentroidNet(path)
+    return net
