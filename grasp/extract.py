@@ -158,6 +158,40 @@ and kept only if the held-out ranges agreed (none did):
   exceeds 0.062) with area weights 0-0.6, alone or with the no-area scoring of
   dishes that fill their box: held-out pooled p95 7.29 -> 7.29-8.2 (fewer
   misses over 6 px in some, 72 -> 61 of 679, but larger ones).
+
+Centroid network (`edgegrasp.grasp.centroid_net`, `irregular_centroid_model`
+"shipped"; trained on scenes from seeds 100000-109999 plus one random
+irregular dish drawn on each, so on none of the benchmark's ranges). Offline,
+on the irregular dishes of the held-out ranges, the network alone has median /
+p95 0.60 / 4.65 px (hull centroid: 1.21 / 7.29), and on 1000 / 5000 / 7000
+0.61 / 4.82 (0.82 / 6.75). It is asked only when the fitted hull is doubtful,
+and its answer replaces the hull's centroid only when the two disagree,
+because a clean outline is right on any dish while the network knows only what
+it was trained on. Both settings were chosen on 1000 / 5000 / 7000:
+
+- `irregular_centroid_below` (hull score under which the network is asked) 0.5
+  / 0.7 / always and `irregular_centroid_agree` 0 / 0.015 / 0.025 / 0.03 of
+  the box diagonal: p95 4.63 / 4.69 / 5.23 / 5.67 (below 0.5), 4.62 / 4.69 /
+  5.24 / 5.71 (0.7), 4.82 / 4.70 / 5.25 / 5.71 (always), medians 0.61-0.66.
+  0.5 and 0.015 kept: the paper's hull centroid stays for two thirds of the
+  dishes.
+- A first network trained on the catalogue's dishes only was 2.5-4.2 px off
+  the centroid of the drawn leaves in tests/grasp (hull: 0.1-0.2 px); with
+  random blobs, leaves, teardrops and polygons drawn into the training scenes
+  0.2-0.6 px. Random straight sticks (uniform and tapered, single and in
+  pairs) were added after it put a uniform drawn stick's centroid 3.8 px
+  toward one end (the catalogue's chopsticks always taper): 0.36 px.
+- Held out (`bench_grasp.py --seed 3000,9000,11000`; seen while comparing,
+  never used to choose): irregular px median / p95 1.21 / 7.29 -> 0.70 / 5.17
+  (dishes over 6 px 72 -> 29 of 679), all shapes p95 5.36 -> 3.89, irregular
+  3-D median 2.31 -> 1.47 mm; with boxes jittered +-2 px irregular 0.82 /
+  5.62.
+- Cost: the network runs in about 0.2 ms (0.08 ms for the input maps, 0.12 ms
+  of inference, timed alone) per call (input maps in a compiled kernel,
+  `kernels.centroid_maps`, then onnxruntime on one thread); the default asks
+  it for about three quarters of the irregular dishes; irregular median time
+  0.92 -> 1.23 ms on seeds 5000 (all shapes 0.87 -> 0.98 ms; interleaved in
+  one run, `--compare '{"irregular_centroid_model": ""}'`).
 """
 
 from __future__ import annotations

@@ -22,8 +22,10 @@ the ratio of B's median time to A's; --compare-numpy does the same with B
 running the numpy forms of the grasp kernels instead of the numba-compiled
 loops (edgegrasp.grasp.kernels).
 
-GraspParams were tuned on seeds 1000-1299 and 5000-5299; 3000, 9000 and 11000
-(--seed 3000,9000,11000) were never used to choose a value.
+GraspParams were tuned on seeds 1000-1299 and 5000-5299 (the centroid
+network's two settings on 1000, 5000 and 7000; the network itself was trained
+on seeds 100000 and up); 3000, 9000 and 11000 (--seed 3000,9000,11000) were
+never used to choose a value.
 
 Boxes come from the scene's ground-truth visible boxes, optionally jittered by
 up to --jitter px per coordinate to mimic a detector, or from a detector with
