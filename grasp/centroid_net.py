@@ -109,6 +109,9 @@ class CentroidNet:
         shape = self.session.get_inputs()[0].shape
         if len(shape) != 4 or shape[1:] != [3, INPUT_PX, INPUT_PX]:
             raise CentroidModelError(f"centroid model {path} takes input {shape}, expected [N, 3, {INPUT_PX}, {INPUT_PX}]")
+        out = self.session.get_outputs()[0].shape
+        if len(out) != 2 or out[1] != 2:
+            raise CentroidModelError(f"centroid model {path} gives output {out}, expected [N, 2]")
         self.input_name = self.session.get_inputs()[0].name
         self.path = path
 
@@ -132,13 +135,12 @@ def shipped_path() -> Path:
 
 
 def load(model: str) -> CentroidNet:
-    """The (cached, one per path and process) network for `GraspParams.irregular_centroid_model`:
-    "shipped" or a path."""
-    path = str(shipped_path() if model == "shipped" else Path(model).resolve())
-    net = _SESSIONS.get(path)
+    """The network for `GraspParams.irregular_centroid_model` ("shipped" or a path), opened once per
+    setting and process. A file replaced while the process runs is not reread."""
+    net = _SESSIONS.get(model)  # keyed by the setting as given: no path work per detection
     if net is None:
         with _LOCK:
-            net = _SESSIONS.get(path)
+            net = _SESSIONS.get(model)
             if net is None:
-                net = _SESSIONS[path] = CentroidNet(path)
+                net = _SESSIONS[model] = CentroidNet(shipped_path() if model == "shipped" else Path(model))
     return net

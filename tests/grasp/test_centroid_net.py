@@ -142,5 +142,14 @@ def test_missing_or_truncated_model_is_a_clear_error(tmp_path: Path) -> None:
     bad.write_bytes(cn.shipped_path().read_bytes()[:300])
     with pytest.raises(cn.CentroidModelError, match="cut.onnx"):
         extract_grasp(img, box + 0.5, "irregular", params=GraspParams(irregular_centroid_model=str(bad)))
+    wrong = tmp_path / "wrong.onnx"  # a valid ONNX file that is not a centroid model
+    from onnx import TensorProto, helper, save
+
+    x = helper.make_tensor_value_info("maps", TensorProto.FLOAT, ["n", 3, cn.INPUT_PX, cn.INPUT_PX])
+    y = helper.make_tensor_value_info("y", TensorProto.FLOAT, ["n", 3, cn.INPUT_PX, cn.INPUT_PX])
+    save(helper.make_model(helper.make_graph([helper.make_node("Identity", ["maps"], ["y"])], "g", [x], [y]),
+                           opset_imports=[helper.make_opsetid("", 17)]), str(wrong))
+    with pytest.raises(cn.CentroidModelError, match="wrong.onnx.*expected \\[N, 2\\]"):
+        cn.CentroidNet(wrong)
     # other shapes never open the model
     assert extract_grasp(img, box + 0.5, "polygon", params=GraspParams(irregular_centroid_model=str(missing))).ok
