@@ -340,7 +340,7 @@ def _work_crop(img: np.ndarray, box, camera: CameraIntrinsics | None, p: GraspPa
     # Work at reduced resolution on big boxes (speed); coordinates map by pixel centres.
     sx = sy = 1.0
     big = max(bx2 - bx1, by2 - by1)
-    if p.work_px > 0 and big > p.work_px:
+    if p.work_px > 0 and big > p.work_px * max(1.0, p.work_px_slack):
         h0, w0 = col.shape[:2]
         nw, nh = max(1, round(w0 * p.work_px / big)), max(1, round(h0 * p.work_px / big))
         col = cv2.resize(col, (nw, nh), interpolation=cv2.INTER_AREA)

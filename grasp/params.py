@@ -63,6 +63,9 @@ class GraspParams:
     work_px: int = 96
     """Crops whose box is longer than this are downscaled to it before fitting (speed; the errors
     scale back up by the same factor, so keep it well above the accuracy you need; 0 = never)."""
+    work_px_slack: float = 1.2
+    """...but only when it is longer than work_px times this: the area resize of a crop a little over
+    work_px costs more than fitting its few extra pixels saves."""
 
     # ---- edges -----------------------------------------------------------
     color_edges: bool = True

@@ -114,6 +114,14 @@ def _ellipse_kernel(k: int) -> np.ndarray:
     return _KERNELS[key]
 
 
+def _gauss_kernel(k: int, sigma: float) -> np.ndarray:
+    """The 1-D Gaussian of side k (0: OpenCV's side for 8-bit images, round(6 sigma + 1) made odd)."""
+    key = ("g", k, float(sigma))
+    if key not in _KERNELS:
+        _KERNELS[key] = cv2.getGaussianKernel(k if k > 0 else int(round(sigma * 6 + 1)) | 1, sigma)
+    return _KERNELS[key]
+
+
 def _disc_kernel(radius: float) -> np.ndarray:
     """Pixels within `radius` of the centre (1.5 -> the 3 x 3 square)."""
     key = ("d", float(radius))
@@ -167,13 +175,18 @@ class Crop:
         return self._blur_sigma(img, self.params.blur_sigma)
 
     def _blur_sigma(self, img: np.ndarray, s: float) -> np.ndarray:
-        """Gaussian blur of sigma s; the kernel is `blur_ksize` wide at the default sigma (scaled with s)."""
+        """Gaussian blur of sigma s; the kernel is `blur_ksize` wide at the default sigma (scaled with s).
+
+        cv2.sepFilter2D with the Gaussian kernel, not cv2.GaussianBlur: on 8-bit crops GaussianBlur
+        takes its bit-exact fixed-point path, 2.5-3x slower here; the two differ by at most one grey
+        level (on ~2 % of the pixels of a work crop)."""
         if s <= 0:
             return img
         k = self.params.blur_ksize
         if k > 0 and s != self.params.blur_sigma:
             k = 2 * int(round(k * s / self.params.blur_sigma / 2 - 0.5)) + 1 if self.params.blur_sigma > 0 else 0
-        return cv2.GaussianBlur(img, (k, k) if k > 0 else (0, 0), s)
+        g = _gauss_kernel(k, s)
+        return cv2.sepFilter2D(img, -1, g, g)
 
     @cached_property
     def blurred(self) -> np.ndarray:

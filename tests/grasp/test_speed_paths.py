@@ -51,9 +51,12 @@ def test_strongest_channel_sobel_gives_opencv_colour_canny() -> None:
     assert np.array_equal(c.edges, cv2.Canny(c.blurred_color, lo, hi, L2gradient=True))
 
 
-def test_blur_ksize_7_equals_opencv_default_kernel() -> None:
+def test_blur_is_opencvs_gaussian_within_one_grey_level() -> None:
     c = _crop()
-    assert np.array_equal(c.blurred_color, cv2.GaussianBlur(c.color, (0, 0), c.params.blur_sigma))
+    ref = cv2.GaussianBlur(c.color, (0, 0), c.params.blur_sigma)  # OpenCV's own kernel side (9 for 1.2)
+    for blurred in (c.blurred_color, S.Crop(gray=None, box=c.box, color=c.color, params=c.params.replace(blur_ksize=0)).blurred_color):
+        d = np.abs(blurred.astype(int) - ref)
+        assert d.max() <= 1 and (d > 0).mean() < 0.05
 
 
 def test_colour_mask_matches_a_histogram_reference() -> None:
@@ -149,6 +152,26 @@ def test_circle_parameters(changes: dict) -> None:
     g = extract_grasp(img, box, "circle", params=GraspParams(**changes))
     assert g.ok, g.reason
     assert np.hypot(g.u - top[0], g.v - top[1]) < PX_TOL
+
+
+@pytest.mark.parametrize("r, slack, scaled", [(52, 1.2, False), (52, 1.0, True), (62, 1.2, True)])
+def test_work_crop_is_downscaled_only_beyond_the_slack(r: float, slack: float, scaled: bool) -> None:
+    """Boxes up to work_px * work_px_slack (96 * 1.2 = 115 px) are fitted at full resolution, longer
+    ones on a crop downscaled to work_px; the grasp lands on the rim either way."""
+    from edgegrasp.grasp.extract import _work_crop
+
+    img, rng = _scene(23, 240, 260)
+    pts = D.circle_pts(130.0, 120.0, r)
+    D.dish(img, pts, rng)
+    img = D.noise(img, rng)
+    p = GraspParams(work_px_slack=slack)
+    box = D.bbox(pts)
+    crop, _, (sx, sy) = _work_crop(img, box, None, p)
+    assert (sx < 1.0) == scaled and (sy < 1.0) == scaled
+    if scaled:
+        assert max(crop.box[2] - crop.box[0], crop.box[3] - crop.box[1]) == pytest.approx(p.work_px, abs=1.5)
+    g = extract_grasp(img, box, "circle", params=p)
+    assert g.ok and np.hypot(g.u - 130.0, g.v - (120.0 - r)) < PX_TOL
 
 
 @pytest.mark.parametrize("outlines", [(), ("Otsu",), ("Otsu", "colour")])
