@@ -192,6 +192,39 @@ it was trained on. Both settings were chosen on 1000 / 5000 / 7000:
   it for about three quarters of the irregular dishes; irregular median time
   0.92 -> 1.23 ms on seeds 5000 (all shapes 0.87 -> 0.98 ms; interleaved in
   one run, `--compare '{"irregular_centroid_model": ""}'`).
+- Tried and dropped: a network for the detector's boxes. With the embedded
+  detector's boxes (`bench_grasp.py --model weights/yolo-gs-synth_int8.onnx`,
+  held out) 44 of 205 irregular dishes on seeds 5000 are over 6 px; 40 of
+  those are within 6 px with the truth box: the detector's boxes on
+  chopsticks, spoons and fish (IoU 0.55-0.88) are off by 0.04-0.22 of the
+  diagonal. A network with its input cut from the frame instead of the work
+  crop (whose margin, a tenth of the box's short side, hides what a short box
+  misses), a 0.25 margin, trained on 8000 scenes with the truth box, two
+  jittered boxes, one with sides moved by a normal error of 0.05 of the
+  diagonal and the detector's own box (30 epochs): held-out irregular with
+  detector boxes 1.38 / 15.4 -> 1.39 / 13.7 px, but with truth boxes 0.70 /
+  5.17 -> 0.85 / 6.64 (validation 0.51 / 3.14 -> 0.59 / 4.61). A wider crop
+  for irregular boxes alone (margin 0.12 / 0.2 of the long side): detector
+  boxes p95 12.4 -> 11.7 / 11.9 on seeds 5000, truth boxes 3.5 -> 4.3 / 4.7.
+  The tail with detector boxes is the detector's to fix.
+
+Second speed pass (each detection timed interleaved with the previous code in
+one process, fastest of 3; held out 3000 / 9000 / 11000, 2436 detections):
+
+- The blur by cv2.sepFilter2D with the Gaussian kernel instead of
+  cv2.GaussianBlur, whose bit-exact 8-bit path takes 2.5-3x as long on a
+  work crop (at most one grey level apart, on ~2 % of the pixels): 0.97x.
+- `work_px_slack` 1.2: boxes up to 115 px are fitted unscaled (the area
+  resize of a crop a little over `work_px` cost more than its extra pixels):
+  0.97x.
+- Together: 1.16 -> 1.09 ms median (0.94x; polygon 0.90x, square 0.93x,
+  circle 0.95x, irregular 0.97x, ellipse 0.98x); px all shapes 0.492 / 3.89
+  -> 0.492 / 3.90, but squares, whose side fits flip on small changes of the
+  edge map, 0.77 / 3.42 -> 0.80 / 3.84 (dishes over 6 px 2 -> 10 of 287,
+  failures 5 -> 2; seeds 5000: p95 4.22 -> 5.02).
+- Tried and dropped: area resizing, Canny with both threshold pairs in one
+  pass (identical maps) and the strongest-channel Sobel on the interleaved
+  colour crop as numba loops (1.3-1.9x slower than OpenCV's).
 """
 
 from __future__ import annotations
