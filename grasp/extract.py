@@ -207,6 +207,11 @@ it was trained on. Both settings were chosen on 1000 / 5000 / 7000:
   for irregular boxes alone (margin 0.12 / 0.2 of the long side): detector
   boxes p95 12.4 -> 11.7 / 11.9 on seeds 5000, truth boxes 3.5 -> 4.3 / 4.7.
   The tail with detector boxes is the detector's to fix.
+- Tried and dropped: a half-width network (`train_grasp_centroid.py --width
+  0.5`, channels 8 / 12 / 16 / 24) with the input resized in two area steps
+  (the whole factor first): inference 0.65x (100 against 154 us timed alone)
+  but validation 0.51 / 3.14 -> 0.58 / 3.89 px; the whole network costs
+  about 0.1 ms of the median.
 
 Second speed pass (each detection timed interleaved with the previous code in
 one process, fastest of 3; held out 3000 / 9000 / 11000, 2436 detections):

@@ -12,8 +12,9 @@ centroid that the generator records (grasp_candidates_uv[0]).
 
 Loss: Huber on the point error in per cent of the box diagonal. Training
 mirrors and rotates the crops (the 8 symmetries of the square); the exported
-graph averages over all 8, so the model is exactly equivariant. The ONNX file
-is written atomically with a JSON record beside it (seeds, counts, epochs,
+graph averages over `--symmetries` of them (default 2: the crop and its half
+turn, so that it has no bias toward either end of a dish). The ONNX file is
+written atomically with a JSON record beside it (seeds, counts, epochs,
 validation error per dish name on `--val-scenes` scenes from `--val-seed`).
 
     .venv/bin/python scripts/train_grasp_centroid.py            # ~25 min on 2 cores
@@ -177,15 +178,22 @@ def make_set(seed0: int, n: int, copies: int, jitter: float, gray: float, n_rand
     }  # fmt: skip
 
 
-def build_net():
+def channels(width: float) -> list[int]:
+    """The four conv blocks' channels: 16, 24, 32, 48 times `width` (the convolutions are nearly all
+    of the inference time, which goes with the square of the width)."""
+    return [max(4, int(round(c * width))) for c in (16, 24, 32, 48)]
+
+
+def build_net(width: float = 1.0):
     import torch.nn as nn
 
     def blk(i: int, o: int) -> list:
         return [nn.Conv2d(i, o, 3, padding=1, bias=False), nn.BatchNorm2d(o), nn.ReLU()]
 
+    c1, c2, c3, c4 = channels(width)
     return nn.Sequential(
-        *blk(3, 16), nn.MaxPool2d(2), *blk(16, 24), nn.MaxPool2d(2), *blk(24, 32), nn.MaxPool2d(2),
-        *blk(32, 48), nn.MaxPool2d(2), nn.Flatten(), nn.Linear(48 * (S // 16) ** 2, 48), nn.ReLU(), nn.Linear(48, 2),
+        *blk(3, c1), nn.MaxPool2d(2), *blk(c1, c2), nn.MaxPool2d(2), *blk(c2, c3), nn.MaxPool2d(2),
+        *blk(c3, c4), nn.MaxPool2d(2), nn.Flatten(), nn.Linear(c4 * (S // 16) ** 2, 48), nn.ReLU(), nn.Linear(48, 2),
     )  # fmt: skip
 
 
@@ -249,11 +257,11 @@ def point_error_px(pred, y, scale, diag):
     return px, 100.0 * px / diag
 
 
-def train(tr: dict, epochs: int, lr: float, batch: int, log) -> "object":
+def train(tr: dict, epochs: int, lr: float, batch: int, log, width: float = 1.0) -> "object":
     import torch
 
     torch.manual_seed(0)
-    net = build_net()
+    net = build_net(width)
     x, y, sc, dg = (torch.from_numpy(tr[k]) for k in ("x", "y", "scale", "diag"))
     opt = torch.optim.AdamW(net.parameters(), lr, weight_decay=1e-3)
     steps = epochs * ((len(x) + batch - 1) // batch)
@@ -315,6 +323,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--jitter", type=float, default=2.0, help="box jitter, px per coordinate")
     ap.add_argument("--gray", type=float, default=0.2, help="share of the jittered copies shown as gray crops")
     ap.add_argument("--random-dishes", type=int, default=1, help="random irregular dishes drawn per scene")
+    ap.add_argument("--width", type=float, default=1.0, help="channel multiplier of the conv blocks (channels())")
     ap.add_argument("--epochs", type=int, default=40)
     ap.add_argument("--lr", type=float, default=3e-3)
     ap.add_argument("--batch", type=int, default=128)
@@ -330,7 +339,7 @@ def main(argv: list[str] | None = None) -> int:
     tr = make_set(a.seed, a.scenes, a.copies, a.jitter, a.gray, a.random_dishes, a.imgsz, a.workers)
     va = make_set(a.val_seed, a.val_scenes, 1, 0.0, 0.0, a.random_dishes, a.imgsz, a.workers)
     log(f"{len(tr['x'])} training samples, {len(va['x'])} validation dishes ({time.time() - t0:.0f} s)")
-    net = train(tr, a.epochs, a.lr, a.batch, log)
+    net = train(tr, a.epochs, a.lr, a.batch, log, a.width)
     val = {str(k): evaluate(symmetric(net, k), va) for k in GROUPS}
     for k, v in val.items():
         log(f"validation, {k} symmetries: " + json.dumps(v["all"]))
@@ -338,7 +347,7 @@ def main(argv: list[str] | None = None) -> int:
     record = {
         "model": a.out.name, "input_px": S, "margin": cn.MARGIN,
         "train": {"seeds": [a.seed, a.seed + a.scenes - 1], "samples": int(len(tr["x"])), "copies": a.copies, "jitter_px": a.jitter, "gray": a.gray, "random_dishes": a.random_dishes},
-        "epochs": a.epochs, "lr": a.lr, "batch": a.batch, "symmetries": a.symmetries,
+        "channels": channels(a.width), "epochs": a.epochs, "lr": a.lr, "batch": a.batch, "symmetries": a.symmetries,
         "val": {"seeds": [a.val_seed, a.val_seed + a.val_scenes - 1], "truth_boxes": val[str(a.symmetries)],
                 "by_symmetries": {k: v["all"] for k, v in val.items()}},
         "seconds": round(time.time() - t0),

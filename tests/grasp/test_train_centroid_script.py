@@ -46,6 +46,16 @@ def test_d4_point_inverse_undoes_each_symmetry(load_script) -> None:
     assert x.shape == t.d4(x, 5).shape
 
 
+def test_width_scales_the_conv_channels(load_script) -> None:
+    torch = pytest.importorskip("torch")
+    t = load_script("train_grasp_centroid")
+    assert t.channels(1.0) == [16, 24, 32, 48] and t.channels(0.5) == [8, 12, 16, 24]
+    net = t.build_net(0.5)
+    convs = [m for m in net if isinstance(m, torch.nn.Conv2d)]
+    assert [c.out_channels for c in convs] == [8, 12, 16, 24]
+    assert net(torch.zeros(2, 3, cn.INPUT_PX, cn.INPUT_PX)).shape == (2, 2)
+
+
 def test_tiny_training_run_writes_a_model_the_grasp_code_uses(tmp_path: Path, load_script) -> None:
     pytest.importorskip("torch")
     pytest.importorskip("edgegrasp.synth")
@@ -55,6 +65,7 @@ def test_tiny_training_run_writes_a_model_the_grasp_code_uses(tmp_path: Path, lo
     assert t.main(args) == 0
     rec = json.loads(out.with_suffix(".json").read_text())
     assert rec["train"]["samples"] > 6 and rec["val"]["truth_boxes"]["all"]["n"] > 0 and rec["symmetries"] == 2
+    assert rec["channels"] == [16, 24, 32, 48]
     net = cn.CentroidNet(out)
     maps = np.random.default_rng(0).normal(size=(3, cn.INPUT_PX, cn.INPUT_PX)).astype(np.float32)
     np.testing.assert_allclose(net.grid_point(np.ascontiguousarray(maps[:, ::-1, ::-1])), -net.grid_point(maps), atol=1e-5)
