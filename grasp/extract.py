@@ -229,7 +229,11 @@ one process, fastest of 3; held out 3000 / 9000 / 11000, 2436 detections):
   failures 5 -> 2; seeds 5000: p95 4.22 -> 5.02).
 - Tried and dropped: area resizing, Canny with both threshold pairs in one
   pass (identical maps) and the strongest-channel Sobel on the interleaved
-  colour crop as numba loops (1.3-1.9x slower than OpenCV's).
+  colour crop as numba loops (1.3-1.9x slower than OpenCV's); the centroid
+  network quantized to INT8 (onnxruntime static QDQ, per channel: 188
+  against 146 us per call, slower on these small convolutions); asking it
+  only below a hull score of 0.3 or 0.2 instead of 0.5 (irregular time 0.96x
+  / 0.93x, px p95 on 1000 / 5000 / 7000 4.70 -> 4.78 / 5.11).
 """
 
 from __future__ import annotations
