@@ -32,7 +32,6 @@ from __future__ import annotations
 import threading
 from pathlib import Path
 
-import cv2
 import numpy as np
 
 from edgegrasp.grasp import kernels
@@ -63,7 +62,7 @@ def network_input(pixels: np.ndarray, box: np.ndarray) -> tuple[np.ndarray, tupl
     x0, y0, x1, y1 = reg
     if x1 - x0 < 2 or y1 - y0 < 2:
         raise ValueError("box region too small for the centroid network")
-    c = cv2.resize(pixels[y0:y1, x0:x1], (INPUT_PX, INPUT_PX), interpolation=cv2.INTER_AREA)
+    c = kernels.resize_area(pixels[y0:y1, x0:x1], (INPUT_PX, INPUT_PX))
     if c.ndim == 2:
         c = c[:, :, None]
     k = max(1, int(round(INPUT_PX * MARGIN / (1 + 2 * MARGIN))))

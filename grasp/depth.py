@@ -9,8 +9,10 @@ from __future__ import annotations
 
 import numpy as np
 
+from edgegrasp.grasp import kernels
 from edgegrasp.grasp.params import GraspParams
 
+_EVERY = np.zeros((0, 0), bool)  # near_surface's "every pixel of the window"
 
 
 def _frame(depth: np.ndarray | None) -> tuple[np.ndarray | None, str | None]:
@@ -33,16 +35,6 @@ def depth_to_metres(values: np.ndarray, depth_scale: float = 0.001) -> np.ndarra
         m = a.astype(np.float64)
     m[~np.isfinite(m) | (m <= 0)] = np.nan
     return m
-
-
-def _median(a: np.ndarray) -> float:
-    """Median of a non-empty 1-D array (as np.median, on partial sorts only)."""
-    n = a.size
-    h = n // 2
-    if n % 2:
-        return float(np.partition(a, h)[h])
-    q = np.partition(a, (h - 1, h))
-    return (float(q[h - 1]) + float(q[h])) / 2.0
 
 
 def depth_at(
@@ -111,26 +103,22 @@ def top_surface_depth(
         if cx1 <= cx0 or cy1 <= cy0:
             return None, "depth: grasp region outside the depth frame"
         sel = reg[cy0 - y0 : cy1 - y0, cx0 - x0 : cx1 - x0]
-        vals = d[cy0:cy1, cx0:cx1][sel]
     else:
         x0, y0, x1, y1 = (int(v) for v in reg.reshape(4))
         cx0, cy0, cx1, cy1 = max(x0, 0), max(y0, 0), min(x1, W), min(y1, H)
         if cx1 <= cx0 or cy1 <= cy0:
             return None, "depth: grasp point outside the depth frame"
-        vals = d[cy0:cy1, cx0:cx1].ravel()
-    if vals.dtype.kind in "iu" and depth_scale > 0:
-        # integer depth units: work on the valid raw values (same order statistics, no float copies)
-        m = vals[vals > 0]
-        unit, tol = float(depth_scale), p.depth_near_tol_m / float(depth_scale)
+        sel = _EVERY
+    win = d[cy0:cy1, cx0:cx1]
+    if win.dtype.kind in "iu" and depth_scale > 0:
+        # integer depth units: order statistics of the valid raw values (no float copy of the frame)
+        z, n = kernels.near_surface(win, sel, float(p.depth_near_percentile), p.depth_near_tol_m / float(depth_scale))
+        unit = float(depth_scale)
     else:
-        m = depth_to_metres(vals, depth_scale)
+        m = depth_to_metres(win if sel is _EVERY else win[sel], depth_scale).ravel()
         m = m[np.isfinite(m)]
-        unit, tol = 1.0, p.depth_near_tol_m
-    n = m.size
+        z, n = kernels.near_surface_np(m.reshape(1, -1), _EVERY, float(p.depth_near_percentile), p.depth_near_tol_m)
+        unit = 1.0
     if n < max(1, p.depth_min_valid):
         return None, "depth: no valid depth at the grasp point (holes)"
-    k = min(max(int(round(p.depth_near_percentile / 100.0 * (n - 1))), 0), n - 1)
-    anchor = float(np.partition(m, k)[k])
-    near = m[np.abs(m - anchor) < tol]
-    z = _median(near) if near.size else anchor
-    return z * unit, None
+    return float(z) * unit, None

@@ -245,7 +245,7 @@ from typing import Sequence
 import cv2
 import numpy as np
 
-from edgegrasp.grasp import centroid_net
+from edgegrasp.grasp import centroid_net, kernels
 from edgegrasp.grasp import shapes as _shapes
 from edgegrasp.grasp.camera import CameraIntrinsics, as_transform, camera_to_robot
 from edgegrasp.grasp.depth import depth_at, top_surface_depth
@@ -385,7 +385,7 @@ def _work_crop(img: np.ndarray, box, camera: CameraIntrinsics | None, p: GraspPa
     if p.work_px > 0 and big > p.work_px * max(1.0, p.work_px_slack):
         h0, w0 = col.shape[:2]
         nw, nh = max(1, round(w0 * p.work_px / big)), max(1, round(h0 * p.work_px / big))
-        col = cv2.resize(col, (nw, nh), interpolation=cv2.INTER_AREA)
+        col = kernels.resize_area(col, (nw, nh))
         sx, sy = nw / w0, nh / h0
         crop_box = [(crop_box[0] + 0.5) * sx - 0.5, (crop_box[1] + 0.5) * sy - 0.5,
                     (crop_box[2] + 0.5) * sx - 0.5, (crop_box[3] + 0.5) * sy - 0.5]  # fmt: skip
@@ -530,6 +530,10 @@ def warm_up(params: GraspParams | None = None) -> float:
     cv2.rectangle(img, (38, 38), (58, 58), (120, 60, 40), -1)
     depth = np.full((96, 96), 600, np.uint16)
     cam = CameraIntrinsics(fx=100.0, fy=100.0, cx=48.0, cy=48.0, width=96, height=96)
+    for pixels in (img, img[:, :, 0], img[8:, 8:], img[8:, 8:, 0]):  # both array layouts of the area resize
+        kernels.resize_area(pixels, (40, 40))
+    for sel in (np.ones((4, 4), bool), np.ones((6, 6), bool)[1:5, 1:5]):  # an outline's mask, whole or clipped
+        kernels.near_surface(depth[2:6, 2:6], sel, 10.0, 4.0)
     for shape in ShapeType:
         extract_grasp_geometry(img, (17.5, 17.5, 79.5, 79.5), shape, depth=depth, camera=cam, params=params)
         extract_grasp_geometry(img[:, :, 0], (17.5, 17.5, 79.5, 79.5), shape, params=params)  # gray frames

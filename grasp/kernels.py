@@ -943,9 +943,190 @@ def centroid_maps_np(c, k):
 centroid_maps = _pick(centroid_maps_np, centroid_maps_loop)
 
 
+# ---------------------------------------------------------------- area resize
+
+
+@_loop
+def _area_tab(ssize, dsize):
+    """OpenCV's INTER_AREA weights along one axis (computeResizeAreaTab) for dsize <= ssize: per output
+    index up to ceil(ssize / dsize) + 1 source indices and their weights (zero-padded, summing to 1)."""
+    scale = ssize / dsize
+    K = int(math.ceil(scale)) + 1
+    idx = np.zeros((dsize, K), np.int64)
+    wt = np.zeros((dsize, K), np.float32)
+    for d in range(dsize):
+        f1 = d * scale
+        f2 = f1 + scale
+        cell = min(scale, ssize - f1)
+        s1 = min(int(math.ceil(f1)), ssize)
+        s2 = min(int(math.floor(f2)), ssize)
+        k = 0
+        if s1 - f1 > 1e-3:
+            idx[d, k] = s1 - 1
+            wt[d, k] = (s1 - f1) / cell
+            k += 1
+        for s in range(s1, s2):
+            idx[d, k] = s
+            wt[d, k] = 1.0 / cell
+            k += 1
+        if f2 - s2 > 1e-3 and s2 < ssize:
+            idx[d, k] = s2
+            wt[d, k] = min(min(f2 - s2, 1.0), cell) / cell
+            k += 1
+        for j in range(k, K):
+            idx[d, j] = idx[d, 0]
+    return idx, wt
+
+
+@_loop
+def area_resize_loop(rows, ch, nw, nh):
+    """Area downscaling (cv2.INTER_AREA) of an H x W image with `ch` interleaved uint8 channels, given
+    as its (H, W * ch) rows, to nw x nh (nw <= W, nh <= H); returns (nh, nw * ch) uint8.
+
+    Separable: each output row is first the weighted sum of its source rows (contiguous, vectorised),
+    then each output pixel the weighted sum of that row's source pixels. Within one grey level of
+    OpenCV's (float32 sums in another order round differently at .5), 2-4x faster on work crops:
+    OpenCV's non-integer area path is a generic loop."""
+    h = rows.shape[0]
+    w = rows.shape[1] // ch
+    yi, yw = _area_tab(h, nh)
+    xi, xw = _area_tab(w, nw)
+    K = yi.shape[1]
+    L = xi.shape[1]
+    n = w * ch
+    row = np.empty(n, np.float32)
+    acc = np.empty(ch, np.float32)
+    out = np.empty((nh, nw * ch), np.uint8)
+    for r in range(nh):
+        src = rows[yi[r, 0]]
+        w0 = yw[r, 0]
+        for i in range(n):
+            row[i] = w0 * np.float32(src[i])
+        for k in range(1, K):
+            wk = yw[r, k]
+            if wk != 0.0:
+                src = rows[yi[r, k]]
+                for i in range(n):
+                    row[i] += wk * np.float32(src[i])
+        if ch == 3:  # unrolled: independent sums
+            for j in range(nw):
+                a0 = a1 = a2 = np.float32(0.0)
+                for m in range(L):
+                    o = xi[j, m] * 3
+                    wm = xw[j, m]
+                    a0 += wm * row[o]
+                    a1 += wm * row[o + 1]
+                    a2 += wm * row[o + 2]
+                out[r, 3 * j] = np.uint8(min(round(a0), 255.0))
+                out[r, 3 * j + 1] = np.uint8(min(round(a1), 255.0))
+                out[r, 3 * j + 2] = np.uint8(min(round(a2), 255.0))
+        elif ch == 1:
+            for j in range(nw):
+                a0 = np.float32(0.0)
+                for m in range(L):
+                    a0 += xw[j, m] * row[xi[j, m]]
+                out[r, j] = np.uint8(min(round(a0), 255.0))
+        else:
+            for j in range(nw):
+                acc[:] = 0.0
+                for m in range(L):
+                    o = xi[j, m] * ch
+                    wm = xw[j, m]
+                    for c in range(ch):
+                        acc[c] += wm * row[o + c]
+                for c in range(ch):
+                    out[r, ch * j + c] = np.uint8(min(round(acc[c]), 255.0))
+    return out
+
+
+def area_resize_np(rows, ch, nw, nh):
+    """numpy / OpenCV form of `area_resize`."""
+    img = rows.reshape(rows.shape[0], -1, ch) if ch > 1 else rows
+    return cv2.resize(img, (nw, nh), interpolation=cv2.INTER_AREA).reshape(nh, nw * ch)
+
+
+area_resize = _pick(area_resize_np, area_resize_loop)
+
+
+def resize_area(img: np.ndarray, size: tuple[int, int]) -> np.ndarray:
+    """cv2.resize(img, size, interpolation=cv2.INTER_AREA) for HxW or HxWxC uint8 images whose pixels
+    are contiguous (rows may keep a larger image's stride), by `area_resize` when both axes shrink;
+    anything else (upscaling, other types or layouts) goes to OpenCV."""
+    nw, nh = int(size[0]), int(size[1])
+    h, w = img.shape[:2]
+    ch = img.shape[2] if img.ndim == 3 else 1
+    if (img.dtype != np.uint8 or img.ndim not in (2, 3) or not (0 < nw <= w and 0 < nh <= h)
+            or img.strides[-1] != 1 or (img.ndim == 3 and img.strides[1] != ch)):  # fmt: skip
+        return cv2.resize(img, (nw, nh), interpolation=cv2.INTER_AREA)
+    out = area_resize(img.reshape(h, w * ch), ch, nw, nh)
+    return out.reshape(nh, nw, ch) if img.ndim == 3 else out
+
+
+# ---------------------------------------------------------------- top-surface depth
+
+
+@_loop
+def near_surface_loop(win, sel, percentile, tol):
+    """The top surface's depth in an integer depth window (0 = hole): over the valid pixels (> 0; where
+    `sel` is True, or all pixels when `sel` is empty), anchor = the k-th smallest with k =
+    round(percentile / 100 * (n - 1)), then the median of the values closer than `tol` to it (the
+    anchor when none is). Returns (depth in the window's units, n); NaN when n is 0."""
+    H, W = win.shape
+    every = sel.shape[0] == 0
+    buf = np.empty(H * W, np.float64)
+    n = 0
+    for y in range(H):
+        for x in range(W):
+            if every or sel[y, x]:
+                v = win[y, x]
+                if v > 0:
+                    buf[n] = v
+                    n += 1
+    if n == 0:
+        return np.nan, 0
+    m = buf[:n]
+    k = min(max(int(round(percentile / 100.0 * (n - 1))), 0), n - 1)
+    anchor = np.partition(m, k)[k]
+    c = 0
+    for i in range(n):
+        if abs(m[i] - anchor) < tol:
+            buf[c] = m[i]  # c <= i: overwrites only values already read
+            c += 1
+    if c == 0:
+        return anchor, n
+    near = buf[:c]
+    h = c // 2
+    if c % 2:
+        return np.partition(near, h)[h], n
+    q = np.partition(near, h)
+    return (q[h] + q[:h].max()) / 2.0, n
+
+
+def near_surface_np(win, sel, percentile, tol):
+    """numpy form of `near_surface`."""
+    vals = win.ravel() if sel.shape[0] == 0 else win[sel]
+    m = vals[vals > 0]
+    n = m.size
+    if n == 0:
+        return np.nan, 0
+    k = min(max(int(round(percentile / 100.0 * (n - 1))), 0), n - 1)
+    anchor = float(np.partition(m, k)[k])
+    near = m[np.abs(m - anchor) < tol]
+    if not near.size:
+        return anchor, n
+    h = near.size // 2
+    if near.size % 2:
+        return float(np.partition(near, h)[h]), n
+    q = np.partition(near, (h - 1, h))
+    return (float(q[h - 1]) + float(q[h])) / 2.0, n
+
+
+near_surface = _pick(near_surface_np, near_surface_loop)
+
+
 NAMES = (
     "outline_support", "polylines_samples", "box_misfit", "radial_peaks", "circle_refine",
     "ellipse_samples", "strongest_channel", "colour_mask", "otsu_contrast", "snap_sides",
-    "segment_intersections", "centroid_maps",
+    "segment_intersections", "centroid_maps", "area_resize", "near_surface",
 )  # fmt: skip
 """The kernels: each is `<name>_loop` when COMPILED, else `<name>_np` (tests and the bench swap them by name)."""

@@ -560,7 +560,7 @@ def _hough_circles(crop: Crop, rmin: float, rmax: float) -> np.ndarray:
     k = 1.0
     if p.circle_hough_px > 0 and max(h, w) > p.circle_hough_px:
         k = p.circle_hough_px / max(h, w)
-        edges = cv2.resize(edges, (max(1, round(w * k)), max(1, round(h * k))), interpolation=cv2.INTER_AREA)
+        edges = kernels.resize_area(edges, (max(1, round(w * k)), max(1, round(h * k))))
         kx, ky = edges.shape[1] / w, edges.shape[0] / h
     sigma = max(p.blur_sigma * k, 0.6)
     eb = crop._blur_sigma(edges, sigma)  # the paper's Gaussian after Canny

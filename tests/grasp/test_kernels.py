@@ -12,6 +12,7 @@ import pytest
 from edgegrasp.grasp import kernels as K
 
 COS25 = float(np.cos(np.radians(25.0)))
+K_EVERY = np.zeros((0, 0), bool)  # near_surface: every pixel of the window
 FORMS = ["np", "loop"]
 
 
@@ -329,6 +330,92 @@ def test_centroid_maps_forms_agree_on_random_crops() -> None:
     for shape in ((32, 32, 3), (32, 32, 1), (20, 27, 3)):
         c = rng.integers(0, 256, shape).astype(np.uint8)
         np.testing.assert_allclose(K.centroid_maps_loop(c, 4), K.centroid_maps_np(c, 4), atol=1e-5)
+
+
+@pytest.mark.parametrize("form", FORMS)
+def test_area_resize_averages_blocks_on_an_integer_factor(form: str) -> None:
+    """Factor 3: each output pixel is the mean of its 3 x 3 block (rounded), per channel."""
+    rng = np.random.default_rng(5)
+    img = rng.integers(0, 256, (12, 15, 3)).astype(np.uint8)
+    got = _k("area_resize", form)(img.reshape(12, 45), 3, 5, 4).reshape(4, 5, 3)
+    want = np.rint(img.reshape(4, 3, 5, 3, 3).astype(np.float64).mean(axis=(1, 3)))
+    assert np.array_equal(got, want)
+
+
+@pytest.mark.parametrize("form", FORMS)
+def test_area_resize_weighs_partly_covered_pixels(form: str) -> None:
+    """5 -> 2 pixels: the output pixel covers 2.5 source pixels, the middle one half."""
+    row = np.array([[10, 20, 100, 40, 50]], np.uint8)
+    got = _k("area_resize", form)(row, 1, 2, 1)
+    assert got.tolist() == [[round((10 + 20 + 50) / 2.5), round((50 + 40 + 50) / 2.5)]]
+
+
+def test_resize_area_matches_opencv_on_views_of_a_frame() -> None:
+    """Random crops of a smooth frame (colour, gray, strided views, contiguous copies): OpenCV's
+    INTER_AREA within one grey level (float sums in another order), on almost every pixel exactly;
+    upscaling goes to OpenCV itself."""
+    rng = np.random.default_rng(6)
+    frame = cv2.GaussianBlur(rng.integers(0, 256, (300, 300, 3)).astype(np.uint8), (0, 0), 1.5)
+    diff = n = 0
+    for _ in range(60):
+        h, w = (int(v) for v in rng.integers(8, 200, 2))
+        y0, x0 = (int(v) for v in rng.integers(0, 300 - 200, 2))
+        nw, nh = max(1, int(w * rng.uniform(0.2, 1.0))), max(1, int(h * rng.uniform(0.2, 1.0)))
+        view = frame[y0 : y0 + h, x0 : x0 + w]
+        for img in (view, view[:, :, 1], np.ascontiguousarray(view)):
+            want = cv2.resize(img, (nw, nh), interpolation=cv2.INTER_AREA)
+            got = K.resize_area(img, (nw, nh))
+            assert got.shape == want.shape and got.dtype == np.uint8
+            d = np.abs(got.astype(int) - want)
+            assert d.max() <= 1
+            diff, n = diff + int((d > 0).sum()), n + d.size
+    assert diff / n < 1e-3
+    up = frame[:20, :30]
+    assert np.array_equal(K.resize_area(up, (40, 25)), cv2.resize(up, (40, 25), interpolation=cv2.INTER_AREA))
+
+
+def _near_surface_reference(win, sel, percentile, tol):
+    v = np.sort((win if sel.shape[0] == 0 else win[sel]).ravel().astype(np.float64))
+    v = v[v > 0]
+    if not v.size:
+        return None, 0
+    anchor = v[int(round(percentile / 100 * (v.size - 1)))]
+    near = v[np.abs(v - anchor) < tol]
+    return (float(np.median(near)) if near.size else float(anchor)), v.size
+
+
+@pytest.mark.parametrize("form", FORMS)
+def test_near_surface_is_the_median_near_the_low_percentile(form: str) -> None:
+    """A dish top at 700 units over a table at 760, holes and a few too-near outliers: the anchor
+    at the 10th percentile lands on the top, whose median (not the outliers, not the table) comes back."""
+    rng = np.random.default_rng(7)
+    win = np.full((20, 20), 760, np.uint16)
+    win[4:16, 4:16] = 700 + rng.integers(-2, 3, (12, 12))
+    win[5, 5], win[6, 6] = 300, 310  # too near: below the 10th percentile
+    win[rng.random(win.shape) < 0.1] = 0
+    z, n = _k("near_surface", form)(win, K_EVERY, 10.0, 6.0)
+    assert n == int((win > 0).sum())
+    assert z == _near_surface_reference(win, K_EVERY, 10.0, 6.0)[0]
+    assert 698 <= z <= 702
+    sel = np.zeros(win.shape, bool)
+    sel[8:12, 8:12] = True  # the mask: only the top's inner pixels
+    z2, n2 = _k("near_surface", form)(win, sel, 10.0, 6.0)
+    assert (z2, n2) == _near_surface_reference(win, sel, 10.0, 6.0)
+    assert np.isnan(_k("near_surface", form)(np.zeros((3, 3), np.uint16), K_EVERY, 10.0, 6.0)[0])
+    assert _k("near_surface", form)(win, K_EVERY, 10.0, 0.0)[0] == _near_surface_reference(win, K_EVERY, 10.0, 0.0)[0]
+
+
+def test_near_surface_forms_agree_on_random_windows() -> None:
+    rng = np.random.default_rng(8)
+    for t in range(200):
+        h, w = (int(v) for v in rng.integers(1, 12, 2))
+        win = rng.integers(0, 30, (h, w)).astype(np.uint16)  # many zeros (holes), odd and even counts
+        sel = rng.random((h, w)) < 0.7 if t % 2 else K_EVERY
+        for tol in (0.0, 3.0, 100.0):
+            a, b = K.near_surface_loop(win, sel, 10.0, tol), K.near_surface_np(win, sel, 10.0, tol)
+            assert a[1] == b[1] and (a[0] == b[0] or (np.isnan(a[0]) and np.isnan(b[0])))
+            if a[1]:
+                assert a[0] == _near_surface_reference(win, sel, 10.0, tol)[0]
 
 
 def test_extraction_gives_the_same_grasps_with_the_numpy_forms(monkeypatch) -> None:

@@ -15,7 +15,7 @@ import drawing as D  # noqa: E402
 
 from edgegrasp.grasp import GraspParams, extract_grasp  # noqa: E402
 from edgegrasp.grasp import shapes as S  # noqa: E402
-from edgegrasp.grasp.depth import _median, top_surface_depth  # noqa: E402
+from edgegrasp.grasp.depth import top_surface_depth  # noqa: E402
 
 PX_TOL = 2.0
 
@@ -125,12 +125,6 @@ def test_circle_lsq_closed_form_matches_lstsq() -> None:
     assert (xc, yc) == pytest.approx((sol[0] / 2, sol[1] / 2), abs=1e-9)
     assert r == pytest.approx(np.sqrt(sol[2] + xc * xc + yc * yc), abs=1e-9)
     assert S.fit_circle_lsq(np.stack([np.arange(10.0), np.arange(10.0)], 1)) is None  # collinear
-
-
-@pytest.mark.parametrize("n", [1, 2, 5, 8])
-def test_partial_sort_median(n: int) -> None:
-    a = np.random.default_rng(n).integers(0, 500, n).astype(np.uint16)
-    assert _median(a) == np.median(a)
 
 
 # ------------------------------------------------------------------ alternative parameters
