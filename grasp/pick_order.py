@@ -38,6 +38,7 @@ a grasp without depth uses the median depth of the others).
 
 from __future__ import annotations
 
+import math
 from dataclasses import asdict, dataclass, field
 from typing import Sequence
 
@@ -125,16 +126,25 @@ def _rect_corners(center: np.ndarray, d: np.ndarray, length: float, width: float
 
 
 def rect_intersects_box(corners: np.ndarray, box: np.ndarray, eps: float = 1e-6) -> bool:
-    """Separating-axis test: rotated rectangle (4, 2) vs axis-aligned box x1, y1, x2, y2 (touching = no)."""
-    bc = np.array([[box[0], box[1]], [box[2], box[1]], [box[2], box[3]], [box[0], box[3]]], np.float64)
-    e0, e1 = corners[1] - corners[0], corners[2] - corners[1]
-    for ax in (np.array([1.0, 0.0]), np.array([0.0, 1.0]), e0, e1):
-        nrm = np.hypot(*ax)
+    """Separating-axis test: rotated rectangle (4, 2) vs axis-aligned box x1, y1, x2, y2 (touching = no).
+
+    In Python floats: the planner makes a few hundred of these per frame, and numpy's fixed cost per
+    call on four points was most of its time."""
+    (x0, y0), (x1, y1), (x2, y2), (x3, y3) = np.asarray(corners, np.float64).tolist()
+    bx1, by1, bx2, by2 = (float(v) for v in box[:4])
+    xs, ys = (x0, x1, x2, x3), (y0, y1, y2, y3)
+    if max(xs) <= min(bx1, bx2) + eps or max(bx1, bx2) <= min(xs) + eps:
+        return False
+    if max(ys) <= min(by1, by2) + eps or max(by1, by2) <= min(ys) + eps:
+        return False
+    for ex, ey in ((x1 - x0, y1 - y0), (x2 - x1, y2 - y1)):
+        nrm = math.hypot(ex, ey)
         if nrm < 1e-12:
             continue
-        ax = ax / nrm
-        a, b = corners @ ax, bc @ ax
-        if a.max() <= b.min() + eps or b.max() <= a.min() + eps:
+        ax, ay = ex / nrm, ey / nrm
+        a = (x0 * ax + y0 * ay, x1 * ax + y1 * ay, x2 * ax + y2 * ay, x3 * ax + y3 * ay)
+        b = (bx1 * ax + by1 * ay, bx2 * ax + by1 * ay, bx2 * ax + by2 * ay, bx1 * ax + by2 * ay)
+        if max(a) <= min(b) + eps or max(b) <= min(a) + eps:
             return False
     return True
 
@@ -243,30 +253,35 @@ def plan_picks(
                 res.append((axis, yaw, jaw_footprints(p, yaw, opening, sp)))
         return res
 
-    def evaluate(i: int, present: set[int]) -> tuple[bool, str | None, float | None, list[int]]:
-        """(pickable, axis, yaw, blockers) for detection i with `present` others on the table."""
+    # Per candidate and jaw option, every detection its jaws touch: the geometry does not change while
+    # dishes leave the table, so each round below only intersects these sets with what is present.
+    steps = [PickStep(index=i, status="no_grasp", reason=grasps[i].reason) for i in range(n)]
+    candidates = []
+    touched: dict[int, list[tuple[str, float, frozenset[int]]]] = {}
+    for i, g in enumerate(grasps):
+        if not (g.ok and np.isfinite(g.u) and np.isfinite(g.v)):
+            continue
         opts = options(i)
+        if not opts:
+            steps[i] = PickStep(index=i, status="too_large", reason="wider than the gripper's opening on both axes")
+            continue
+        candidates.append(i)
+        touched[i] = [
+            (axis, yaw, frozenset(j for j in range(n)
+                                  if j != i and j not in below[i] and any(rect_intersects_box(c, boxes[j]) for c in jaws)))
+            for axis, yaw, jaws in opts
+        ]  # fmt: skip
+
+    def evaluate(i: int, present: set[int]) -> tuple[bool, str | None, float | None, list[int]]:
+        """(pickable, axis, yaw, blockers) for candidate i with `present` others on the table."""
         stacked = sorted(on_top[i] & present)
         blockers: set[int] = set(stacked)
-        for axis, yaw, jaws in opts:
-            hit = {
-                j for j in present
-                if j != i and j not in below[i] and any(rect_intersects_box(c, boxes[j]) for c in jaws)
-            }  # fmt: skip
+        for axis, yaw, hits in touched[i]:
+            hit = hits & present
             if not hit and not stacked:
                 return True, axis, yaw, []
             blockers |= hit
         return False, None, None, sorted(blockers)
-
-    steps = [PickStep(index=i, status="no_grasp", reason=grasps[i].reason) for i in range(n)]
-    candidates = []
-    for i, g in enumerate(grasps):
-        if not (g.ok and np.isfinite(g.u) and np.isfinite(g.v)):
-            continue
-        if not options(i):
-            steps[i] = PickStep(index=i, status="too_large", reason="wider than the gripper's opening on both axes")
-            continue
-        candidates.append(i)
 
     def distance(i: int) -> float:
         g = grasps[i]

@@ -134,3 +134,51 @@ def test_without_drop_point_confidence_orders() -> None:
 def test_mismatched_lengths_raise() -> None:
     with pytest.raises(ValueError):
         plan_picks(dets([[0, 0, 10, 10]]), [], gripper=G)
+
+
+def _free_axes(i, boxes, grasps, geoms, present, g=G):
+    """Reference: the (axis, yaw) options of centre grasp i whose jaws touch no box in `present`."""
+    out = []
+    for axis, yaw, ext in (("closing", grasps[i].yaw_deg, geoms[i].extent_closing),
+                           ("across", (grasps[i].yaw_deg + 180.0) % 180.0 - 90.0, geoms[i].extent_across)):
+        opening = ext + 2 * g.clearance
+        if opening > g.max_opening:
+            continue
+        jaws = jaw_footprints(np.array([grasps[i].u, grasps[i].v]), yaw, opening, g)
+        if not any(rect_intersects_box(c, np.array(boxes[j], np.float64)) for j in present if j != i for c in jaws):
+            out.append((axis, yaw))
+    return out
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_random_clutter_plans_against_a_geometric_reference(seed: int) -> None:
+    """Random tables of centre-grasped dishes (no stacking): every pick's jaws are free of everything still
+    on the table, the pick is the most confident dish free at that moment, and what is left is not free."""
+    rng = np.random.default_rng(seed)
+    n = 10
+    c = rng.uniform(40, 260, (n, 2))
+    wh = rng.uniform(20, 70, (n, 2))
+    boxes = np.concatenate([c - wh / 2, c + wh / 2], 1).tolist()
+    grasps = [centre_grasp(b, yaw=float(rng.uniform(-90, 90))) for b in boxes]
+    geoms = [GraspGeometry((g.u, g.v), float(w.max()), float(w.min()), False) for g, w in zip(grasps, wh)]
+    conf = rng.uniform(0.5, 1.0, n).tolist()
+    keep = [i for i in range(n) if all(  # no box mostly inside another: stacking is tested above
+        _overlap(boxes[i], boxes[j]) < 0.9 for j in range(n) if j != i)]
+    boxes, grasps, geoms, conf = ([x[i] for i in keep] for x in (boxes, grasps, geoms, conf))
+    plan = plan_picks(dets(boxes, conf), grasps, gripper=G, geometries=geoms)
+    present = set(range(len(boxes)))
+    for i in plan.order:
+        step = plan.objects[i]
+        free_now = {k: _free_axes(k, boxes, grasps, geoms, present) for k in present}
+        assert (step.axis, step.yaw_deg) == free_now[i][0]
+        assert conf[i] == max(conf[k] for k, opts in free_now.items() if opts)
+        present.discard(i)
+    assert not any(_free_axes(k, boxes, grasps, geoms, present) for k in present)
+    assert {s.index for s in plan.objects if s.status == "blocked"} == present
+    assert len(plan.order) >= 1
+
+
+def _overlap(a, b) -> float:
+    w = max(0.0, min(a[2], b[2]) - max(a[0], b[0]))
+    h = max(0.0, min(a[3], b[3]) - max(a[1], b[1]))
+    return w * h / ((a[2] - a[0]) * (a[3] - a[1]))
