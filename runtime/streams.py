@@ -19,6 +19,9 @@ copy of each frame and result through a pipe (well under a millisecond at
 
 Results come back in the order the frames went in. At most `max_pending`
 frames are in flight, so a long video or a camera does not pile up in memory.
+Each frame goes to the worker with the fewest frames in flight, not in turns:
+frames differ in cost (a cluttered table has many grasps to fit), and in turns
+a worker that drew the heavy ones held up the others.
 Use it where frames queue up (a video, a batch of images, a camera faster than
 the pipeline); for the lowest latency on one frame at a time use GraspPipeline
 with all threads.
@@ -32,6 +35,7 @@ from __future__ import annotations
 
 import functools
 import multiprocessing
+import multiprocessing.connection
 import os
 import pickle
 import queue
@@ -132,9 +136,10 @@ def _worker_main(conn, make: Callable[[int], Detector], threads: int, pipeline_o
 
 
 class _Worker:
-    """The parent's handle on one worker process and its pipe; frames it was sent, oldest first, wait in order."""
+    """The parent's handle on one worker process and its pipe; the worker answers its frames in the order sent."""
 
     def __init__(self, ctx, make, threads: int, pipeline_options: dict[str, Any]) -> None:
+        self.sent: deque[tuple[int, str | None]] = deque()  # (frame key, slot) sent, reply not yet received
         self.conn, child = ctx.Pipe(duplex=True)
         self.process = ctx.Process(target=_worker_main, args=(child, make, threads, pipeline_options),
                                    name="edgegrasp-stream", daemon=True)
@@ -265,7 +270,9 @@ class StreamPipeline:
         self._pool: ThreadPoolExecutor | None = None
         self._workers: list[_Worker] = []
         self._slots: _FrameSlots | None = None
-        self._next = 0  # the process worker that gets the next frame (round robin)
+        self._next = 0  # where the search for the least busy process worker starts (ties go round)
+        self._key = 0  # the next frame key of the process workers
+        self._done: dict[int, tuple[str, Any]] = {}  # process workers' replies, by frame key, not yet handed out
         if workers == "threads":
             self.pipelines = [GraspPipeline(make(threads_per_stream), **pipeline_options) for _ in range(streams)]
             for p in self.pipelines:
@@ -320,30 +327,57 @@ class StreamPipeline:
         raise TypeError(f"a frame is a source Frame, an image or a (color, depth[, name]) tuple, "
                         f"got {type(frame).__name__}")
 
-    # A frame in flight is a Future (threads) or (worker, slot) (processes); the three methods below are all
-    # that differs between the two.
+    # A frame in flight is a Future (threads) or a frame key (processes); the methods below are all that
+    # differs between the two. Process workers take each frame on the worker with the fewest frames in
+    # flight, and their replies are collected from whichever worker answers first: with strict turns a
+    # worker that drew the heavy frames (many dishes) held back the other, which sat idle (a bench feed
+    # whose heavy scenes all fell on one worker ran at 56 instead of 65 frames/s).
 
     def _submit(self, color: Any, depth: Any, name: str | None, kw: dict) -> Any:
         if self._pool is not None:
             return self._pool.submit(self._run_one, color, depth, name, kw)
-        worker = self._workers[self._next]
+        self._collect(timeout=0.0)  # replies already waiting: a worker that has finished is not busy
+        n = len(self._workers)
+        k = min(((self._next + d) % n for d in range(n)), key=lambda w: len(self._workers[w].sent))
+        worker = self._workers[k]
         packed, slot = self._slots.pack([color, depth])
         try:
             worker.conn.send((packed, name, kw))
         except BaseException:
             self._slots.release(slot)
             raise
-        self._next = (self._next + 1) % len(self._workers)
-        return worker, slot
+        key, self._key = self._key, self._key + 1
+        worker.sent.append((key, slot))
+        self._next = (k + 1) % n
+        return key
+
+    def _ready(self, handle: Any) -> bool:
+        return isinstance(handle, Future) or handle in self._done
+
+    def _collect(self, timeout: float | None = None) -> None:
+        """Wait (up to `timeout` s; None: until one does) for the process workers to answer; take one reply
+        from each worker that has."""
+        busy = {w.conn: w for w in self._workers if w.sent}
+        if not busy:
+            return
+        for conn in multiprocessing.connection.wait(list(busy), timeout):
+            w = busy[conn]
+            try:
+                reply = w.receive()
+            except RuntimeError as e:  # the worker is gone: so are the replies to all its frames
+                for key, slot in w.sent:
+                    self._done[key] = ("error", e)
+                    self._slots.release(slot)
+                w.sent.clear()
+                continue
+            key, slot = w.sent.popleft()
+            self._slots.release(slot)
+            self._done[key] = reply
 
     def _result(self, handle: Any) -> FrameResult:
         if isinstance(handle, Future):
             return handle.result()
-        worker, slot = handle
-        try:
-            kind, value = worker.receive()
-        finally:
-            self._slots.release(slot)
+        kind, value = self._done.pop(handle)
         if kind == "error":
             raise value
         return value
@@ -356,12 +390,11 @@ class StreamPipeline:
         for f in futures:
             if not f.cancelled():
                 f.exception()
+        while any(w.sent for w in self._workers):
+            self._collect()
         for h in handles:
             if not isinstance(h, Future):
-                try:
-                    self._result(h)
-                except Exception:  # noqa: BLE001 - a dropped frame's error does not matter any more
-                    pass
+                self._done.pop(h, None)
 
     def map(self, frames: Iterable[FrameLike], **run_options: Any) -> Iterator[FrameResult]:
         """FrameResults for `frames`, in their order; run_options (color_order, conf, iou) go to every run.
@@ -386,7 +419,11 @@ class StreamPipeline:
                     index += 1
                 if not pending:
                     return
-                i, name, handle = pending.popleft()
+                i, name, handle = pending[0]
+                if not self._ready(handle):
+                    self._collect()
+                    continue
+                pending.popleft()
                 try:
                     res = self._result(handle)
                 except Exception as e:  # noqa: BLE001 - re-raised with the frame's position

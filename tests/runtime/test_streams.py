@@ -8,6 +8,7 @@ import multiprocessing
 import os
 import threading
 from multiprocessing import shared_memory
+from pathlib import Path
 
 import cv2
 import numpy as np
@@ -124,6 +125,51 @@ def test_workers_run_concurrently_and_arguments_are_checked(plate_model, monkeyp
                {"workers": "fibres"}):
         with pytest.raises(ValueError):
             StreamPipeline(plate_model, **kw)
+
+
+def test_process_workers_take_frames_when_free_not_in_turn(plate_model, tmp_path, monkeypatch):
+    """Heavy frames at every even index: in strict turns one worker would get them all while the other
+    idled; a frame goes to the worker with the fewest frames in flight, so both take heavy frames."""
+    monkeypatch.syspath_prepend(str(Path(__file__).parent))  # the spawned workers import `paced` too
+    import paced
+
+    log = tmp_path / "ran.txt"
+    frames = []
+    for i, (img, depth, name) in enumerate(_scenes(8)):
+        img = img.copy()
+        img[0, 0, 0] = 250 if i % 2 == 0 else 0  # ms of extra work
+        img[0, 1, 0] = i
+        frames.append((img, depth, name))
+    with StreamPipeline(functools.partial(paced.make, plate_model, str(log)), streams=2, threads_per_stream=1,
+                        max_pending=4) as sp:
+        got = sp.run_all(frames)
+    assert [r.name for r in got] == [n for _, _, n in frames]  # still in order
+    ran: dict[str, set[int]] = {}
+    for line in log.read_text().split("\n"):
+        if line:
+            pid, i = line.split()
+            if int(i) < 8:  # not the warm-up frame
+                ran.setdefault(pid, set()).add(int(i))
+    assert len(ran) == 2 and set().union(*ran.values()) == set(range(8))
+    heavy = [{i for i in idx if i % 2 == 0} for idx in ran.values()]
+    assert all(heavy), ran  # each worker ran some of the heavy frames
+
+
+def test_a_worker_that_dies_fails_its_frames_and_the_stream_closes(plate_model, tmp_path, monkeypatch):
+    monkeypatch.syspath_prepend(str(Path(__file__).parent))
+    import paced
+
+    before = _spawned()
+    frames = [(img.copy(), depth, name) for img, depth, name in _scenes(6)]
+    frames[2][0][0, 0, 1] = 1  # its worker exits while running it
+    with StreamPipeline(functools.partial(paced.make, plate_model, str(tmp_path / "ran.txt")), streams=2,
+                        threads_per_stream=1, max_pending=4) as sp:
+        it = sp.map(frames)
+        assert [next(it).name, next(it).name] == ["frame0.png", "frame1.png"]
+        with pytest.raises(FrameError) as e:
+            next(it)
+        assert e.value.index == 2 and "exited (exit code 3)" in str(e.value)
+    assert not (_spawned() - before)  # the other worker stopped, nothing hangs
 
 
 def _spawned() -> set[int]:
