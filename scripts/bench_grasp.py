@@ -11,6 +11,9 @@ more than --max-occluded), per shape type:
   ok               share of dishes with an ok grasp (and with depth: share with 3-D)
   ms_med           extraction time per detection (median wall-clock ms; includes depth; with
                    --repeat N each detection's fastest of N runs)
+  ms_first_med     with --repeat N: the median of each detection's first run alone, which finds
+                   the caches and branch predictors as the previous detection (another shape,
+                   another crop) left them, as in a pipeline; the repeats run warm
   cpu_ms_med       the same in process CPU time (less sensitive to other load on the machine)
 
 Also reported: how many dishes cut by the image border are rejected ("cut off").
@@ -213,12 +216,14 @@ def run(args: argparse.Namespace) -> dict:
                 cut["touching_rejected"] += int((not g.ok) and g.reason == CUT_OFF_REASON)
                 continue
             dt = dc = db = float("inf")
+            first = None
             gb = None
             for _ in range(max(1, args.repeat)):  # the fastest of --repeat runs: less sensitive to other load
                 t0, c0 = time.perf_counter(), time.process_time()
                 g = extract_grasp(sc.image, box, o.shape, depth=sc.depth_mm, camera=cam, params=params)
                 dt = min(dt, (time.perf_counter() - t0) * 1000.0)
                 dc = min(dc, (time.process_time() - c0) * 1000.0)
+                first = dt if first is None else first
                 if variant is not None:  # B right after A: both see the same machine
                     with variant[1]():
                         t0 = time.perf_counter()
@@ -226,6 +231,7 @@ def run(args: argparse.Namespace) -> dict:
                         db = min(db, (time.perf_counter() - t0) * 1000.0)
             st = stats[o.shape]
             st["ms"].append(dt)
+            st["ms_first"].append(first)
             st["cpu_ms"].append(dc)
             st["ok"].append(g.ok)
             if gb is not None:
@@ -285,6 +291,7 @@ def _row(st: dict, q) -> dict:
         "yaw_med": q(st["yaw"], 50),
         "yaw_p95": q(st["yaw"], 95),
         "ms_med": q(st["ms"], 50),
+        "ms_first_med": q(st["ms_first"], 50),
         "cpu_ms_med": q(st["cpu_ms"], 50),
         **({
             "px_med_b": q(st["px_b"], 50), "px_p95_b": q(st["px_b"], 95), "ms_med_b": q(st["ms_b"], 50),
@@ -295,14 +302,18 @@ def _row(st: dict, q) -> dict:
 
 def print_table(res: dict) -> None:
     cols = ["n", "ok", "ok_3d", "px_med", "px_p95", "mm_med", "mm_p95", "yaw_med", "yaw_p95", "ms_med", "cpu_ms_med"]
+    if res["config"].get("repeat", 1) > 1:
+        cols.insert(cols.index("ms_med") + 1, "ms_first_med")
     if "ms_ratio" in res["rows"].get("all", {}):
         cols += ["px_med_b", "px_p95_b", "ms_med_b", "ms_ratio"]
-    print(f"{'shape':<10}" + "".join(f"{c:>11}" if c == "cpu_ms_med" else f"{c:>9}" for c in cols))
+    width = {c: max(9, len(c) + 2) for c in cols}
+    print(f"{'shape':<10}" + "".join(f"{c:>{width[c]}}" for c in cols))
     for shape, r in res["rows"].items():
         cells = []
         for c in cols:
             v = r[c]
-            cells.append(f"{'-':>9}" if v is None else (f"{v:>9d}" if isinstance(v, int) else f"{v:>9.3g}"))
+            w = width[c]
+            cells.append(f"{'-':>{w}}" if v is None else (f"{v:>{w}d}" if isinstance(v, int) else f"{v:>{w}.3g}"))
         print(f"{shape:<10}" + "".join(cells))
     t = res["targets"]
     print("targets: " + ", ".join(f"{k} <= {v}" for k, v in t.items()))

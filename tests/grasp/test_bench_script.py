@@ -18,6 +18,7 @@ def test_bench_grasp_rows_and_repeat(tmp_path: Path, load_script) -> None:
     assert res["config"]["repeat"] == 2 and res["config"]["cv_threads"] == 1
     row = res["rows"]["all"]
     assert row["n"] > 0 and row["ok"] > 0.5 and row["cpu_ms_med"] > 0 and row["px_med"] is not None
+    assert row["ms_first_med"] >= row["ms_med"] > 0  # the first run is one of the runs the fastest is taken from
 
 
 @pytest.mark.parametrize("flags", [["--compare", '{"work_px": 0}'], ["--compare-numpy"]])
