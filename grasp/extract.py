@@ -234,6 +234,33 @@ one process, fastest of 3; held out 3000 / 9000 / 11000, 2436 detections):
   against 146 us per call, slower on these small convolutions); asking it
   only below a hull score of 0.3 or 0.2 instead of 0.5 (irregular time 0.96x
   / 0.93x, px p95 on 1000 / 5000 / 7000 4.70 -> 4.78 / 5.11).
+
+Third speed pass (interleaved in one process against the numpy forms of the
+two new kernels, fastest of 3):
+
+- cv2.resize's INTER_AREA at a non-integer factor is a generic loop: 130-300
+  us per work crop, on 44 % of the detections (9 % of all extraction time).
+  `kernels.area_resize` applies OpenCV's own weights separably, each output
+  row first as a weighted sum of whole source rows (contiguous, vectorised),
+  then each pixel along the row: 2.3-4x faster, within one grey level of
+  OpenCV on fewer than 1e-3 of the pixels. (The numba area resize tried in
+  the second pass, per output pixel in both directions, was slower.) Also
+  for the circle Hough's edge map and the centroid network's input.
+- `kernels.near_surface`: top_surface_depth's order statistics in one loop
+  (7 against 21 us on a 40 x 40 mask).
+- Together: held out 1.023 -> 0.950 ms (0.93x; square 0.91x, polygon 0.95x,
+  circle 0.96x, irregular and ellipse 0.97x); seeds 5000 1.057 -> 0.983.
+  Accuracy unchanged (99 % of grasps identical; 6 irregular dishes of 240 on
+  seeds 5000 moved by the network's input a grey level apart).
+- Measured, not changed: a detection's first run is ~1.1x its fastest of 3
+  back-to-back (`bench_grasp.py` ms_first_med), about evenly over the shapes
+  and inside the fitters, not the crop or the depth; running the detections
+  grouped by shape recovers only a few per cent of it. `hough_theta_deg` 2 for
+  squares: squares 0.87x (first runs), held-out squares 0.80 / 3.84 -> 0.74 /
+  3.46 px but seeds 5000 0.66 / 5.02 -> 0.84 / 4.20 and yaw p95 on 1000
+  1.01 -> 1.62 deg: all shapes only 0.99x, kept at 1. One symmetry instead of
+  two in the centroid network would halve its 147 us but costs validation p95
+  3.14 -> 3.40 px (grasp-centroid.json), with irregular p95 held out at 5.37.
 """
 
 from __future__ import annotations
