@@ -217,8 +217,20 @@ def train(cfg: TrainConfig | None, resume: str | None = None, verbose: bool = Tr
     max_steps) are taken.
     """
     rank, world = _dist_info()
-    if world > 1 and not dist.is_initialized():
+    owns_group = world > 1 and not dist.is_initialized()
+    if owns_group:
         dist.init_process_group("gloo")
+    try:
+        return _train(cfg, resume, verbose, on_epoch, rank, world)
+    finally:
+        # A process group left to interpreter shutdown can abort the process (gloo's threads outlive
+        # the interpreter); one the caller made is the caller's to destroy.
+        if owns_group and dist.is_initialized():
+            dist.destroy_process_group()
+
+
+def _train(cfg: TrainConfig | None, resume: str | None, verbose: bool,
+           on_epoch: Callable[[int, dict], None] | None, rank: int, world: int) -> dict:
     is_main = rank == 0
     log = Logger(verbose and is_main)
 

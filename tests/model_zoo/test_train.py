@@ -60,7 +60,7 @@ def test_corrupt_checkpoint_is_a_clear_error(tmp_path):
 def test_ddp_two_cpu_processes_keep_replicas_identical(tiny_data, tmp_path):
     script = tmp_path / "ddp.py"
     script.write_text(textwrap.dedent(f"""
-        import hashlib, os, torch, torch.distributed as dist
+        import hashlib, os, sys, torch, torch.distributed as dist
         from edgegrasp.model_zoo.augment import AugmentConfig
         from edgegrasp.model_zoo import train as T
         captured = {{}}
@@ -69,9 +69,11 @@ def test_ddp_two_cpu_processes_keep_replicas_identical(tiny_data, tmp_path):
             orig(self, model)
             captured['model'] = model
         T.ModelEMA.update = spy
+        dist.init_process_group("gloo")  # the script's own group: train() uses it and leaves it alive
         cfg = T.TrainConfig(data={str(tiny_data)!r}, epochs=1, batch=4, imgsz=64, workers=0, out={str(tmp_path / 'ddp')!r},
                             threads=1, max_steps=2, augment=AugmentConfig(degrees=0.0))
         T.train(cfg, verbose=False)
+        assert dist.is_initialized()
         # parameters, not BatchNorm running stats: DDP re-broadcasts rank 0's buffers at every forward,
         # so each rank's last local update of them is discarded anyway
         params = dict(captured['model'].named_parameters())
@@ -80,7 +82,10 @@ def test_ddp_two_cpu_processes_keep_replicas_identical(tiny_data, tmp_path):
         dist.all_gather_object(hashes, h)
         if dist.get_rank() == 0:
             print('HASHES', hashes)
+        dist.barrier()
         dist.destroy_process_group()
+        sys.stdout.flush()
+        os._exit(0)  # no interpreter teardown beside gloo's exiting threads (a rare SIGABRT there)
     """))
     env = {**os.environ, "OMP_NUM_THREADS": "1"}
     with socket.socket() as s:  # a free loopback port for the rendezvous
@@ -96,6 +101,32 @@ def test_ddp_two_cpu_processes_keep_replicas_identical(tiny_data, tmp_path):
     hashes = eval(line[len("HASHES "):])
     assert len(hashes) == 2 and hashes[0] == hashes[1]
 
+
+def test_train_destroys_only_the_process_group_it_made(monkeypatch):
+    """Under torchrun train() makes the gloo group when nobody has and destroys it when it ends, error or
+    not (one left to interpreter shutdown can abort the process); a group the caller made stays."""
+    import torch.distributed as dist
+
+    from edgegrasp.model_zoo import train as T
+
+    calls, alive = [], [False]
+    monkeypatch.setattr(T, "_dist_info", lambda: (0, 2))
+    monkeypatch.setattr(dist, "is_initialized", lambda: alive[0])
+    monkeypatch.setattr(dist, "init_process_group", lambda backend: (calls.append("init"), alive.__setitem__(0, True)))
+    monkeypatch.setattr(dist, "destroy_process_group", lambda: (calls.append("destroy"), alive.__setitem__(0, False)))
+
+    def failing(*a):
+        raise RuntimeError("a step failed")
+
+    monkeypatch.setattr(T, "_train", failing)
+    with pytest.raises(RuntimeError, match="a step failed"):
+        T.train(None)
+    assert calls == ["init", "destroy"] and not alive[0]
+    monkeypatch.setattr(T, "_train", lambda *a: {"ok": True})
+    alive[0] = True  # the caller's own group
+    calls.clear()
+    assert T.train(None) == {"ok": True}
+    assert calls == [] and alive[0]
 
 @pytest.mark.parametrize("scale, closing", [
     ((0.5, 1.5), (0.8, 1.2)),   # the default range narrows to 0.8-1.2
