@@ -3,7 +3,8 @@
 `extract_grasp` never raises on bad input data (an empty, degenerate,
 non-finite or out-of-image box, an image of the wrong shape, an OpenCV
 error on a strange crop): it returns `Grasp.failed(shape, reason)`. Only
-programming errors (an unknown shape name) raise.
+programming errors (an unknown shape name, a camera that is not a
+`CameraIntrinsics`) raise.
 
 Meaning of `ok` and `reason`: `ok` is about the 2-D grasp. A grasp found in
 pixels stays ok when depth is missing or unusable; `reason` then carries a
@@ -337,6 +338,9 @@ def extract_grasp_geometry(
     """As `extract_grasp`, also returning the fitted dish geometry (None when the grasp failed)."""
     shape = ShapeType.parse(shape)
     p = params or _DEFAULT_PARAMS
+    if camera is not None and not isinstance(camera, CameraIntrinsics):
+        raise TypeError(f"camera: expected CameraIntrinsics or None, got {type(camera).__name__}"
+                        + (" (CameraIntrinsics.from_dict makes one)" if isinstance(camera, dict) else ""))
     try:
         img = np.asarray(image)
         if img.ndim not in (2, 3) or img.shape[0] == 0 or img.shape[1] == 0:

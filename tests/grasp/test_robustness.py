@@ -121,9 +121,13 @@ def test_extract_grasps_follows_detections_and_shapes() -> None:
     assert [g.shape for g in by_dict] == [ShapeType.CIRCLE, ShapeType.SQUARE]
 
 
-def test_unknown_shape_is_a_programming_error() -> None:
+def test_programming_errors_raise() -> None:
+    """An unknown shape name, a camera that is not CameraIntrinsics: the caller's bug, not bad data."""
     with pytest.raises(ValueError):
         extract_grasp(_img(), [10, 10, 60, 60], "banana")
+    img = np.zeros((60, 60, 3), np.uint8)
+    with pytest.raises(TypeError, match="CameraIntrinsics.from_dict"):
+        extract_grasp(img, (10, 10, 40, 40), "circle", camera={"fx": 100.0, "fy": 100.0, "cx": 30.0, "cy": 30.0})
 
 
 def test_grasp_serialises() -> None:
