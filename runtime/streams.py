@@ -140,6 +140,7 @@ class _Worker:
 
     def __init__(self, ctx, make, threads: int, pipeline_options: dict[str, Any]) -> None:
         self.sent: deque[tuple[int, str | None]] = deque()  # (frame key, slot) sent, reply not yet received
+        self.alive = True
         self.conn, child = ctx.Pipe(duplex=True)
         self.process = ctx.Process(target=_worker_main, args=(child, make, threads, pipeline_options),
                                    name="edgegrasp-stream", daemon=True)
@@ -328,17 +329,18 @@ class StreamPipeline:
                         f"got {type(frame).__name__}")
 
     # A frame in flight is a Future (threads) or a frame key (processes); the methods below are all that
-    # differs between the two. Process workers take each frame on the worker with the fewest frames in
-    # flight, and their replies are collected from whichever worker answers first: with strict turns a
-    # worker that drew the heavy frames (many dishes) held back the other, which sat idle (a bench feed
-    # whose heavy scenes all fell on one worker ran at 56 instead of 65 frames/s).
+    # differs between the two. Process replies are collected from whichever worker answers first and
+    # handed out in frame order.
 
     def _submit(self, color: Any, depth: Any, name: str | None, kw: dict) -> Any:
         if self._pool is not None:
             return self._pool.submit(self._run_one, color, depth, name, kw)
         self._collect(timeout=0.0)  # replies already waiting: a worker that has finished is not busy
         n = len(self._workers)
-        k = min(((self._next + d) % n for d in range(n)), key=lambda w: len(self._workers[w].sent))
+        alive = [k for k in ((self._next + d) % n for d in range(n)) if self._workers[k].alive]
+        if not alive:
+            raise RuntimeError("every stream worker process has exited")
+        k = min(alive, key=lambda w: len(self._workers[w].sent))
         worker = self._workers[k]
         packed, slot = self._slots.pack([color, depth])
         try:
@@ -365,6 +367,7 @@ class StreamPipeline:
             try:
                 reply = w.receive()
             except RuntimeError as e:  # the worker is gone: so are the replies to all its frames
+                w.alive = False  # the others take the frames from now on
                 for key, slot in w.sent:
                     self._done[key] = ("error", e)
                     self._slots.release(slot)

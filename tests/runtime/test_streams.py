@@ -155,7 +155,7 @@ def test_process_workers_take_frames_when_free_not_in_turn(plate_model, tmp_path
     assert all(heavy), ran  # each worker ran some of the heavy frames
 
 
-def test_a_worker_that_dies_fails_its_frames_and_the_stream_closes(plate_model, tmp_path, monkeypatch):
+def test_a_worker_that_dies_fails_its_frames_and_the_others_go_on(plate_model, tmp_path, monkeypatch):
     monkeypatch.syspath_prepend(str(Path(__file__).parent))
     import paced
 
@@ -169,7 +169,13 @@ def test_a_worker_that_dies_fails_its_frames_and_the_stream_closes(plate_model, 
         with pytest.raises(FrameError) as e:
             next(it)
         assert e.value.index == 2 and "exited (exit code 3)" in str(e.value)
-    assert not (_spawned() - before)  # the other worker stopped, nothing hangs
+        assert [r.name for r in sp.run_all(frames[3:])] == ["frame3.png", "frame4.png", "frame5.png"]  # on the other
+        frames[4][0][0, 0, 1] = 1
+        with pytest.raises(FrameError, match="exited"):
+            sp.run_all(frames[4:5])
+        with pytest.raises(RuntimeError, match="every stream worker process has exited"):
+            sp.run_all(frames[:1])
+    assert not (_spawned() - before)  # nothing hangs and nothing is left behind
 
 
 def _spawned() -> set[int]:
