@@ -282,6 +282,7 @@ from edgegrasp.results import Detections, Grasp, ShapeType
 
 CUT_OFF_REASON = "cut off by the image border"
 _DEFAULT_PARAMS = GraspParams()  # frozen: one shared instance
+_SQUARE3 = np.ones((3, 3), np.uint8)
 
 
 @dataclass
@@ -458,7 +459,7 @@ def _grasp_depth(depth, u, v, center, rim, outline, scale, p: GraspParams):
     mask = np.zeros(((y1 - y0 + st - 1) // st, (x1 - x0 + st - 1) // st), np.uint8)
     cv2.fillPoly(mask, [np.round((outline - (x0, y0)) * (4.0 / st)).astype(np.int32).reshape(-1, 1, 2)], 1, cv2.LINE_8, 2)
     if min(mask.shape) > 6:  # keep off the outline itself (mixed and dropped-out depth)
-        mask = cv2.erode(mask, np.ones((3, 3), np.uint8))
+        mask = cv2.erode(mask, _SQUARE3)
     return top_surface_depth(dd[y0:y1:st, x0:x1:st], mask.view(bool), (0, 0), scale, p)
 
 

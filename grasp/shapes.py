@@ -283,7 +283,7 @@ class Crop:
         # The two Otsu classes' contrast sets the scale of the dish's outline gradient.
         contrast = self.otsu_split[1]
         # A step of height C gives a Sobel-3 gradient of about 4 C: keep edges above a fraction of it.
-        high = float(np.clip(p.canny_auto_high * 4.0 * contrast, p.canny_min_high, p.canny_max_high))
+        high = float(min(max(p.canny_auto_high * 4.0 * contrast, p.canny_min_high), p.canny_max_high))  # np.clip: 4 us
         return high * p.canny_low_ratio, high
 
     @cached_property
