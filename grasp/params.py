@@ -114,6 +114,12 @@ class GraspParams:
     circle_refine_band_px: float = 3.0
     """Least-squares refinement uses the Canny pixels within this distance of the Hough circle."""
     circle_refine_iters: int = 2
+    circle_tilted_aspect: float = 0.9
+    """A round dish seen at an angle is an ellipse: when no circle fits a box whose short side is under
+    this fraction of its long side, the ellipse fitter takes it (the rim point nearest the top of the
+    image; with note_method the reason says so). Only with use_fallbacks; 0 = never. On the real
+    tableware photos' round dishes (truth boxes, 672 whole ones, 478 of them with boxes under 0.85)
+    circles fitted 113 and ellipses 502; on the synthetic top-down scenes no box is that flat."""
 
     # ---- lines (square, irregular) ---------------------------------------
     hough_rho: float = 1.0

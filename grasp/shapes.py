@@ -1206,8 +1206,26 @@ def fit_irregular(crop: Crop) -> ShapeFit:
     return ShapeFit(center, yaw, center.copy(), ec, ea, rim=False, note=note, outline=hull)
 
 
+def fit_round(crop: Crop) -> ShapeFit:
+    """The circle class: `fit_circle`, or for a box too flat for a circle seen from above, when no circle
+    fits, `fit_ellipse` (the round rim seen at an angle; `GraspParams.circle_tilted_aspect`)."""
+    try:
+        return fit_circle(crop)
+    except NoGrasp:
+        p, b = crop.params, crop.box
+        w, h = b[2] - b[0], b[3] - b[1]
+        if not (p.use_fallbacks and min(w, h) < p.circle_tilted_aspect * max(w, h)):
+            raise
+    try:
+        fit = fit_ellipse(crop)
+    except NoGrasp:
+        raise NoGrasp("no plausible circle in the box, nor an ellipse of its rim seen at an angle") from None
+    fit.note = "round rim seen at an angle: fitted as an ellipse" + (f" ({fit.note})" if fit.note else "")
+    return fit
+
+
 FITTERS = {
-    "circle": fit_circle,
+    "circle": fit_round,
     "square": fit_square,
     "polygon": fit_polygon,
     "ellipse": fit_ellipse,

@@ -58,6 +58,30 @@ def test_circle_on_plain_background_and_gray_input() -> None:
     assert g.ok and np.hypot(g.u - 100.3, g.v - (90.7 - 40.2)) < 1.0
 
 
+
+@pytest.mark.parametrize("seed,ratio", [(20, 0.55), (21, 0.7), (22, 0.8)])
+def test_round_dish_seen_at_an_angle_is_fitted_as_an_ellipse(seed: int, ratio: float) -> None:
+    """A plate photographed from the side: its rim is an ellipse with a level major axis, in a box too
+    flat for a circle. The circle class then takes the ellipse's rim point nearest the top (the far rim)."""
+    img, rng = scene(seed)
+    xc, yc, a = 120.0, 100.0, 64.0
+    pts = D.ellipse_pts(xc, yc, a, a * ratio, 0.0)
+    D.dish(img, pts, rng)
+    img = D.noise(img, rng)
+    g = extract_grasp(img, D.bbox(pts), "circle", params=GraspParams(note_method=True))
+    assert g.ok and "seen at an angle" in g.reason
+    assert np.hypot(g.u - xc, g.v - (yc - a * ratio)) < PX_TOL
+    assert yaw_err(g.yaw_deg, -90.0, 180.0) < YAW_TOL  # the jaws close along the image's vertical
+    off = extract_grasp(img, D.bbox(pts), "circle", params=GraspParams(circle_tilted_aspect=0.0))
+    assert not off.ok and off.reason == "no plausible circle in the box"
+    # seen from above (a square box) nothing changes: the circle path
+    img2, rng2 = scene(seed + 10)
+    pts2 = D.circle_pts(xc, yc, 45.0)
+    D.dish(img2, pts2, rng2)
+    g2 = extract_grasp(D.noise(img2, rng2), D.bbox(pts2), "circle", params=GraspParams(note_method=True))
+    assert g2.ok and "seen at an angle" not in (g2.reason or "") and np.hypot(g2.u - xc, g2.v - (yc - 45.0)) < PX_TOL
+
+
 # ------------------------------------------------------------------ square
 
 
