@@ -102,7 +102,7 @@ class QuantizationInfo:
             "target": self.target,
             "images": self.images,
             "activations": "int8 symmetric" if self.target == "tensorrt" else "uint8 asymmetric",
-            "weights": "int8 symmetric per-channel",
+            "weights": "int8 symmetric per-channel" + ("" if self.target == "tensorrt" else ", 7-bit range"),
             "excluded_nodes": len(self.excluded),
             "float_convs": list(self.float_convs),
             "quantize_nodes": self.quantize_nodes,
@@ -336,7 +336,11 @@ def quantize(
             calibration_data_reader=None,
             quant_format=QuantFormat.QDQ,
             per_channel=True,
-            reduce_range=False,
+            # 7-bit weights on the CPU target: on x86 CPUs without VNNI (AVX2, AVX-512F) onnxruntime's
+            # u8 x s8 kernels add pairs of products in int16 and saturate. Measured on an AVX2 EPYC,
+            # yolo-gs-synth INT8 mAP@0.5:0.95 71.97 (full range) against 74.74 (FP32 75.38); the file
+            # made on an AVX-512 VNNI Xeon had scored 75.24 there. TensorRT's S8S8 is not affected.
+            reduce_range=not trt,
             activation_type=QuantType.QInt8 if trt else QuantType.QUInt8,
             weight_type=QuantType.QInt8,
             nodes_to_exclude=list(tail.nodes),

@@ -26,7 +26,10 @@ from edgegrasp.export.calibration import CalibrationSet, load_bgr, preprocess_im
 from edgegrasp.export.errors import ExportError
 from edgegrasp.runtime.nms import MAP_CONF, MAP_IOU
 
-TOLERANCE = 1e-4
+# Relative to max(1, |ref|): float noise through ~100 layers, not export bugs (those are O(1) wrong).
+# 1e-4 held on the AVX-512 Xeon the models were first shipped from; on an AVX2 EPYC the same
+# yolo-gs-relu-synth export differed from PyTorch by 3.1e-3 at |ref| ~ 27 (1.14x that bound).
+TOLERANCE = 3e-4
 
 
 @dataclass

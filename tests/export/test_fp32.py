@@ -9,6 +9,7 @@ import textwrap
 
 import numpy as np
 import onnx
+import onnx.numpy_helper
 import pytest
 
 from edgegrasp.export import check_single_file, export_fp32, read_metadata, save_model
@@ -34,6 +35,21 @@ def test_every_variant_exports_with_matching_outputs(tmp_path, variant, ckpt_pat
     cmp = compare(ref, out)
     assert cmp.ok, cmp.to_dict()
 
+
+
+def test_verification_catches_a_slightly_wrong_graph(tmp_path, ckpt_path, fp32_path):
+    """One conv's weights 2 % off (a wrong fold, a dropped bias would be worse) fails the comparison."""
+    model = onnx.load(str(fp32_path))
+    conv = next(n for n in model.graph.node if n.op_type == "Conv")
+    init = next(t for t in model.graph.initializer if t.name == conv.input[1])
+    w = onnx.numpy_helper.to_array(init) * 1.02
+    init.CopyFrom(onnx.numpy_helper.from_array(w.astype(np.float32), init.name))
+    bad = tmp_path / "bad.onnx"
+    onnx.save(model, str(bad))
+    x = scenes(2)
+    ref = run_torch(load_checkpoint(ckpt_path).build(), x)
+    assert compare(ref, run_onnx(fp32_path, x)).ok
+    assert not compare(ref, run_onnx(bad, x)).ok
 
 def test_single_self_contained_file(fp32_path):
     assert [p.name for p in fp32_path.parent.iterdir() if p.name.startswith("tiny_fp32")] == ["tiny_fp32.onnx"]
