@@ -115,9 +115,9 @@ def top_surface_depth(
         z, n = kernels.near_surface(win, sel, float(p.depth_near_percentile), p.depth_near_tol_m / float(depth_scale))
         unit = float(depth_scale)
     else:
-        m = depth_to_metres(win if sel is _EVERY else win[sel], depth_scale).ravel()
-        m = m[np.isfinite(m)]
-        z, n = kernels.near_surface_np(m.reshape(1, -1), _EVERY, float(p.depth_near_percentile), p.depth_near_tol_m)
+        # float metres: holes become NaN, which the statistic's "> 0" drops
+        z, n = kernels.near_surface_np(depth_to_metres(win, depth_scale), sel, float(p.depth_near_percentile),
+                                       p.depth_near_tol_m)
         unit = 1.0
     if n < max(1, p.depth_min_valid):
         return None, "depth: no valid depth at the grasp point (holes)"

@@ -221,9 +221,9 @@ def run(args: argparse.Namespace) -> dict:
             for _ in range(max(1, args.repeat)):  # the fastest of --repeat runs: less sensitive to other load
                 t0, c0 = time.perf_counter(), time.process_time()
                 g = extract_grasp(sc.image, box, o.shape, depth=sc.depth_mm, camera=cam, params=params)
-                dt = min(dt, (time.perf_counter() - t0) * 1000.0)
+                ms = (time.perf_counter() - t0) * 1000.0
                 dc = min(dc, (time.process_time() - c0) * 1000.0)
-                first = dt if first is None else first
+                dt, first = min(dt, ms), ms if first is None else first
                 if variant is not None:  # B right after A: both see the same machine
                     with variant[1]():
                         t0 = time.perf_counter()
