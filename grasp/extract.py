@@ -379,6 +379,9 @@ def extract_grasp_geometry(
         return Grasp.failed(shape, f"grasp extraction error: {type(e).__name__}: {str(e).strip()[:120]}"), None
 
     u, v = float(fit.point[0]) + cx0, float(fit.point[1]) + cy0
+    if p.reject_cut_off and p.square_cut_overshoot_px > 0 and shape is ShapeType.SQUARE:
+        if _overshoot(fit, cx0, cy0, W, H) > p.square_cut_overshoot_px:
+            return Grasp.failed(shape, CUT_OFF_REASON), None
     if not (math.isfinite(u) and math.isfinite(v) and math.isfinite(fit.yaw_deg)) or not (-1 <= u <= W and -1 <= v <= H):
         return Grasp.failed(shape, "grasp point outside the image"), None
     center = (float(fit.center[0]) + cx0, float(fit.center[1]) + cy0)
@@ -393,6 +396,17 @@ def extract_grasp_geometry(
         camera_xyz=cam_xyz, robot_xyz=rob_xyz, reason=_join(fit.note if p.note_method else None, depth_note),
     )  # fmt: skip
     return g, geom
+
+
+def _overshoot(fit: "_shapes.ShapeFit", cx0: float, cy0: float, W: int, H: int) -> float:
+    """How far (px) the fitted rectangle (centre, closing axis yaw, extents) reaches beyond the image's
+    pixel centres 0 .. W - 1, 0 .. H - 1 (negative: how far inside it stays)."""
+    t = math.radians(fit.yaw_deg)
+    c, s = abs(math.cos(t)), abs(math.sin(t))
+    hx = 0.5 * (fit.extent_closing * c + fit.extent_across * s)
+    hy = 0.5 * (fit.extent_closing * s + fit.extent_across * c)
+    x, y = float(fit.center[0]) + cx0, float(fit.center[1]) + cy0
+    return max(hx - x, hy - y, x + hx - (W - 1), y + hy - (H - 1))
 
 
 def _work_crop(img: np.ndarray, box, camera: CameraIntrinsics | None, p: GraspParams):

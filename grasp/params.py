@@ -30,6 +30,13 @@ class GraspParams:
     three columns / rows: enough that a detector box a couple of pixels short of the border still
     counts (synthetic scenes, boxes jittered +-2 px: all 248 cut dishes refused, 9 of 817 whole
     dishes touching the border refused too)."""
+    square_cut_overshoot_px: float = 4.0
+    """A square whose fitted rectangle reaches more than this beyond the image is cut off by the border
+    even when its box is not: detector boxes of cut dishes often end a few pixels short of the border,
+    and the square fitter is the one whose sides may leave the box (snapped to the outermost straight
+    edges). Held out (seeds 3000, 9000, 11000), boxes from weights/yolo-gs-synth_int8.onnx: whole squares
+    reached at most 3.6 px past the image, 9 of the 19 cut squares the box test let through 3.9-13 px;
+    tuning seeds 5000 and 1000: whole at most 2.9, 4 of 10 cut ones 6.2-10.3. 0 = no such test."""
     min_box_px: float = 6.0
     """Boxes with a side shorter than this fail ("box too small")."""
     box_pixel_edges: bool = True

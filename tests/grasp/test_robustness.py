@@ -90,6 +90,28 @@ def test_dish_cut_off_by_the_border_is_refused(side: str) -> None:
     assert g2.reason != CUT_OFF_REASON
 
 
+@pytest.mark.parametrize("seed", [0, 3])
+def test_square_whose_fit_runs_past_the_border_is_refused_behind_a_short_box(seed: int) -> None:
+    # A turned square cut by the right border, its box ending 5 px short of it (as detector boxes
+    # of cut dishes often do): the box test passes it, the fitted rectangle reaches past the image.
+    rng = np.random.default_rng(seed)
+    img = D.background(120, 160, rng)
+    pts = D.regular_polygon_pts(135, 60, 34, 4, 20)
+    D.dish(img, pts, rng)
+    box = D.bbox(pts)
+    assert box[2] > 160  # the dish is cut
+    box[2] = 154.0
+    g = extract_grasp(img, box, "square")
+    assert not g.ok and g.reason == CUT_OFF_REASON
+    assert extract_grasp(img, box, "square", params=GraspParams(square_cut_overshoot_px=0)).ok  # the test off
+    # the same square whole, 5 px clear of the border, keeps its grasp
+    img2 = D.background(120, 160, rng)
+    pts2 = D.regular_polygon_pts(120, 60, 34, 4, 20)
+    D.dish(img2, pts2, rng)
+    assert D.bbox(pts2)[2] <= 155
+    assert extract_grasp(img2, D.bbox(pts2), "square").ok
+
+
 def test_box_near_but_clear_of_the_border_is_accepted() -> None:
     rng = np.random.default_rng(5)
     img = D.background(120, 160, rng)
