@@ -262,6 +262,23 @@ two new kernels, fastest of 3):
   1.01 -> 1.62 deg: all shapes only 0.99x, kept at 1. One symmetry instead of
   two in the centroid network would halve its 147 us but costs validation p95
   3.14 -> 3.40 px (grasp-centroid.json), with irregular p95 held out at 5.37.
+
+Detector boxes (session 11, `bench_grasp.py --model weights/yolo-gs-synth_int8.onnx`):
+
+- Cut dishes behind short boxes: a square's fitted rectangle (turned squares
+  are fitted whole from their visible sides) that reaches more than
+  `square_cut_overshoot_px` past the image refuses the grasp as cut off.
+  Held out 583 -> 591 of 622 cut dishes refused, whole dishes unchanged. Only
+  squares: circles and ellipses stay inside their box (the cut ones reached at
+  most -1.2 px past the image), a polygon's minimum-area rectangle has corners
+  outside the dish (whole hexagons near the border reached 13-28 px past it),
+  and one whole irregular hull reached 10.8 px past it.
+- The irregular tail with detector boxes is the boxes' (seeds 5000 + 1000:
+  chopsticks 41 of 93 over 6 px against their truth boxes' 2.2 / 7.1 median
+  / p95; box IoU median 0.78, short and long on either end alike). Tried:
+  every irregular box grown 10 / 20 % (over-6 count 75 -> 88 / 89), box_weight
+  0.5 / 1 / 1.5 (median 1.43 -> 1.30-1.31, p95 13.3 -> 12.6-13.0, truth-box
+  p95 4.36 -> 4.83 / 4.36 / 4.35): nothing that moves the tail.
 """
 
 from __future__ import annotations
