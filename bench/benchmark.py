@@ -176,7 +176,7 @@ class BenchResult:
                 r["model"], r["precision"], str(r["threads"]), f"{r['file_mb']:.2f}", _fmt(r.get("load_ms"), 1),
                 _fmt(mem.get("peak_delta_mb"), 1), _fmt(inf["p50_ms"], 2), _fmt(inf["p95_ms"], 2), _fmt(inf["fps"], 1),
                 _fmt(pipe["p50_ms"], 2), _fmt(pipe["p95_ms"], 2), _fmt(pipe["fps"], 1),
-                _fmt(pipe.get("grasp_ms_per_detection_p50"), 3), _fmt(ratio.get("inference_p50"), 2, "x"), _fmt(ratio.get("pipeline_p50"), 2, "x"),
+                _fmt(pipe.get("grasp_ms_per_detection"), 3), _fmt(ratio.get("inference_p50"), 2, "x"), _fmt(ratio.get("pipeline_p50"), 2, "x"),
             ])
         return rows
 
@@ -185,10 +185,11 @@ class BenchResult:
 
 
 def _per_detection(stage_ms: list[float], detections: list[int]) -> float | None:
-    """Median over frames with detections of the stage's ms divided by the frame's detections: what a
-    detection costs inside the pipeline (after inference has had the caches), not in a loop of its own."""
-    v = [ms / n for ms, n in zip(stage_ms, detections) if n > 0]
-    return round(float(np.median(v)), 4) if v else None
+    """The stage's time over all timed frames divided by their detections: the mean cost of a
+    detection inside the pipeline, after inference has had the caches (refused ones, e.g. cut off by
+    the border, count too: they are part of the stage's work)."""
+    n = sum(detections)
+    return round(float(sum(stage_ms)) / n, 4) if n else None
 
 
 def _fmt(v: Any, nd: int = 2, suffix: str = "") -> str:
@@ -323,7 +324,7 @@ def run_benchmark(
             "pipeline": {**summarize(u.total),
                          "stages_p50_ms": {k: round(float(np.median(v)), 4) if v else None for k, v in u.stages.items()},
                          "detections_mean": round(float(np.mean(u.detections)), 3) if u.detections else 0.0,
-                         "grasp_ms_per_detection_p50": _per_detection(u.stages.get("grasp_ms", []), u.detections),
+                         "grasp_ms_per_detection": _per_detection(u.stages.get("grasp_ms", []), u.detections),
                          "grasps_ok_mean": round(float(np.mean(u.grasps_ok)), 3) if u.grasps_ok else 0.0,
                          "grasps": pipeline},
         }

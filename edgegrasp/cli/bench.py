@@ -74,7 +74,7 @@ def bench(
 
     from edgegrasp.bench.env import environment_lines
 
-    console = Console(file=sys.stdout, width=max(140, Console().width))
+    console = Console(file=sys.stdout, width=max(160, Console().width))
     table = Table(title=f"onnxruntime CPU, {runs} runs after {warmup} warm-up, {result.settings['frames']}")
     for col in result.HEADERS:
         table.add_column(col, justify="left" if col in ("model", "precision") else "right",
@@ -86,8 +86,8 @@ def bench(
     console.print(table)
     console.print("ms: median (p50) and 95th percentile per frame; FPS = 1000 / p50; inf = session.run alone; "
                   "pipe = preprocess + inference + NMS" + (" + grasps" if grasps else "") + "; "
-                  + ("grasp / det = the grasp stage's ms (extraction and pick plan) per detection, median over "
-                     "frames; " if grasps else "") +
+                  + ("grasp / det = the grasp stage's ms (extraction and pick plan) over all frames / their "
+                     "detections; " if grasps else "") +
                   "ratios against the first model at the same thread count.", highlight=False)
     if memory:
         console.print("peak MB: peak RSS added by the model, measured alone in a fresh process.", highlight=False)

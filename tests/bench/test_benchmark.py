@@ -61,7 +61,7 @@ def test_benchmark_json_has_every_field_and_interleaves(make_toy, bench_dir, fra
             assert 0 < r[part]["p50_ms"] <= r[part]["p95_ms"]
         assert set(r["pipeline"]["stages_p50_ms"]) == {"preprocess_ms", "inference_ms", "nms_ms", "grasp_ms"}
         assert r["pipeline"]["detections_mean"] > 0  # the toy predicts the first scene's boxes: NMS + grasps ran
-        assert 0 < r["pipeline"]["grasp_ms_per_detection_p50"] <= r["pipeline"]["p95_ms"]
+        assert 0 < r["pipeline"]["grasp_ms_per_detection"] <= r["pipeline"]["p95_ms"]
         mem = r["memory"]
         assert "error" not in mem, mem
         assert mem["peak_delta_mb"] >= mem["loaded_delta_mb"] >= 0 and mem["load_ms"] > 0
@@ -119,7 +119,7 @@ def test_bench_cli_table_and_bad_input(make_toy):
     assert r.exit_code == 2 and "--threads" in r.output
 
 
-def test_grasp_ms_per_detection_is_the_median_over_frames_with_detections():
-    # frames of 4 ms / 2 detections, 9 ms / 3, 1 ms / 1 and one frame without detections (left out)
-    assert _per_detection([4.0, 9.0, 1.0, 0.3], [2, 3, 1, 0]) == 2.0
+def test_grasp_ms_per_detection_is_the_stage_time_over_all_detections():
+    # frames of 4 ms / 2 detections, 9 ms / 3, 1 ms / 1 and 0.3 ms / none: 14.3 ms over 6
+    assert _per_detection([4.0, 9.0, 1.0, 0.3], [2, 3, 1, 0]) == pytest.approx(14.3 / 6, abs=1e-4)
     assert _per_detection([0.2, 0.1], [0, 0]) is None
