@@ -279,6 +279,18 @@ Detector boxes (session 11, `bench_grasp.py --model weights/yolo-gs-synth_int8.o
   every irregular box grown 10 / 20 % (over-6 count 75 -> 88 / 89), box_weight
   0.5 / 1 / 1.5 (median 1.43 -> 1.30-1.31, p95 13.3 -> 12.6-13.0, truth-box
   p95 4.36 -> 4.83 / 4.36 / 4.35): nothing that moves the tail.
+
+Time inside the pipeline (session 11):
+
+- After inference a detection costs more: on the 8 bench frames
+  (`edgegrasp bench`, one-thread pipeline) 1.42 ms median per ok grasp,
+  against 1.17 ms for the same detections back to back (1.22x): onnxruntime's
+  activations evict what the fitters had in the caches.
+- Tried and dropped: a frame's detections on 2 threads (a thread pool in
+  extract_grasps; OpenCV, the kernels and onnxruntime release the GIL):
+  identical grasps but 1.08x slower on the 4.45 dishes of seeds 5000's
+  frames and 1.13x on the bench frames: the Python glue and numpy's small
+  calls hold the GIL most of the time.
 """
 
 from __future__ import annotations
