@@ -324,7 +324,7 @@ def run_benchmark(
             "pipeline": {**summarize(u.total),
                          "stages_p50_ms": {k: round(float(np.median(v)), 4) if v else None for k, v in u.stages.items()},
                          "detections_mean": round(float(np.mean(u.detections)), 3) if u.detections else 0.0,
-                         "grasp_ms_per_detection": _per_detection(u.stages.get("grasp_ms", []), u.detections),
+                         "grasp_ms_per_detection": _per_detection(u.stages.get("grasp_ms", []), u.detections) if pipeline else None,
                          "grasps_ok_mean": round(float(np.mean(u.grasps_ok)), 3) if u.grasps_ok else 0.0,
                          "grasps": pipeline},
         }

@@ -123,3 +123,12 @@ def test_grasp_ms_per_detection_is_the_stage_time_over_all_detections():
     # frames of 4 ms / 2 detections, 9 ms / 3, 1 ms / 1 and 0.3 ms / none: 14.3 ms over 6
     assert _per_detection([4.0, 9.0, 1.0, 0.3], [2, 3, 1, 0]) == pytest.approx(14.3 / 6, abs=1e-4)
     assert _per_detection([0.2, 0.1], [0, 0]) is None
+
+
+def test_no_grasp_cost_per_detection_without_grasps(make_toy, bench_dir, frames):
+    specs = resolve_models([str(make_toy(name="bench-nograsp-fp32.onnx"))], bench_dir)
+    res = run_benchmark(specs, threads=[1], runs=2, warmup=0, frames=frames[0], frames_desc=frames[1],
+                        memory=False, pipeline=False)
+    r = res.to_dict()["results"][0]
+    assert r["pipeline"]["detections_mean"] > 0 and r["pipeline"]["grasp_ms_per_detection"] is None
+    assert res.table_rows()[0][res.HEADERS.index("grasp / det")] == "-"
