@@ -176,7 +176,8 @@ class BenchResult:
                 r["model"], r["precision"], str(r["threads"]), f"{r['file_mb']:.2f}", _fmt(r.get("load_ms"), 1),
                 _fmt(mem.get("peak_delta_mb"), 1), _fmt(inf["p50_ms"], 2), _fmt(inf["p95_ms"], 2), _fmt(inf["fps"], 1),
                 _fmt(pipe["p50_ms"], 2), _fmt(pipe["p95_ms"], 2), _fmt(pipe["fps"], 1),
-                _fmt(pipe.get("grasp_ms_per_detection"), 3), _fmt(ratio.get("inference_p50"), 2, "x"), _fmt(ratio.get("pipeline_p50"), 2, "x"),
+                _fmt(pipe.get("grasp_ms_per_detection"), 3),
+                _fmt(ratio.get("inference_p50"), 2, "x"), _fmt(ratio.get("pipeline_p50"), 2, "x"),
             ])
         return rows
 
@@ -324,7 +325,8 @@ def run_benchmark(
             "pipeline": {**summarize(u.total),
                          "stages_p50_ms": {k: round(float(np.median(v)), 4) if v else None for k, v in u.stages.items()},
                          "detections_mean": round(float(np.mean(u.detections)), 3) if u.detections else 0.0,
-                         "grasp_ms_per_detection": _per_detection(u.stages.get("grasp_ms", []), u.detections) if pipeline else None,
+                         "grasp_ms_per_detection":
+                             _per_detection(u.stages["grasp_ms"], u.detections) if pipeline else None,
                          "grasps_ok_mean": round(float(np.mean(u.grasps_ok)), 3) if u.grasps_ok else 0.0,
                          "grasps": pipeline},
         }
