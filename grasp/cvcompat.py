@@ -33,6 +33,8 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from edgegrasp.grasp import kernels
+
 CV_MAJOR = int(cv2.__version__.split(".")[0])
 
 
@@ -153,8 +155,7 @@ def fit_ellipse(points: np.ndarray) -> Ellipse:
     if a - b > 0.02 * a and len(pts) >= 5:
         t = math.radians(major)
         c, s = math.cos(t), math.sin(t)
-        rel = pts - np.array([cx, cy], np.float32)
-        (sxx, sxy), (_, syy) = (rel.T @ rel).tolist()  # second moments (times K)
+        sxx, sxy, syy = kernels.second_moments(pts, cx, cy)  # second moments (times K)
         along = c * c * sxx + 2 * c * s * sxy + s * s * syy
         across = s * s * sxx - 2 * c * s * sxy + c * c * syy
         if along < across:

@@ -609,6 +609,7 @@ def warm_up(params: GraspParams | None = None) -> float:
         kernels.resize_area(pixels, (40, 40))
     for sel in (np.ones((4, 4), bool), np.ones((6, 6), bool)[1:5, 1:5]):  # an outline's mask, whole or clipped
         kernels.near_surface(depth[2:6, 2:6], sel, 10.0, 4.0)
+    kernels.second_moments(np.zeros((5, 2), np.float32), 0.0, 0.0)  # the drawn dish is round: no axis check
     for shape in ShapeType:
         extract_grasp_geometry(img, (17.5, 17.5, 79.5, 79.5), shape, depth=depth, camera=cam, params=params)
         extract_grasp_geometry(img[:, :, 0], (17.5, 17.5, 79.5, 79.5), shape, params=params)  # gray frames

@@ -434,6 +434,102 @@ def ellipse_samples_np(E, cos_t, sin_t):
 ellipse_samples = _pick(ellipse_samples_np, ellipse_samples_loop)
 
 
+# ---------------------------------------------------------------- points against an ellipse
+
+
+@_loop
+def ellipse_band_loop(pts, xc, yc, a, b, major_deg, band):
+    """The points of (K, 2) `pts` within `band` px of the ellipse (xc, yc, semi-axes a, b, major axis
+    direction in degrees), measured along the ray from its centre: (n, 2), in their order."""
+    th = math.radians(major_deg)
+    c, s_ = math.cos(th), math.sin(th)
+    keep = np.empty(pts.shape[0], np.bool_)
+    n = 0
+    for i in range(pts.shape[0]):
+        rx, ry = pts[i, 0] - xc, pts[i, 1] - yc
+        x, y = rx * c + ry * s_, ry * c - rx * s_
+        r = math.hypot(x, y)
+        k = max(math.hypot(x / a, y / b), 1e-9)
+        keep[i] = abs(r - r / k) <= band
+        n += keep[i]
+    out = np.empty((n, 2), pts.dtype)
+    j = 0
+    for i in range(pts.shape[0]):
+        if keep[i]:
+            out[j, 0], out[j, 1] = pts[i, 0], pts[i, 1]
+            j += 1
+    return out
+
+
+def ellipse_band_np(pts, xc, yc, a, b, major_deg, band):
+    """numpy form of `ellipse_band`."""
+    th = math.radians(major_deg)
+    c, s_ = math.cos(th), math.sin(th)
+    rx, ry = pts[:, 0] - xc, pts[:, 1] - yc
+    x, y = rx * c + ry * s_, ry * c - rx * s_
+    r = np.hypot(x, y)
+    k = np.maximum(np.hypot(x / a, y / b), 1e-9)
+    return pts[np.abs(r - r / k) <= band]
+
+
+ellipse_band = _pick(ellipse_band_np, ellipse_band_loop)
+
+
+@_loop
+def ellipse_scale_hist_loop(pts, xc, yc, a, b, major_deg, kmin, kmax, step, nbins):
+    """Histogram of the points' scale k (the factor by which the ellipse must be scaled, about its
+    centre, to pass through the point; 1 on the outline) in `nbins` bins of width `step` from
+    `kmin`; points with k outside [kmin, kmax) or past the last bin are not counted: (nbins,) float64."""
+    th = math.radians(major_deg)
+    c, s_ = math.cos(th), math.sin(th)
+    hist = np.zeros(nbins)
+    for i in range(pts.shape[0]):
+        rx, ry = pts[i, 0] - xc, pts[i, 1] - yc
+        x, y = (rx * c + ry * s_) / a, (ry * c - rx * s_) / b
+        k = math.sqrt(x * x + y * y)
+        if kmin <= k < kmax:
+            j = int((k - kmin) / step)
+            if j < nbins:
+                hist[j] += 1.0
+    return hist
+
+
+def ellipse_scale_hist_np(pts, xc, yc, a, b, major_deg, kmin, kmax, step, nbins):
+    """numpy form of `ellipse_scale_hist`."""
+    th = math.radians(major_deg)
+    c, s_ = math.cos(th), math.sin(th)
+    rx, ry = pts[:, 0] - xc, pts[:, 1] - yc
+    x, y = (rx * c + ry * s_) / a, (ry * c - rx * s_) / b
+    k = np.sqrt(x * x + y * y)
+    j = ((k[(k >= kmin) & (k < kmax)] - kmin) / step).astype(np.int64)
+    return np.bincount(j[j < nbins], minlength=nbins).astype(np.float64)
+
+
+ellipse_scale_hist = _pick(ellipse_scale_hist_np, ellipse_scale_hist_loop)
+
+
+@_loop
+def second_moments_loop(pts, cx, cy):
+    """Second moments about (cx, cy) of (K, 2) points, summed (not divided by K): sxx, sxy, syy."""
+    sxx = sxy = syy = 0.0
+    for i in range(pts.shape[0]):
+        x, y = pts[i, 0] - cx, pts[i, 1] - cy
+        sxx += x * x
+        sxy += x * y
+        syy += y * y
+    return sxx, sxy, syy
+
+
+def second_moments_np(pts, cx, cy):
+    """numpy form of `second_moments`."""
+    rel = pts.astype(np.float64) - np.array([cx, cy])
+    (sxx, sxy), (_, syy) = (rel.T @ rel).tolist()
+    return sxx, sxy, syy
+
+
+second_moments = _pick(second_moments_np, second_moments_loop)
+
+
 # ---------------------------------------------------------------- strongest channel
 
 
@@ -1126,7 +1222,8 @@ near_surface = _pick(near_surface_np, near_surface_loop)
 
 NAMES = (
     "outline_support", "polylines_samples", "box_misfit", "radial_peaks", "circle_refine",
-    "ellipse_samples", "strongest_channel", "colour_mask", "otsu_contrast", "snap_sides",
-    "segment_intersections", "centroid_maps", "area_resize", "near_surface",
+    "ellipse_samples", "ellipse_band", "ellipse_scale_hist", "second_moments", "strongest_channel",
+    "colour_mask", "otsu_contrast", "snap_sides", "segment_intersections", "centroid_maps",
+    "area_resize", "near_surface",
 )  # fmt: skip
 """The kernels: each is `<name>_loop` when COMPILED, else `<name>_np` (tests and the bench swap them by name)."""

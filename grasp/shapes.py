@@ -907,14 +907,7 @@ def fit_polygon(crop: Crop) -> ShapeFit:
 
 def _ellipse_band(pts: np.ndarray, e: cvc.Ellipse, band: float) -> np.ndarray:
     """The points within `band` px (along the ray from the centre) of the ellipse."""
-    t = math.radians(e.major_deg)
-    c, s_ = math.cos(t), math.sin(t)
-    rx, ry = pts[:, 0] - e.center[0], pts[:, 1] - e.center[1]
-    x, y = rx * c + ry * s_, ry * c - rx * s_
-    r = np.hypot(x, y)
-    k = np.hypot(x / e.a, y / e.b)
-    np.maximum(k, 1e-9, out=k)
-    return pts[np.abs(r - r / k) <= band]
+    return kernels.ellipse_band(pts, float(e.center[0]), float(e.center[1]), e.a, e.b, e.major_deg, band)
 
 
 _COS72, _SIN72 = np.ascontiguousarray(_UNIT72[:, 0]), np.ascontiguousarray(_UNIT72[:, 1])
@@ -945,21 +938,17 @@ def _ellipse_scaled(crop: Crop, e: cvc.Ellipse) -> list[cvc.Ellipse]:
     pts = crop.edge_points_in_box
     if len(pts) == 0:
         return []
-    t = np.radians(e.major_deg)
-    rel = pts - e.center
-    x = rel @ np.array([np.cos(t), np.sin(t)])
-    y = rel @ np.array([-np.sin(t), np.cos(t)])
-    k = np.sqrt((x / e.a) ** 2 + (y / e.b) ** 2)
     step = 1.0 / e.a  # about 1 px at the major axis
     kmin, kmax = 0.7, 1.4
-    sel = (k >= kmin) & (k < kmax)
-    if not np.any(sel):
+    nbins = int((kmax - kmin) / step) + 1
+    hist = kernels.ellipse_scale_hist(pts, float(e.center[0]), float(e.center[1]), e.a, e.b, e.major_deg, kmin, kmax, step, nbins)
+    if not hist.any():
         return []
-    hist = np.bincount(((k[sel] - kmin) / step).astype(np.int64), minlength=int((kmax - kmin) / step) + 1).astype(np.float64)
     sm = np.convolve(hist, [1, 1, 1], mode="same")
     ks = kmin + (np.arange(len(hist)) + 0.5) * step
     per = np.pi * (e.a + e.b) * ks  # circumference at that scale, about
-    frac = sm / np.maximum(per, 1.0)
+    frac = (sm / np.maximum(per, 1.0)).tolist()
+    sm, ks = sm.tolist(), ks.tolist()
     out = []
     for i in range(1, len(sm) - 1):
         if frac[i] >= crop.params.circle_peak_support and sm[i] >= sm[i - 1] and sm[i] > sm[i + 1] and abs(ks[i] - 1) > 0.02:

@@ -214,6 +214,63 @@ def test_ellipse_samples_lie_on_the_ellipse_with_outward_normals(form: str) -> N
         assert np.allclose(lo[m], (x.min(), y.min()), atol=1e-3) and np.allclose(hi[m], (x.max(), y.max()), atol=1e-3)
 
 
+def _scaled_ellipse_points(xc, yc, a, b, deg, k, t):
+    """Points on the ellipse scaled by k about its centre, at parameter angles t."""
+    th = np.radians(deg)
+    x, y = k * a * np.cos(t), k * b * np.sin(t)
+    return np.stack([xc + x * np.cos(th) - y * np.sin(th), yc + x * np.sin(th) + y * np.cos(th)], 1)
+
+
+@pytest.mark.parametrize("form", FORMS)
+def test_ellipse_band_keeps_the_points_near_the_outline_in_order(form: str) -> None:
+    xc, yc, a, b, deg = 40.0, 30.0, 20.0, 10.0, 35.0
+    t = np.linspace(0, 2 * np.pi, 50, endpoint=False)
+    # along the ray from the centre the outline is r / k away: on the major axis (t = 0) at scale k
+    # that is (k - 1) * a px, on the minor axis (k - 1) * b px
+    on = _scaled_ellipse_points(xc, yc, a, b, deg, 1.0, t)
+    near = _scaled_ellipse_points(xc, yc, a, b, deg, 1.08, t[:2])  # 1.6 px (t = 0) and < 1.6 px off
+    far = _scaled_ellipse_points(xc, yc, a, b, deg, 1.3, t[:5])  # 3-6 px off
+    inner = _scaled_ellipse_points(xc, yc, a, b, deg, 0.5, t[:3])
+    pts = np.concatenate([far[:2], on[:25], inner, near, on[25:], far[2:]])
+    got = _k("ellipse_band", form)(pts, xc, yc, a, b, deg, 2.0)
+    assert np.array_equal(got, np.concatenate([on[:25], near, on[25:]]))
+    assert _k("ellipse_band", form)(pts[:0], xc, yc, a, b, deg, 2.0).shape == (0, 2)
+
+
+@pytest.mark.parametrize("form", FORMS)
+def test_ellipse_scale_hist_counts_rings_of_points_by_scale(form: str) -> None:
+    xc, yc, a, b, deg = 50.0, 45.0, 25.0, 12.0, -20.0
+    t = np.linspace(0, 2 * np.pi, 40, endpoint=False)
+    rings = {0.75: 40, 1.0: 40, 1.21: 20, 1.6: 40}  # 1.6: beyond kmax, not counted
+    pts = np.concatenate([_scaled_ellipse_points(xc, yc, a, b, deg, k, t[:n]) for k, n in rings.items()])
+    step = 1.0 / a
+    hist = _k("ellipse_scale_hist", form)(pts, xc, yc, a, b, deg, 0.7, 1.4, step, int(0.7 / step) + 1)
+    assert hist.shape == (int(0.7 / step) + 1,) and hist.sum() == 100
+    for k, n in list(rings.items())[:3]:
+        assert hist[int(round((k - 0.7) / step, 6))] == n  # the ring's bin, exactly
+
+
+def test_ellipse_kernels_forms_agree_on_random_points() -> None:
+    rng = np.random.default_rng(12)
+    for _ in range(20):
+        pts = rng.uniform(0, 100, (int(rng.integers(0, 400)), 2))
+        xc, yc, a = (*rng.uniform(30, 70, 2), float(rng.uniform(8, 40)))
+        e = (xc, yc, a, a * float(rng.uniform(0.3, 1.0)), float(rng.uniform(-90, 90)))
+        assert np.array_equal(K.ellipse_band_np(pts, *e, 2.5), K.ellipse_band_loop(pts, *e, 2.5))
+        step = 1.0 / a
+        n = int(0.7 / step) + 1
+        assert np.array_equal(K.ellipse_scale_hist_np(pts, *e, 0.7, 1.4, step, n), K.ellipse_scale_hist_loop(pts, *e, 0.7, 1.4, step, n))
+
+
+@pytest.mark.parametrize("form", FORMS)
+def test_second_moments_about_a_point(form: str) -> None:
+    rng = np.random.default_rng(13)
+    pts = rng.normal((30, 20), (5, 2), (300, 2)).astype(np.float32)
+    rel = pts.astype(np.float64) - (31.0, 19.5)
+    want = ((rel[:, 0] ** 2).sum(), (rel[:, 0] * rel[:, 1]).sum(), (rel[:, 1] ** 2).sum())
+    assert _k("second_moments", form)(pts, 31.0, 19.5) == pytest.approx(want, rel=1e-9)
+
+
 @pytest.mark.parametrize("form", FORMS)
 def test_colour_mask_marks_the_colours_of_the_box(form: str) -> None:
     rng = np.random.default_rng(6)
