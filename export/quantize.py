@@ -28,6 +28,15 @@ TensorRT's explicit quantization requires).
 
 The head's prediction convolutions, sigmoids and decode arithmetic stay in
 float (nodes_to_exclude, found by graph position in `graph.find_head_tail`).
+
+Where a CPU INT8 model's time goes (onnxruntime's profiler, one thread, this
+AVX2 EPYC, 2026-12-18): yolo-gs-synth 33.4 ms per frame, of which QLinearConv
+55 %, its SiLUs 19 % (QLinearSigmoid 10.8 %, QLinearMul 8.3 %), the float
+head's convolutions 9.5 % and SiLUs (fused to QuickGelu) 4.5 %;
+yolo-gs-relu-synth 20.3 ms, QLinearConv 72 % (ReLU folds into its output
+range). Leaving the body's SiLUs in float between DequantizeLinear and
+QuantizeLinear is no way out: that is 1.7-2.1x the time of the QLinear pair
+on the same tensors (measured on 32 x 208 x 208 to 96 x 26 x 26).
 """
 
 from __future__ import annotations

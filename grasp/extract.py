@@ -291,6 +291,25 @@ Time inside the pipeline (session 11):
   identical grasps but 1.08x slower on the 4.45 dishes of seeds 5000's
   frames and 1.13x on the bench frames: the Python glue and numpy's small
   calls hold the GIL most of the time.
+
+Ellipse pass (session 12; seeds 5000, fastest of 3, interleaved in one process
+against the numpy forms):
+
+- The refit band (`kernels.ellipse_band`), the concentric-scale histogram
+  (`kernels.ellipse_scale_hist`) and cvcompat.fit_ellipse's axis check
+  (`kernels.second_moments`) were numpy chains over a few hundred edge
+  points, about 300 us of an ellipse's 1.3 ms: ellipses 1.43 -> 1.19 ms
+  (0.835x), all shapes 0.99x (the median sits among polygons and squares).
+  Grasps identical on all 2231 whole dishes of seeds 5000 and 3000.
+- Where the time goes now, by box size (longest side, seeds 5000, fastest
+  of 3): under 50 px 0.78 ms median, 70-85 px 0.95, 85-96 px 1.14, 96-115
+  px 1.36, over 115 px (downscaled to `work_px`) 1.37-1.38.
+- Tried and dropped: `work_px` 80 (all shapes 0.93x; px 0.527 / 3.80 ->
+  0.557 / 4.03, polygon p95 2.83 -> 3.98, irregular 4.38 -> 4.98),
+  `work_px_slack` 1.0 (0.998x: the resize costs what the pixels save),
+  `depth_stride_px` 800 (polygon and irregular 0.99x). HoughCircles on its 48 px
+  map takes ~57 us warm and ~98 us inside extraction; the centroid network's
+  onnxruntime call ~145 us of compute (run overhead under 20 us).
 """
 
 from __future__ import annotations
