@@ -155,7 +155,7 @@ def fit_ellipse(points: np.ndarray) -> Ellipse:
     if a - b > 0.02 * a and len(pts) >= 5:
         t = math.radians(major)
         c, s = math.cos(t), math.sin(t)
-        sxx, sxy, syy = kernels.second_moments(pts, cx, cy)  # second moments (times K)
+        sxx, sxy, syy = kernels.second_moments(pts, float(cx), float(cy))  # second moments (times K)
         along = c * c * sxx + 2 * c * s * sxy + s * s * syy
         across = s * s * sxx - 2 * c * s * sxy + c * c * syy
         if along < across:

@@ -907,7 +907,7 @@ def fit_polygon(crop: Crop) -> ShapeFit:
 
 def _ellipse_band(pts: np.ndarray, e: cvc.Ellipse, band: float) -> np.ndarray:
     """The points within `band` px (along the ray from the centre) of the ellipse."""
-    return kernels.ellipse_band(pts, float(e.center[0]), float(e.center[1]), e.a, e.b, e.major_deg, band)
+    return kernels.ellipse_band(pts, float(e.center[0]), float(e.center[1]), float(e.a), float(e.b), float(e.major_deg), float(band))
 
 
 _COS72, _SIN72 = np.ascontiguousarray(_UNIT72[:, 0]), np.ascontiguousarray(_UNIT72[:, 1])
@@ -941,7 +941,7 @@ def _ellipse_scaled(crop: Crop, e: cvc.Ellipse) -> list[cvc.Ellipse]:
     step = 1.0 / e.a  # about 1 px at the major axis
     kmin, kmax = 0.7, 1.4
     nbins = int((kmax - kmin) / step) + 1
-    hist = kernels.ellipse_scale_hist(pts, float(e.center[0]), float(e.center[1]), e.a, e.b, e.major_deg, kmin, kmax, step, nbins)
+    hist = kernels.ellipse_scale_hist(pts, float(e.center[0]), float(e.center[1]), float(e.a), float(e.b), float(e.major_deg), kmin, kmax, step, nbins)
     if not hist.any():
         return []
     sm = np.convolve(hist, [1, 1, 1], mode="same")
