@@ -5,7 +5,10 @@
   for probabilities and small values, relative for box pixels).
 - `evaluate_model`: mAP through the runtime `Detector` (conf 0.001, IoU 0.6,
   the usual mAP setting) and `edgegrasp.evaluation.evaluate`, the evaluator
-  behind `edgegrasp eval`.
+  behind `edgegrasp eval`. The TensorRT QDQ file is scored as written, its
+  quantization simulated in float (`Detector(simulate_qdq=True)`): through
+  onnxruntime's int8 kernels it saturates on CPUs without VNNI, where
+  yolo-gs-relu-synth's scored 0.525 against 0.754 simulated.
 - `benchmark`: onnxruntime CPU latency with the runtime's session options
   (threads, no spinning between runs), warm-up, then precisions interleaved
   run by run so that load from other processes hits them all alike; the
@@ -116,18 +119,22 @@ def output_drift(ref: np.ndarray, out: np.ndarray) -> dict:
 
 
 def evaluate_model(model_path: str | os.PathLike, val: str | os.PathLike | None = None, threads: int = 2,
-                   conf: float = MAP_CONF, iou: float = MAP_IOU, dataset: Any = None) -> dict:
+                   conf: float = MAP_CONF, iou: float = MAP_IOU, dataset: Any = None, simulate_qdq: bool = False) -> dict:
     """EvalResult.to_dict() ('map50_95', 'map50', per class ...) of an exported model on a split (default val).
 
-    The same path as `edgegrasp eval MODEL.onnx`: runtime.evaluate.evaluate_onnx (the runtime's
-    Detector: letterbox, multi-label NMS at conf 0.001 / IoU 0.6) and edgegrasp.evaluation.
+    The same path as `edgegrasp eval MODEL.onnx` (with `--simulate-qdq` when simulate_qdq):
+    runtime.evaluate.evaluate_onnx (the runtime's Detector: letterbox, multi-label NMS at conf 0.001 /
+    IoU 0.6) and edgegrasp.evaluation.
     """
-    from edgegrasp.runtime.evaluate import NameMismatchError, evaluate_onnx
+    from edgegrasp.runtime.detector import Detector
+    from edgegrasp.runtime.evaluate import MAP_MAX_DET, MAP_MULTI_LABEL, NameMismatchError, evaluate_onnx
 
     if dataset is None:
         dataset = load_val(val)
+    det = Detector(model_path, threads=threads, conf=conf, iou=iou, max_det=MAP_MAX_DET, multi_label=MAP_MULTI_LABEL,
+                   simulate_qdq=simulate_qdq)
     try:
-        result, _ = evaluate_onnx(model_path, dataset, conf=conf, iou=iou, threads=threads)
+        result, _ = evaluate_onnx(det, dataset, conf=conf, iou=iou, threads=threads)
     except NameMismatchError as e:
         raise ExportError(str(e)) from None
     return result.to_dict()
@@ -215,7 +222,9 @@ def run_verification(report, src, paths: Mapping[str, Path], cset: CalibrationSe
         if dataset is not None:
             for key, p in paths.items():
                 log(f"eval: {key} on {val} ({len(dataset.samples)} images) ...")
-                maps[key] = evaluate_model(p, val, threads, dataset=dataset)
+                # The TensorRT file is scored with its quantization simulated in float: onnxruntime's
+                # int8 kernels saturate on CPUs without VNNI, which TensorRT's do not.
+                maps[key] = evaluate_model(p, val, threads, dataset=dataset, simulate_qdq=key == "int8_trt")
             report.accuracy = {k: {"map50_95": v["map50_95"], "map50": v["map50"]} for k, v in maps.items()}
     # The TensorRT QDQ model (S8 activations) is not meant for onnxruntime's CPU provider, where it
     # runs 3-5x slower than the U8 model: it is scored for accuracy but not timed.
@@ -231,7 +240,7 @@ def run_verification(report, src, paths: Mapping[str, Path], cset: CalibrationSe
         if f.key == "fp16":
             note = "CPU: fp32 compute + casts (for GPU/Jetson)"
         elif f.key == "int8_trt":
-            note = "TensorRT QDQ model (S8 act.): not timed on CPU"
+            note = "TensorRT QDQ model (S8 act.): quantization simulated in float, not timed"
         report.rows.append(Row(
             key=f.key, size_mb=f.size_mb, map50_95=m.get("map50_95"), map50=m.get("map50"),
             ms=b.get("ms"), fps=1e3 / b["ms"] if b.get("ms") else None, note=note,

@@ -72,11 +72,14 @@ def select_providers(requested: Sequence[Any] | None = None) -> list[Any]:
     return chosen or list(available)
 
 
-def session_options(threads: int | None = None) -> Any:
+def session_options(threads: int | None = None, simulate_qdq: bool = False) -> Any:
+    """The project's onnxruntime session options. simulate_qdq: graph optimizations off (see Detector)."""
     import onnxruntime as ort
 
     opts = ort.SessionOptions()
-    opts.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
+    opts.graph_optimization_level = (
+        ort.GraphOptimizationLevel.ORT_DISABLE_ALL if simulate_qdq else ort.GraphOptimizationLevel.ORT_ENABLE_ALL
+    )
     opts.execution_mode = ort.ExecutionMode.ORT_SEQUENTIAL
     opts.intra_op_num_threads = int(threads) if threads else 0  # 0 = onnxruntime's default (physical cores)
     opts.inter_op_num_threads = 1
@@ -93,6 +96,15 @@ class Detector:
     Thread safety: onnxruntime sessions may be run concurrently, but
     `last_timing` is shared; callers that need per-call timings from several
     threads use `detect_with_timing`.
+
+    simulate_qdq: run the graph as written, with onnxruntime's graph
+    optimizations off. A QDQ model's QuantizeLinear / DequantizeLinear pairs
+    then run as float arithmetic around float operators (quantization
+    simulated, as TensorRT's explicit quantization defines it) instead of
+    being fused into int8 kernels, whose u8 x s8 products saturate on x86
+    CPUs without VNNI. Slower; it is how a TensorRT QDQ file is scored on a
+    CPU (yolo-gs-relu-synth_int8_trt: 0.525 mAP@0.5:0.95 through the int8
+    kernels on an AVX2 EPYC, 0.754 simulated; its FP32 file 0.7545).
     """
 
     def __init__(
@@ -104,13 +116,14 @@ class Detector:
         iou: float = 0.45,
         max_det: int = 300,
         multi_label: bool = False,
+        simulate_qdq: bool = False,
     ) -> None:
-        self._open_session(model_path, threads, providers, conf, iou, max_det, multi_label)
+        self._open_session(model_path, threads, providers, conf, iou, max_det, multi_label, simulate_qdq)
         self.info: ModelInfo = ModelInfo.from_session(self.session, self.model_path)
         self._input_dtype = np.float16 if self.info.input_dtype == "float16" else np.float32
 
     def _open_session(self, model_path: str | os.PathLike, threads: int | None, providers: Sequence[Any] | None,
-                      conf: float, iou: float, max_det: int, multi_label: bool) -> None:
+                      conf: float, iou: float, max_det: int, multi_label: bool, simulate_qdq: bool = False) -> None:
         """Check and keep the NMS settings; open the onnxruntime session with the project's options.
 
         Shared with subclasses that read their own metadata (the bench's peer adapters).
@@ -120,7 +133,8 @@ class Detector:
         self.conf, self.iou, self.max_det, self.multi_label = conf, iou, max_det, multi_label
         self.threads = threads
         self.providers = select_providers(providers)
-        self.session = create_session(self.model_path, session_options(threads), self.providers)
+        self.simulate_qdq = simulate_qdq
+        self.session = create_session(self.model_path, session_options(threads, simulate_qdq), self.providers)
         self.last_timing: Timing | None = None
 
     @classmethod

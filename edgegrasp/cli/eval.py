@@ -94,13 +94,15 @@ def _load_checkpoint(weights: Path, ds, imgsz: Optional[tuple[int, int]], thread
     return model, names, info
 
 
-def _open_onnx(weights: Path, imgsz: Optional[tuple[int, int]], conf: float, iou: float, threads: Optional[int]):
+def _open_onnx(weights: Path, imgsz: Optional[tuple[int, int]], conf: float, iou: float, threads: Optional[int],
+               simulate_qdq: bool = False):
     from edgegrasp.runtime.detector import Detector
     from edgegrasp.runtime.evaluate import MAP_MAX_DET, MAP_MULTI_LABEL
     from edgegrasp.runtime.model_info import ModelError
 
     try:
-        det = Detector(weights, threads=threads, conf=conf, iou=iou, max_det=MAP_MAX_DET, multi_label=MAP_MULTI_LABEL)
+        det = Detector(weights, threads=threads, conf=conf, iou=iou, max_det=MAP_MAX_DET, multi_label=MAP_MULTI_LABEL,
+                       simulate_qdq=simulate_qdq)
     except (ModelError, ValueError) as e:
         raise fail(str(e))
     if imgsz and tuple(imgsz) != tuple(det.info.imgsz):
@@ -130,6 +132,12 @@ def eval_cmd(
     as_json: bool = typer.Option(False, "--json", help="Print the metrics as JSON."),
     save_json: Optional[Path] = typer.Option(None, "--save-json", help="Write the detections in COCO results format."),
     threads: Optional[int] = typer.Option(None, "--threads", min=1, help="onnxruntime / torch threads (default: all cores)."),
+    simulate_qdq: bool = typer.Option(
+        False, "--simulate-qdq",
+        help="Run an .onnx graph as written (onnxruntime's graph optimizations off): a QDQ model's quantization is "
+             "simulated in float instead of running int8 kernels, which saturate on x86 CPUs without VNNI. "
+             "How to score a TensorRT QDQ file (*_int8_trt.onnx) on a CPU; slower.",
+    ),
 ) -> None:
     """Evaluate a detector: mAP@0.5:0.95, mAP@0.5, mAP@0.75 and per-class AP / P / R / F1."""
     from edgegrasp.cli.models import parse_imgsz
@@ -153,6 +161,8 @@ def eval_cmd(
         raise fail(f"{weights}: expected a checkpoint (.pt) or an exported model (.onnx)")
     if not weights.is_file():
         raise fail(f"{weights}: no such model file")
+    if simulate_qdq and suffix not in ONNX_SUFFIXES:
+        raise fail(f"{weights}: --simulate-qdq applies to exported .onnx models, not checkpoints")
     size = None
     if imgsz:
         try:
@@ -172,14 +182,15 @@ def eval_cmd(
 
     det = model = None
     if suffix in ONNX_SUFFIXES:
-        det = _open_onnx(weights, size, conf_, iou_, threads)
+        det = _open_onnx(weights, size, conf_, iou_, threads, simulate_qdq)
         try:
             names = check_names(det.names, ds.names, allow_name_mismatch, f"model {weights}", f"dataset {data}")
         except NameMismatchError as e:
             raise fail(str(e))
         info: dict[str, Any] = {"path": str(weights), "type": "onnx", "model": det.info.model,
                                 "precision": det.info.precision, "imgsz": list(det.info.imgsz),
-                                "names": list(det.names), "providers": det.active_providers}
+                                "names": list(det.names), "providers": det.active_providers,
+                                "simulate_qdq": simulate_qdq}
     else:
         model, names, info = _load_checkpoint(weights, ds, size, threads, allow_name_mismatch)
 

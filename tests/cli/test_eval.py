@@ -120,3 +120,13 @@ def test_eval_bad_inputs(toy_onnx, toy_data, tmp_path):
     pytest.importorskip("torch")
     r = run(corrupt_pt, "--data", toy_data)
     assert r.exit_code == 2 and "corrupt.pt" in r.output
+
+
+def test_eval_simulate_qdq_runs_the_graph_as_written(toy_onnx, toy_data, tiny_checkpoint):
+    r = run(toy_onnx, "--data", toy_data, "--json", "--simulate-qdq")
+    assert r.exit_code == 0, r.output
+    d = json.loads(r.stdout)
+    assert d["model"]["simulate_qdq"] is True and d["map50_95"] == pytest.approx(2 / 3)  # a float graph: same answer
+    assert json.loads(run(toy_onnx, "--data", toy_data, "--json").stdout)["model"]["simulate_qdq"] is False
+    r = run(tiny_checkpoint, "--data", toy_data, "--simulate-qdq")
+    assert r.exit_code != 0 and "--simulate-qdq applies to exported .onnx models" in r.output

@@ -98,3 +98,33 @@ def test_batch(make_model, rows_to_preds, dynamic):
     det.detect_batch(imgs)
     assert det.last_timing.frames == 3
     assert det.detect_batch([]) == []
+
+
+def test_simulate_qdq_scores_a_tensorrt_file_as_its_float_model():
+    """The shipped TensorRT QDQ file, run as written (quantization simulated in float): the same
+    dishes as the FP32 file on generated scenes, and graph optimizations really off."""
+    import onnxruntime as ort
+
+    from edgegrasp.bench.frames import bench_frames
+    from edgegrasp.weights import WEIGHTS_DIR
+
+    def box_iou(a, b):
+        lo, hi = np.maximum(a[:, None, :2], b[None, :, :2]), np.minimum(a[:, None, 2:], b[None, :, 2:])
+        inter = np.clip(hi - lo, 0, None).prod(-1)
+        area = lambda x: (x[:, 2] - x[:, 0]) * (x[:, 3] - x[:, 1])  # noqa: E731
+        return inter / (area(a)[:, None] + area(b)[None] - inter)
+
+    frames, _ = bench_frames(3, 416)
+    fp32 = Detector(WEIGHTS_DIR / "yolo-gs-relu-synth_fp32.onnx", threads=1, conf=0.5)
+    sim = Detector(WEIGHTS_DIR / "yolo-gs-relu-synth_int8_trt.onnx", threads=1, conf=0.5, simulate_qdq=True)
+    assert sim.session.get_session_options().graph_optimization_level == ort.GraphOptimizationLevel.ORT_DISABLE_ALL
+    assert fp32.session.get_session_options().graph_optimization_level == ort.GraphOptimizationLevel.ORT_ENABLE_ALL
+    n = 0
+    for f in frames:
+        a, b = fp32(f.bgr), sim(f.bgr)
+        assert len(a) == len(b) and len(a) > 0
+        iou = box_iou(a.xyxy, b.xyxy)
+        best = iou.argmax(1)
+        assert (iou.max(1) > 0.9).all() and (b.class_id[best] == a.class_id).all()
+        n += len(a)
+    assert n >= 6
