@@ -126,15 +126,12 @@ def evaluate_model(model_path: str | os.PathLike, val: str | os.PathLike | None 
     runtime.evaluate.evaluate_onnx (the runtime's Detector: letterbox, multi-label NMS at conf 0.001 /
     IoU 0.6) and edgegrasp.evaluation.
     """
-    from edgegrasp.runtime.detector import Detector
-    from edgegrasp.runtime.evaluate import MAP_MAX_DET, MAP_MULTI_LABEL, NameMismatchError, evaluate_onnx
+    from edgegrasp.runtime.evaluate import NameMismatchError, evaluate_onnx
 
     if dataset is None:
         dataset = load_val(val)
-    det = Detector(model_path, threads=threads, conf=conf, iou=iou, max_det=MAP_MAX_DET, multi_label=MAP_MULTI_LABEL,
-                   simulate_qdq=simulate_qdq)
     try:
-        result, _ = evaluate_onnx(det, dataset, conf=conf, iou=iou, threads=threads)
+        result, _ = evaluate_onnx(model_path, dataset, conf=conf, iou=iou, threads=threads, simulate_qdq=simulate_qdq)
     except NameMismatchError as e:
         raise ExportError(str(e)) from None
     return result.to_dict()

@@ -133,7 +133,6 @@ class Detector:
         self.conf, self.iou, self.max_det, self.multi_label = conf, iou, max_det, multi_label
         self.threads = threads
         self.providers = select_providers(providers)
-        self.simulate_qdq = simulate_qdq
         self.session = create_session(self.model_path, session_options(threads, simulate_qdq), self.providers)
         self.last_timing: Timing | None = None
 

@@ -150,20 +150,22 @@ def evaluate_onnx(
     allow_name_mismatch: bool = False,
     operating_conf: float = OPERATING_CONF,
     operating_iou: float = OPERATING_IOU,
+    simulate_qdq: bool = False,
 ) -> tuple[EvalResult, list[Prediction]]:
     """mAP etc. of an exported model on `data` (a DetectionDataset, or a data.yaml / COCO / VOC path + split).
 
     conf / iou / max_det / multi_label: the NMS settings (mAP wants nearly
     every box: the MAP_* defaults). model_path may be an open Detector (or
     peer adapter); it is run with these settings. progress(n) is called after
-    every n images. Raises ModelError (bad model), DatasetError (bad data),
-    NameMismatchError.
+    every n images. simulate_qdq: see Detector (for a model given by path).
+    Raises ModelError (bad model), DatasetError (bad data), NameMismatchError.
     """
     ds = data if isinstance(data, DetectionDataset) else load_dataset(data, split)
     if isinstance(model_path, Detector):
         det = model_path
     else:
-        det = Detector(model_path, threads=threads, conf=conf, iou=iou, max_det=max_det, multi_label=multi_label)
+        det = Detector(model_path, threads=threads, conf=conf, iou=iou, max_det=max_det, multi_label=multi_label,
+                       simulate_qdq=simulate_qdq)
     where = os.fspath(data) if not isinstance(data, DetectionDataset) else (str(ds.root) if ds.root else "the dataset")
     names = check_names(det.names, ds.names, allow_name_mismatch, f"model {det.info.path}", f"dataset {where}")
     preds = predict(det, ds, conf=conf, iou=iou, max_det=max_det, multi_label=multi_label, progress=progress)
