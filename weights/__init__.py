@@ -1,8 +1,10 @@
 """The shipped weights: trained here, committed, described in weights/MODEL_CARD.md.
 
-`yolo-gs-synth`: yolo-gs on the built-in synthetic dish scenes (20 classes),
-the embedded default of the demo, the daemon and the tests.
-`yolo-gs-relu-synth`: yolo-gs-relu (ReLU for SiLU) on the same scenes: faster INT8 on a CPU.
+`yolo-gs-relu-synth`: yolo-gs-relu (ReLU for SiLU) on the built-in synthetic dish
+scenes (20 classes), the embedded default of the demo and the tests: as accurate
+as yolo-gs-synth and about 1.3x faster in INT8 on a CPU, where a ReLU folds into
+the INT8 convolution and a SiLU costs two integer ops.
+`yolo-gs-synth`: the paper's yolo-gs (SiLU) on the same scenes.
 `yolo-gs-tableware`: yolo-gs on the tableware-real photos (8 classes).
 Each ships as a checkpoint (`.pt`, needs the training extra) and as exported
 ONNX files (`_fp32.onnx`, `_fp16.onnx`, `_int8.onnx`, as `edgegrasp export` names
@@ -14,7 +16,9 @@ from __future__ import annotations
 from pathlib import Path
 
 WEIGHTS_DIR = Path(__file__).resolve().parent
-DEFAULT_MODEL = "yolo-gs-synth"
+DEFAULT_MODEL = "yolo-gs-relu-synth"
+#: the zoo variant DEFAULT_MODEL is (`edgegrasp models`), for a recipe that rebuilds it
+DEFAULT_VARIANT = "yolo-gs-relu"
 PRECISIONS = ("fp32", "fp16", "int8")
 
 

@@ -1,6 +1,6 @@
 """`edgegrasp demo`: the whole robot path on synthetic scenes rendered on the fly, checked against their truth.
 
-With no arguments it runs the shipped model (`weights/yolo-gs-synth_int8.onnx`)
+With no arguments it runs the shipped model (`weights/yolo-gs-relu-synth_int8.onnx`)
 on 4 scenes from `edgegrasp.synth.render_scene`: detection, a grasp point per
 dish from the scene's depth and camera, camera and robot XYZ (the example
 transform of `edgegrasp.runtime.demo`: camera 0.6 m above the robot base,
@@ -17,6 +17,7 @@ from typing import Iterator, Optional
 import typer
 
 from edgegrasp.cli.app import app, fail
+from edgegrasp.weights import DEFAULT_MODEL
 
 DEFAULT_OUT = "edgegrasp-demo"
 
@@ -32,7 +33,7 @@ def demo_scenes(n: int, seed: int, imgsz: int) -> Iterator[tuple[int, object]]:
 
 def missing_model_message(path: Path, precision: str) -> str:
     """What to say when the shipped model file is absent: which file, and how to make it."""
-    from edgegrasp.weights import DEFAULT_MODEL, WEIGHTS_DIR
+    from edgegrasp.weights import DEFAULT_VARIANT, WEIGHTS_DIR
 
     ckpt = WEIGHTS_DIR / f"{DEFAULT_MODEL}.pt"
     run = f"runs/{DEFAULT_MODEL}"
@@ -41,7 +42,7 @@ def missing_model_message(path: Path, precision: str) -> str:
                f"{run}/{DEFAULT_MODEL}_{precision}.onnx to {path}")
     else:
         how = (f"train and export it (needs the training extra, pip install 'edgegrasp[train]'): "
-               f"`edgegrasp synth runs/synth`, `edgegrasp train runs/synth/data.yaml --model yolo-gs --out {run}`, "
+               f"`edgegrasp synth runs/synth`, `edgegrasp train runs/synth/data.yaml --model {DEFAULT_VARIANT} --out {run}`, "
                f"`edgegrasp export {run}/best.pt --out {run}`, then copy {run}/best_{precision}.onnx to {path}")
     card = WEIGHTS_DIR / "MODEL_CARD.md"
     if card.is_file():
@@ -135,7 +136,7 @@ def summary_lines(summary: dict) -> list[str]:
 
 @app.command()
 def demo(
-    model: Optional[Path] = typer.Option(None, "--model", "-m", help="Exported .onnx model (default: the shipped yolo-gs-synth)."),
+    model: Optional[Path] = typer.Option(None, "--model", "-m", help=f"Exported .onnx model (default: the shipped {DEFAULT_MODEL})."),
     scenes: int = typer.Option(4, "--scenes", "-n", min=1, max=1000, help="Synthetic scenes to render and run."),
     seed: int = typer.Option(0, "--seed", help="Scene i is render_scene(seed + i)."),
     out: Path = typer.Option(Path(DEFAULT_OUT), "--out", "-o", help="Folder for annotated images and results.json."),
@@ -152,7 +153,7 @@ def demo(
     from edgegrasp.runtime.model_info import ModelError
 
     if model is None:
-        from edgegrasp.weights import DEFAULT_MODEL, PRECISIONS, model_path, shipped_model
+        from edgegrasp.weights import PRECISIONS, model_path, shipped_model
 
         if precision not in PRECISIONS:
             raise fail(f"--precision must be one of {', '.join(PRECISIONS)}, got {precision!r}")

@@ -127,17 +127,17 @@ def test_demo_missing_shipped_model(tmp_path, monkeypatch):
     monkeypatch.setattr(weights, "WEIGHTS_DIR", tmp_path)
     r = run("--out", tmp_path / "o")
     assert r.exit_code == 2
-    assert str(tmp_path / "yolo-gs-synth_int8.onnx") in r.output and "edgegrasp train" in r.output
+    assert str(tmp_path / f"{weights.DEFAULT_MODEL}_int8.onnx") in r.output
+    assert f"edgegrasp train runs/synth/data.yaml --model {weights.DEFAULT_VARIANT}" in r.output
     r = run("--precision", "fp16", "--out", tmp_path / "o")
-    assert r.exit_code == 2 and "yolo-gs-synth_fp16.onnx" in r.output
+    assert r.exit_code == 2 and f"{weights.DEFAULT_MODEL}_fp16.onnx" in r.output
 
 
 def test_demo_default_shipped_model(tmp_path):
-    from edgegrasp.weights import WEIGHTS_DIR
+    from edgegrasp.weights import DEFAULT_MODEL, WEIGHTS_DIR
 
-    shipped = WEIGHTS_DIR / "yolo-gs-synth_int8.onnx"
-    if not shipped.is_file():
-        pytest.skip(f"shipped model {shipped} not there yet (trained and exported by the lead)")
+    shipped = WEIGHTS_DIR / f"{DEFAULT_MODEL}_int8.onnx"
+    assert shipped.is_file(), f"the embedded default {shipped} is part of the product and must be committed"
     r = run("--scenes", "1", "--out", tmp_path / "demo", "--json", "--threads", "1")
     assert r.exit_code == 0, r.output
     d = json.loads(r.stdout)

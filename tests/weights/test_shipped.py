@@ -11,13 +11,16 @@ import onnxruntime as ort
 import pytest
 
 from edgegrasp.export.metadata import read_metadata
-from edgegrasp.weights import PRECISIONS, WEIGHTS_DIR
+from edgegrasp.weights import DEFAULT_MODEL, DEFAULT_VARIANT, PRECISIONS, WEIGHTS_DIR
 
 NAMES = sorted(p.name[: -len("_export.json")] for p in WEIGHTS_DIR.glob("*_export.json"))
 
 
 def test_default_model_is_shipped():
-    assert "yolo-gs-synth" in NAMES
+    """The embedded default is shipped in every precision, and DEFAULT_VARIANT names the network it is."""
+    assert DEFAULT_MODEL in NAMES
+    for precision in PRECISIONS:
+        assert read_metadata(WEIGHTS_DIR / f"{DEFAULT_MODEL}_{precision}.onnx")["model"] == DEFAULT_VARIANT
 
 
 @pytest.mark.parametrize("name", NAMES)
