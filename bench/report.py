@@ -357,6 +357,10 @@ def build_report(
 
         throughput = run_throughput([r.spec for r in rows if r.family == main.family], streams=streams,
                                     threads=max(threads), frames=frame_list, log=log)
+        drift = phase_drift_notes(rows, throughput)
+        for n in drift:
+            log(f"warning: {n}")
+        notes += drift
 
     # robustness on synthetic scenes
     rob = None
@@ -396,6 +400,37 @@ def build_report(
         os.chmod(out / f, 0o644)  # atomic writes create 0600 files; a report is meant to be shared
     log(f"wrote {out / 'report.html'}, report.md, results.json, results.csv, plots/")
     return results
+
+
+#: one pipeline's frame time in the throughput section against its p50 in the latency section, beyond
+#: which the machine's speed changed between the two (on a steady machine 0.99; on a shared one that
+#: was not, 3.0 and 0.44 in two reports of 2026-12-21)
+PHASE_DRIFT_MAX = 1.3
+
+
+def phase_drift_notes(rows: Sequence[Row], throughput: dict) -> list[str]:
+    """Notes for the models whose one-pipeline frame time in the throughput section is more than
+    PHASE_DRIFT_MAX times off its pipeline p50 in the latency section, at the same thread count.
+
+    Both time the same pipeline on the same frames, so a gap that large means the machine's speed
+    changed between the sections, and timings must be compared only within a section. Each
+    throughput result also gets "latency_section_ratio" (None where there is no matching row)."""
+    by_label = {r.spec.label: r for r in rows}
+    out = []
+    for res in throughput.get("results", []):
+        res["latency_section_ratio"] = None
+        row, seq = by_label.get(res["model"]), res["sequential"]
+        lat = next((v for v in (row.latency.values() if row else []) if v.get("threads") == seq["threads"]), None)
+        p50 = ((lat or {}).get("pipeline") or {}).get("p50_ms")
+        if not p50 or not seq.get("frame_ms_p50"):
+            continue
+        ratio = seq["frame_ms_p50"] / p50
+        res["latency_section_ratio"] = round(ratio, 3)
+        if not 1 / PHASE_DRIFT_MAX <= ratio <= PHASE_DRIFT_MAX:
+            out.append(f"machine speed changed between sections: {res['model']}'s one {seq['threads']}-thread "
+                       f"pipeline took {seq['frame_ms_p50']:.2f} ms a frame in the throughput section against "
+                       f"{p50:.2f} ms in the latency section ({ratio:.2f}x); compare timings only within a section")
+    return out
 
 
 def _json_default(o: Any) -> Any:
@@ -756,4 +791,4 @@ def _csv(rows: Sequence[Row], rob: dict | None, throughput: dict | None = None) 
     return buf.getvalue()
 
 
-__all__ = ["ABLATION", "Row", "build_report", "evaluate_rows", "resolve_rows"]
+__all__ = ["ABLATION", "PHASE_DRIFT_MAX", "Row", "build_report", "evaluate_rows", "phase_drift_notes", "resolve_rows"]

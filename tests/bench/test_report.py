@@ -190,3 +190,33 @@ def test_ablation_with_two_yolo_gs_families_needs_a_choice(neck_models, make_toy
     r = CliRunner().invoke(app, common + ["--ablation", "neck-gs,nothing,neck-conv"])
     assert r.exit_code == 2 and "nothing is not a yolo-gs" in r.output
     assert not (bench_dir / "report5" / "report.md").exists()  # refused before any evaluation or timing
+
+
+def test_phase_drift_notes_flag_a_machine_that_changed_speed_between_sections():
+    """The throughput section's one-pipeline frame time against the latency section's pipeline p50 of the
+    same model and threads: within PHASE_DRIFT_MAX no note; 3x off (a report of 2026-12-21) a note naming
+    the model and both times; a model without a latency row gets no ratio."""
+    from types import SimpleNamespace
+
+    from edgegrasp.bench.report import PHASE_DRIFT_MAX, phase_drift_notes
+
+    def row(label, p50_by_threads):
+        lat = {f"CPU {t} thread(s)": {"threads": t, "pipeline": {"p50_ms": v}} for t, v in p50_by_threads.items()}
+        return SimpleNamespace(spec=SimpleNamespace(label=label), latency=lat)
+
+    def result(label, frame_ms, threads=2):
+        return {"model": label, "sequential": {"threads": threads, "fps": 1000 / frame_ms, "frame_ms_p50": frame_ms}}
+
+    rows = [row("steady int8", {1: 30.0, 2: 17.53}), row("drifted int8", {1: 20.0, 2: 13.62}),
+            row("faster fp32", {2: 43.09})]
+    tp = {"results": [result("steady int8", 17.30), result("drifted int8", 41.03), result("faster fp32", 19.12),
+                      result("peer without latency", 10.0)]}
+    notes = phase_drift_notes(rows, tp)
+    assert [r["latency_section_ratio"] for r in tp["results"]] == [0.987, 3.012, 0.444, None]
+    assert len(notes) == 2
+    assert "drifted int8" in notes[0] and "41.03 ms" in notes[0] and "13.62 ms" in notes[0] and "3.01x" in notes[0]
+    assert "faster fp32" in notes[1] and "0.44x" in notes[1]
+    # the bound is inclusive on both sides
+    edge = {"results": [result("steady int8", 17.53 * PHASE_DRIFT_MAX * 0.999),
+                        result("drifted int8", 13.62 / PHASE_DRIFT_MAX * 1.001)]}
+    assert phase_drift_notes(rows, edge) == []
