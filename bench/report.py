@@ -31,7 +31,7 @@ import os
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import MappingProxyType
-from typing import Any, Callable, Sequence
+from typing import TYPE_CHECKING, Any, Callable, Sequence
 
 import numpy as np
 
@@ -58,6 +58,9 @@ from edgegrasp.runtime.evaluate import (
     OPERATING_IOU,
     predict,
 )
+
+if TYPE_CHECKING:
+    from edgegrasp.bench.benchmark import BenchResult
 
 #: The paper's operating point: the runtime's "paper" preset (conf 0.5, NMS IoU 0.3, one class per
 #: box as on the robot), matched at IoU 0.5 by the evaluator.
@@ -357,7 +360,7 @@ def build_report(
 
         throughput = run_throughput([r.spec for r in rows if r.family == main.family], streams=streams,
                                     threads=max(threads), frames=frame_list, log=log)
-        drift = phase_drift_notes(rows, throughput)
+        drift = phase_drift_notes(bres, throughput)
         for n in drift:
             log(f"warning: {n}")
         notes += drift
@@ -408,20 +411,23 @@ def build_report(
 PHASE_DRIFT_MAX = 1.3
 
 
-def phase_drift_notes(rows: Sequence[Row], throughput: dict) -> list[str]:
+def phase_drift_notes(bench: BenchResult, throughput: dict) -> list[str]:
     """Notes for the models whose one-pipeline frame time in the throughput section is more than
     PHASE_DRIFT_MAX times off its pipeline p50 in the latency section, at the same thread count.
 
     Both time the same pipeline on the same frames, so a gap that large means the machine's speed
-    changed between the sections, and timings must be compared only within a section. Each
-    throughput result also gets "latency_section_ratio" (None where there is no matching row)."""
-    by_label = {r.spec.label: r for r in rows}
+    changed between the sections, and timings must be compared only within a section. bench: the
+    latency section's run_benchmark result. Each throughput result also gets "latency_section_ratio"
+    (None where the latency section has no such model at those threads)."""
     out = []
     for res in throughput.get("results", []):
         res["latency_section_ratio"] = None
-        row, seq = by_label.get(res["model"]), res["sequential"]
-        lat = next((v for v in (row.latency.values() if row else []) if v.get("threads") == seq["threads"]), None)
-        p50 = ((lat or {}).get("pipeline") or {}).get("p50_ms")
+        seq = res["sequential"]
+        try:
+            lat = bench.result(res["model"], seq["threads"])
+        except KeyError:
+            continue
+        p50 = (lat.get("pipeline") or {}).get("p50_ms")
         if not p50 or not seq.get("frame_ms_p50"):
             continue
         ratio = seq["frame_ms_p50"] / p50

@@ -17,7 +17,7 @@ from typing import Iterator, Optional
 import typer
 
 from edgegrasp.cli.app import app, fail
-from edgegrasp.weights import DEFAULT_MODEL
+from edgegrasp.weights import DEFAULT_MODEL, DEFAULT_VARIANT
 
 DEFAULT_OUT = "edgegrasp-demo"
 
@@ -33,7 +33,7 @@ def demo_scenes(n: int, seed: int, imgsz: int) -> Iterator[tuple[int, object]]:
 
 def missing_model_message(path: Path, precision: str) -> str:
     """What to say when the shipped model file is absent: which file, and how to make it."""
-    from edgegrasp.weights import DEFAULT_VARIANT, WEIGHTS_DIR
+    from edgegrasp.weights import WEIGHTS_DIR  # looked up per call: tests point it at an empty folder
 
     ckpt = WEIGHTS_DIR / f"{DEFAULT_MODEL}.pt"
     run = f"runs/{DEFAULT_MODEL}"

@@ -196,19 +196,17 @@ def test_phase_drift_notes_flag_a_machine_that_changed_speed_between_sections():
     """The throughput section's one-pipeline frame time against the latency section's pipeline p50 of the
     same model and threads: within PHASE_DRIFT_MAX no note; 3x off (a report of 2026-12-21) a note naming
     the model and both times; a model without a latency row gets no ratio."""
-    from types import SimpleNamespace
-
+    from edgegrasp.bench.benchmark import BenchResult
     from edgegrasp.bench.report import PHASE_DRIFT_MAX, phase_drift_notes
 
     def row(label, p50_by_threads):
-        lat = {f"CPU {t} thread(s)": {"threads": t, "pipeline": {"p50_ms": v}} for t, v in p50_by_threads.items()}
-        return SimpleNamespace(spec=SimpleNamespace(label=label), latency=lat)
+        return [{"model": label, "threads": t, "pipeline": {"p50_ms": v}} for t, v in p50_by_threads.items()]
 
     def result(label, frame_ms, threads=2):
         return {"model": label, "sequential": {"threads": threads, "fps": 1000 / frame_ms, "frame_ms_p50": frame_ms}}
 
-    rows = [row("steady int8", {1: 30.0, 2: 17.53}), row("drifted int8", {1: 20.0, 2: 13.62}),
-            row("faster fp32", {2: 43.09})]
+    rows = BenchResult({}, {}, [], row("steady int8", {1: 30.0, 2: 17.53}) + row("drifted int8", {1: 20.0, 2: 13.62})
+                       + row("faster fp32", {2: 43.09}))
     tp = {"results": [result("steady int8", 17.30), result("drifted int8", 41.03), result("faster fp32", 19.12),
                       result("peer without latency", 10.0)]}
     notes = phase_drift_notes(rows, tp)
