@@ -280,6 +280,26 @@ Detector boxes (session 11, `bench_grasp.py --model weights/yolo-gs-synth_int8.o
   0.5 / 1 / 1.5 (median 1.43 -> 1.30-1.31, p95 13.3 -> 12.6-13.0, truth-box
   p95 4.36 -> 4.83 / 4.36 / 4.35): nothing that moves the tail.
 
+Pale rims behind short boxes (session 14, the default detector's INT8 boxes,
+`bench_grasp.py --model weights/yolo-gs-relu-synth_int8.onnx`):
+
+- Of the ellipses over 6 px with detector boxes on seeds 5000 + 1000, 11 of 16
+  were within 6 px with their truth box, 7 of them sauce boats: a pale rim on
+  a pale table around a dark sauce well. The detector's box ends 1-5 px inside
+  the faint rim, so the fitter's concentric search (which looked only at the
+  strong Canny edges inside the box) never saw the rim, and the rim ellipse,
+  overhanging the short box, lost to the well's. Now the concentric search
+  looks at the weak Canny map of the whole crop and an ellipse may overhang
+  the box by `ellipse_overhang_frac` (0.03 of the short side) at no cost:
+  detector boxes, seeds 5000 + 1000, ellipse p95 7.59 -> 3.67 px (0.03 alone:
+  6.51; with 0.05: 3.43 but truth boxes 1.92); truth boxes 1.99 -> 1.81.
+  Held out (3000 / 9000 / 11000): detector boxes 0.515 / 6.92 -> 0.461 / 5.45,
+  truth boxes 0.413 / 4.27 -> 0.404 / 4.25. No slower (ellipses 0.97x,
+  interleaved, seeds 5000).
+- Tried for squares, not kept: the same weak-edge points for the outer
+  straight edges and the side snapping, and an overhang of 0.03: detector
+  boxes p95 8.63 -> 6.47 but truth boxes 4.15 -> 4.88, and 1.25x the time.
+
 Time inside the pipeline (session 11):
 
 - After inference a detection costs more: on the 8 bench frames

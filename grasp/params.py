@@ -209,6 +209,14 @@ class GraspParams:
     ellipse_mask_outlines: tuple = ("colour",)
     """Mask outlines ("Otsu", "colour") an ellipse is fitted to as a candidate (the Otsu one never changed
     the ellipse errors on seeds 5000-5299 / 1000-1299)."""
+    ellipse_overhang_frac: float = 0.03
+    """An ellipse may overhang the box by this fraction of the box's shorter side at no cost: a
+    detector's box of a pale dish on a pale table ends a few pixels inside its faint outer rim (the
+    ellipse's own outer concentric search looks on the weak Canny map of the whole crop for the same
+    reason). With the default detector's boxes, held out (seeds 3000, 9000, 11000), ellipse px
+    median / p95 0.515 / 6.92 -> 0.461 / 5.45 together; truth boxes 0.413 / 4.27 -> 0.404 / 4.25.
+    Chosen on seeds 5000 + 1000 (detector boxes p95 7.59 -> 6.51 / 3.67 / 3.43 at 0.03 alone, 0.03
+    and 0.05 with the search; truth boxes 1.99 -> 1.81 / 1.92 for the last two)."""
     ellipse_refine_band_px: float = 3.0
     """Refit the ellipse to the Canny pixels within this distance of the first fit."""
     ellipse_axis: str = "any"

@@ -317,6 +317,12 @@ class Crop:
         return pts[(pts[:, 0] >= b[0] - 2) & (pts[:, 0] <= b[2] + 2) & (pts[:, 1] >= b[1] - 2) & (pts[:, 1] <= b[3] + 2)]
 
     @cached_property
+    def support_edge_points(self) -> np.ndarray:
+        """(N, 2) float pixel coordinates of `support_edges` over the whole crop."""
+        nz = cv2.findNonZero(self.support_edges)
+        return np.zeros((0, 2)) if nz is None else nz.reshape(-1, 2).astype(np.float64)
+
+    @cached_property
     def support_edges(self) -> np.ndarray:
         """Canny at `support_canny_scale` times the thresholds: the edge map candidates are scored on
         (weak outline edges count; texture edges that do not run along an outline do not, see support)."""
@@ -919,7 +925,7 @@ def _ellipse_scores(crop: Crop, es: list[cvc.Ellipse]) -> np.ndarray:
         return np.zeros(0)
     E = np.array([(e.center[0], e.center[1], e.a, e.b, e.major_deg) for e in es], np.float64)
     pts, nrm, lo, hi = kernels.ellipse_samples(E, _COS72, _SIN72)
-    return crop.score(pts, lo, hi, normals=nrm)
+    return crop.score(pts, lo, hi, crop.params.ellipse_overhang_frac * crop.side, normals=nrm)
 
 
 def _ellipse_ok(crop: Crop, e: cvc.Ellipse) -> bool:
@@ -934,8 +940,11 @@ def _ellipse_score(crop: Crop, e: cvc.Ellipse) -> float:
 
 
 def _ellipse_scaled(crop: Crop, e: cvc.Ellipse) -> list[cvc.Ellipse]:
-    """Scaled copies of e (same centre, axes ratio, orientation) through concentric edge peaks."""
-    pts = crop.edge_points_in_box
+    """Scaled copies of e (same centre, axes ratio, orientation) through concentric edge peaks.
+
+    The peaks are looked for among the weak edges (`support_edges`) of the whole crop: the rim
+    outside a well is often the faint outline, and a detector's box may end inside it."""
+    pts = crop.support_edge_points
     if len(pts) == 0:
         return []
     step = 1.0 / e.a  # about 1 px at the major axis

@@ -165,6 +165,27 @@ def test_ellipse_axis_end(deg: float, ratio: float) -> None:
     assert yaw_err(g.yaw_deg, radial, 180.0) < YAW_TOL
 
 
+@pytest.mark.parametrize("seed,deg,shrink", [(0, 20, 3), (1, 60, 3), (2, 100, 4), (3, 140, 3), (4, 80, 2), (5, 35, 4)])
+def test_pale_rim_behind_a_short_detector_box(seed: int, deg: float, shrink: float) -> None:
+    """A sauce boat: a rim 8 grey levels off the table around a strong, dark well, and a box that
+    ends `shrink` px inside the rim on every side (what the detector gives for such dishes). The
+    grasp is on the faint outer rim, not on the well's edge 13 px inside it."""
+    rng = np.random.default_rng(800 + seed)
+    img = np.clip(np.full((200, 240, 3), 200, np.float32) + rng.normal(0, 3, (200, 240, 3)), 0, 255).astype(np.uint8)
+    xc, yc, a, b = 120 + rng.uniform(-5, 5), 100 + rng.uniform(-5, 5), 60.0, 34.0
+    pts = D.ellipse_pts(xc, yc, a, b, deg)
+    D.fill(img, pts, (208, 208, 210))
+    D.fill(img, pts, (70, 140, 215), scale_about=np.array([xc, yc]), scale=0.78)
+    img = D.noise(img, rng)
+    box = np.array(D.bbox(pts)) + [shrink, shrink, -shrink, -shrink]
+    g = extract_grasp(img, box, ShapeType.ELLIPSE)
+    assert g.ok, g.reason
+    th = np.radians(deg)
+    ex, ey = np.array([np.cos(th), np.sin(th)]), np.array([-np.sin(th), np.cos(th)])
+    c = np.array([xc, yc])
+    assert nearest(g, [c + a * ex, c - a * ex, c + b * ey, c - b * ey]) < PX_TOL
+
+
 # ------------------------------------------------------------------ irregular
 
 
