@@ -216,7 +216,10 @@ class GraspParams:
     reason). With the default detector's boxes, held out (seeds 3000, 9000, 11000), ellipse px
     median / p95 0.515 / 6.92 -> 0.461 / 5.45 together; truth boxes 0.413 / 4.27 -> 0.404 / 4.25.
     Chosen on seeds 5000 + 1000 (detector boxes p95 7.59 -> 6.51 / 3.67 / 3.43 at 0.03 alone, 0.03
-    and 0.05 with the search; truth boxes 1.99 -> 1.81 / 1.92 for the last two)."""
+    and 0.05 with the search; truth boxes 1.99 -> 1.81 / 1.92 for the last two). Those were plain-NMS
+    boxes; with box voting (`edgegrasp.runtime.nms.BOX_VOTE_IOU`) 0 / 0.02 / 0.03 / 0.05 give
+    0.475 / 3.68, 0.385 / 5.83, 0.373 / 4.21 and 0.382 / 4.07 on 5000 + 1000 (not monotonic), and
+    held out 0 / 0.03: 0.571 / 6.25 and 0.470 / 5.70, so 0.03 stays."""
     ellipse_refine_band_px: float = 3.0
     """Refit the ellipse to the Canny pixels within this distance of the first fit."""
     ellipse_axis: str = "any"

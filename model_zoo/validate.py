@@ -9,7 +9,7 @@ import torch
 
 from edgegrasp.datasets import DetectionDataset, load_image
 from edgegrasp.datasets.dataset import DatasetError
-from edgegrasp.runtime.nms import MAP_CONF, MAP_IOU, MAP_MAX_DET, MAP_MULTI_LABEL, postprocess
+from edgegrasp.runtime.nms import BOX_VOTE_IOU, MAP_CONF, MAP_IOU, MAP_MAX_DET, MAP_MULTI_LABEL, postprocess
 from edgegrasp.runtime.preprocess import letterbox
 
 # mAP is computed over nearly all detections, as COCO does, with the NMS settings
@@ -26,8 +26,10 @@ def predict_dataset(
     iou: float = MAP_IOU,
     batch: int = 8,
     progress: Callable[[int], None] | None = None,
+    vote_iou: float = BOX_VOTE_IOU,
 ) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
-    """Per image (xyxy original px, scores, class ids); an unreadable image yields no detections."""
+    """Per image (xyxy original px, scores, class ids); an unreadable image yields no detections.
+    vote_iou: box voting after NMS, as the runtime's Detector does (0 = off)."""
     was_training = model.training
     model.eval()
     results: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
@@ -52,7 +54,7 @@ def predict_dataset(
                     results.append((np.zeros((0, 4), np.float32), np.zeros(0, np.float32), np.zeros(0, np.int64)))
                     continue
                 xyxy, scores, cls = postprocess(preds[j], conf=conf, iou=iou, max_det=MAP_MAX_DET,
-                                                multi_label=MAP_MULTI_LABEL)
+                                                multi_label=MAP_MULTI_LABEL, vote_iou=vote_iou)
                 results.append((transforms[j].to_original(xyxy), scores, cls))
                 j += 1
             if progress:

@@ -2,7 +2,8 @@
 
 Public API
 ----------
-Detector(model_path, threads=None, providers=None, conf=0.25, iou=0.45, max_det=300, multi_label=False)
+Detector(model_path, threads=None, providers=None, conf=0.25, iou=0.45, max_det=300, multi_label=False,
+         vote_iou=BOX_VOTE_IOU)
     .info (ModelInfo), .detect(image, color="bgr") / __call__ -> Detections (conf= / iou= /
     max_det= / multi_label= override the detector's NMS settings for one call),
     .detect_batch(images), .detect_with_timing(image) -> (Detections, Timing),
@@ -15,7 +16,9 @@ StreamPipeline(model_path, streams=2, threads_per_stream=None, workers="processe
     worker processes (or threads) (throughput on small CPUs; edgegrasp.runtime.streams).
 read_model_info(path) -> ModelInfo; ModelLoadError / ModelMetadataError.
 letterbox(image, imgsz, pad_value=114) -> (chw float32, LetterboxTransform); to_rgb(image, color).
-batched_nms / postprocess (numpy, class-aware; edgegrasp.runtime.nms).
+batched_nms / postprocess / vote_boxes (numpy, class-aware NMS, then box voting: each kept box
+    becomes the score-weighted mean of the candidates it overlaps by IoU >= BOX_VOTE_IOU 0.65;
+    edgegrasp.runtime.nms).
 open_source(source, depth=None, missing_depth="error") -> iterable of Frame.
 annotate(image, detections, grasps, pick_order) -> BGR image (edgegrasp.runtime.draw).
 create_app(pipeline_or_model_path, ...) -> FastAPI app (edgegrasp.runtime.daemon; imports fastapi).
@@ -31,7 +34,7 @@ from edgegrasp.runtime.model_info import (
     Preprocess,
     read_model_info,
 )
-from edgegrasp.runtime.nms import batched_nms, postprocess
+from edgegrasp.runtime.nms import BOX_VOTE_IOU, batched_nms, postprocess, vote_boxes
 from edgegrasp.runtime.pipeline import FrameResult, GraspPipeline, load_camera, load_transform
 from edgegrasp.runtime.preprocess import LetterboxTransform, letterbox, letterbox_transform, preprocess, to_rgb
 from edgegrasp.runtime.sources import (
@@ -46,6 +49,7 @@ from edgegrasp.runtime.sources import (
 from edgegrasp.runtime.streams import FrameError, StreamPipeline
 
 __all__ = [
+    "BOX_VOTE_IOU",
     "PAPER_THRESHOLDS",
     "PRESETS",
     "DepthMissingError",
@@ -73,6 +77,7 @@ __all__ = [
     "load_transform",
     "open_source",
     "postprocess",
+    "vote_boxes",
     "preprocess",
     "read_depth",
     "read_image",

@@ -11,7 +11,7 @@ import numpy as np
 
 from edgegrasp.results import Detections
 from edgegrasp.runtime.model_info import ModelInfo, ModelMetadataError, create_session
-from edgegrasp.runtime.nms import postprocess
+from edgegrasp.runtime.nms import BOX_VOTE_IOU, postprocess
 from edgegrasp.runtime.preprocess import LetterboxTransform, letterbox, to_rgb
 
 #: Providers in order of preference; the first ones available are used.
@@ -105,6 +105,9 @@ class Detector:
     CPUs without VNNI. Slower; it is how a TensorRT QDQ file is scored on a
     CPU (yolo-gs-relu-synth_int8_trt: 0.525 mAP@0.5:0.95 through the int8
     kernels on an AVX2 EPYC, 0.754 simulated; its FP32 file 0.7545).
+
+    vote_iou: box voting after NMS (`edgegrasp.runtime.nms.BOX_VOTE_IOU`; 0 = the
+    boxes as plain NMS keeps them).
     """
 
     def __init__(
@@ -117,18 +120,23 @@ class Detector:
         max_det: int = 300,
         multi_label: bool = False,
         simulate_qdq: bool = False,
+        vote_iou: float = BOX_VOTE_IOU,
     ) -> None:
-        self._open_session(model_path, threads, providers, conf, iou, max_det, multi_label, simulate_qdq)
+        self._open_session(model_path, threads, providers, conf, iou, max_det, multi_label, simulate_qdq, vote_iou)
         self.info: ModelInfo = ModelInfo.from_session(self.session, self.model_path)
         self._input_dtype = np.float16 if self.info.input_dtype == "float16" else np.float32
 
     def _open_session(self, model_path: str | os.PathLike, threads: int | None, providers: Sequence[Any] | None,
-                      conf: float, iou: float, max_det: int, multi_label: bool, simulate_qdq: bool = False) -> None:
+                      conf: float, iou: float, max_det: int, multi_label: bool, simulate_qdq: bool = False,
+                      vote_iou: float = BOX_VOTE_IOU) -> None:
         """Check and keep the NMS settings; open the onnxruntime session with the project's options.
 
         Shared with subclasses that read their own metadata (the bench's peer adapters).
         """
         _check_thresholds(conf, iou, max_det)
+        if not 0.0 <= float(vote_iou) <= 1.0:
+            raise ValueError(f"vote_iou must be in [0, 1], got {vote_iou}")
+        self.vote_iou = float(vote_iou)
         self.model_path = os.fspath(model_path)
         self.conf, self.iou, self.max_det, self.multi_label = conf, iou, max_det, multi_label
         self.threads = threads
@@ -180,7 +188,7 @@ class Detector:
 
     def _post(self, pred: np.ndarray, t: LetterboxTransform, conf: float, iou: float, max_det: int,
               multi_label: bool) -> Detections:
-        xyxy, scores, cls = postprocess(pred, conf, iou, max_det, multi_label)
+        xyxy, scores, cls = postprocess(pred, conf, iou, max_det, multi_label, vote_iou=self.vote_iou)
         boxes = t.to_original(xyxy, clip=True)
         # A box lying wholly in the letterbox padding clips to nothing: drop it.
         ok = (boxes[:, 2] > boxes[:, 0]) & (boxes[:, 3] > boxes[:, 1])

@@ -10,7 +10,7 @@ and the way `edgegrasp.model_zoo.validate.predict_dataset` measures a
 PyTorch checkpoint: mAP over nearly all detections (MAP_CONF 0.001, NMS
 MAP_IOU 0.6, up to MAP_MAX_DET 300 per image, multi-label: one box may count
 for several classes, as COCO-style evaluators do; defined once in
-`edgegrasp.runtime.nms`). Precision / recall / F1 are then read at the
+`edgegrasp.runtime.nms`), with the runtime's box voting (`BOX_VOTE_IOU`). Precision / recall / F1 are then read at the
 paper's operating point (score >= 0.5, matched at IoU >= 0.5) by
 `edgegrasp.evaluation.evaluate`. torch-free.
 
@@ -32,7 +32,7 @@ from edgegrasp.datasets import DetectionDataset, load_dataset, load_image
 from edgegrasp.datasets.dataset import DatasetError
 from edgegrasp.evaluation import EvalResult, evaluate
 from edgegrasp.runtime.detector import Detector
-from edgegrasp.runtime.nms import MAP_CONF, MAP_IOU, MAP_MAX_DET, MAP_MULTI_LABEL
+from edgegrasp.runtime.nms import BOX_VOTE_IOU, MAP_CONF, MAP_IOU, MAP_MAX_DET, MAP_MULTI_LABEL
 
 #: The mAP NMS settings as `predict` keywords: predict(det, data, **MAP_NMS).
 MAP_NMS: Mapping[str, Any] = MappingProxyType(
@@ -151,13 +151,14 @@ def evaluate_onnx(
     operating_conf: float = OPERATING_CONF,
     operating_iou: float = OPERATING_IOU,
     simulate_qdq: bool = False,
+    vote_iou: float = BOX_VOTE_IOU,
 ) -> tuple[EvalResult, list[Prediction]]:
     """mAP etc. of an exported model on `data` (a DetectionDataset, or a data.yaml / COCO / VOC path + split).
 
     conf / iou / max_det / multi_label: the NMS settings (mAP wants nearly
     every box: the MAP_* defaults). model_path may be an open Detector (or
     peer adapter); it is run with these settings. progress(n) is called after
-    every n images. simulate_qdq: see Detector (for a model given by path).
+    every n images. simulate_qdq, vote_iou: see Detector (for a model given by path).
     Raises ModelError (bad model), DatasetError (bad data), NameMismatchError.
     """
     ds = data if isinstance(data, DetectionDataset) else load_dataset(data, split)
@@ -165,7 +166,7 @@ def evaluate_onnx(
         det = model_path
     else:
         det = Detector(model_path, threads=threads, conf=conf, iou=iou, max_det=max_det, multi_label=multi_label,
-                       simulate_qdq=simulate_qdq)
+                       simulate_qdq=simulate_qdq, vote_iou=vote_iou)
     where = os.fspath(data) if not isinstance(data, DetectionDataset) else (str(ds.root) if ds.root else "the dataset")
     names = check_names(det.names, ds.names, allow_name_mismatch, f"model {det.info.path}", f"dataset {where}")
     preds = predict(det, ds, conf=conf, iou=iou, max_det=max_det, multi_label=multi_label, progress=progress)
@@ -173,6 +174,7 @@ def evaluate_onnx(
 
 
 __all__ = [
+    "BOX_VOTE_IOU",
     "MAP_CONF",
     "MAP_IOU",
     "MAP_MAX_DET",

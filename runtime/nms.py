@@ -6,7 +6,12 @@ Conventions (the brute-force reference in tests/runtime/test_nms.py uses the sam
   their IoU is > iou (strictly); boxes of different classes never suppress
   each other;
 - ties in score are broken by the lower candidate index (stable sort);
-- IoU uses continuous coordinates (area = (x2 - x1) * (y2 - y1), no +1).
+- IoU uses continuous coordinates (area = (x2 - x1) * (y2 - y1), no +1);
+- box voting (`postprocess(vote_iou=...)`, `BOX_VOTE_IOU`): after NMS each kept
+  box is replaced by the score-weighted mean of itself and the candidates of its
+  class that overlap it by IoU >= vote_iou and overlap no other kept box more
+  (a candidate belongs to the kept box it overlaps most; kept boxes never pull
+  each other). Scores, classes and the order stay those of NMS.
 """
 
 from __future__ import annotations
@@ -23,6 +28,14 @@ MAP_IOU = 0.6
 MAP_MAX_DET = 300
 MAP_MULTI_LABEL = True
 
+
+BOX_VOTE_IOU = 0.65
+"""Box voting's IoU (0 = the kept boxes as NMS left them). The network's neighbouring anchors each
+regress the same object's box with their own error; their score-weighted mean is the better box.
+On the synthetic validation split (300 images), yolo-gs-relu-synth INT8, mAP@0.5:0.95 / @0.5 / @0.75:
+plain NMS 0.7549 / 0.9694 / 0.8460; voting at 0.6 / 0.65 / 0.7 / 0.75 / 0.8: 0.7762 / 0.7758 /
+0.7757 / 0.7747 / 0.7738 (@0.5 0.9675-0.9684); yolo-gs-synth INT8 0.7503 -> 0.7693, yolo-gs-tableware
+INT8 on the real photos 0.2779 -> 0.2885. The grasp points follow the boxes: see `grasp/extract.py`."""
 
 MATRIX_NMS_MAX = 1024
 """Up to this many candidates the pairwise IoU matrix is computed at once (fast, O(K^2) memory)."""
@@ -116,6 +129,42 @@ def batched_nms(
     return np.asarray(_greedy_loop(shifted, order, iou, limit), dtype=np.int64)
 
 
+def vote_boxes(boxes: np.ndarray, scores: np.ndarray, class_ids: np.ndarray, keep: np.ndarray,
+               vote_iou: float = BOX_VOTE_IOU) -> np.ndarray:
+    """The kept boxes (`boxes[keep]`) after box voting (see the module notes); (K, 4) float64."""
+    boxes = np.asarray(boxes, dtype=np.float64).reshape(-1, 4)
+    keep = np.asarray(keep, dtype=np.int64).reshape(-1)
+    out = boxes[keep].copy()
+    if vote_iou <= 0 or len(keep) == 0:
+        return out
+    scores = np.asarray(scores, dtype=np.float64).reshape(-1)
+    class_ids = np.asarray(class_ids).reshape(-1)
+    kept = np.zeros(len(boxes), dtype=bool)
+    kept[keep] = True
+    kc = class_ids[keep]
+    for c in np.unique(kc):
+        kj = np.flatnonzero(kc == c)  # rows of `out` of this class
+        cand = np.flatnonzero((class_ids == c) & ~kept)
+        if len(cand) == 0:
+            continue
+        kb, cb = out[kj], boxes[cand]
+        iw = np.minimum(kb[:, None, 2], cb[None, :, 2]) - np.maximum(kb[:, None, 0], cb[None, :, 0])
+        ih = np.minimum(kb[:, None, 3], cb[None, :, 3]) - np.maximum(kb[:, None, 1], cb[None, :, 1])
+        inter = np.maximum(iw, 0.0) * np.maximum(ih, 0.0)
+        ka = (kb[:, 2] - kb[:, 0]) * (kb[:, 3] - kb[:, 1])
+        ca = (cb[:, 2] - cb[:, 0]) * (cb[:, 3] - cb[:, 1])
+        union = ka[:, None] + ca[None, :] - inter
+        with np.errstate(divide="ignore", invalid="ignore"):
+            iou = np.where(union > 0, inter / union, 0.0)
+        owner = np.argmax(iou, axis=0)  # the kept box each candidate overlaps most (the first on ties)
+        w = np.where(iou[owner, np.arange(len(cand))] >= vote_iou, scores[cand], 0.0)
+        W = np.zeros((len(kj), len(cand)))
+        W[owner, np.arange(len(cand))] = w
+        ks = scores[keep[kj]]
+        out[kj] = (ks[:, None] * kb + W @ cb) / (ks + W.sum(axis=1))[:, None]
+    return out
+
+
 def cxcywh_to_xyxy(b: np.ndarray) -> np.ndarray:
     out = np.empty_like(b)
     half_w, half_h = b[..., 2] / 2, b[..., 3] / 2
@@ -133,11 +182,13 @@ def postprocess(
     max_det: int = 300,
     multi_label: bool = False,
     max_candidates: int = MAX_NMS_CANDIDATES,
+    vote_iou: float = BOX_VOTE_IOU,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """One image's predictions [A, 5 + C] -> (xyxy [K, 4] in input pixels, scores [K], class ids [K]).
 
     multi_label=False keeps each anchor's best class only; True keeps every
-    class whose score passes conf (as in mAP evaluation).
+    class whose score passes conf (as in mAP evaluation). vote_iou: box voting
+    among the candidates that passed conf (`vote_boxes`; 0 = off).
     """
     pred = np.asarray(pred)
     if pred.ndim != 2 or pred.shape[1] < 6:
@@ -166,4 +217,5 @@ def postprocess(
         boxes, scores, class_ids = boxes[top], scores[top], class_ids[top]
     xyxy = cxcywh_to_xyxy(boxes.astype(np.float64))
     keep = batched_nms(xyxy, scores, class_ids, iou, max_det)
-    return xyxy[keep].astype(np.float32), scores[keep].astype(np.float32), class_ids[keep]
+    out = vote_boxes(xyxy, scores, class_ids, keep, vote_iou)
+    return out.astype(np.float32), scores[keep].astype(np.float32), class_ids[keep]

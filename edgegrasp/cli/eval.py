@@ -95,14 +95,14 @@ def _load_checkpoint(weights: Path, ds, imgsz: Optional[tuple[int, int]], thread
 
 
 def _open_onnx(weights: Path, imgsz: Optional[tuple[int, int]], conf: float, iou: float, threads: Optional[int],
-               simulate_qdq: bool = False):
+               simulate_qdq: bool = False, vote_iou: Optional[float] = None):
     from edgegrasp.runtime.detector import Detector
     from edgegrasp.runtime.evaluate import MAP_MAX_DET, MAP_MULTI_LABEL
     from edgegrasp.runtime.model_info import ModelError
 
     try:
         det = Detector(weights, threads=threads, conf=conf, iou=iou, max_det=MAP_MAX_DET, multi_label=MAP_MULTI_LABEL,
-                       simulate_qdq=simulate_qdq)
+                       simulate_qdq=simulate_qdq, **({} if vote_iou is None else {"vote_iou": vote_iou}))
     except (ModelError, ValueError) as e:
         raise fail(str(e))
     if imgsz and tuple(imgsz) != tuple(det.info.imgsz):
@@ -123,6 +123,11 @@ def eval_cmd(
     ),
     conf: Optional[float] = typer.Option(None, "--conf", min=0.0, max=1.0, help="Score threshold before NMS (default 0.001)."),
     iou: Optional[float] = typer.Option(None, "--iou", min=0.0, max=1.0, help="NMS IoU threshold (default 0.6)."),
+    vote_iou: Optional[float] = typer.Option(
+        None, "--vote-iou", min=0.0, max=1.0,
+        help="Box voting after NMS: each kept box becomes the score-weighted mean of the candidates it overlaps by "
+             "this IoU (default 0.65, as the runtime; 0 = the boxes of plain NMS).",
+    ),
     paper: bool = typer.Option(
         False, "--paper", help="The paper's detection thresholds (conf 0.5, NMS IoU 0.3) instead of the mAP ones."
     ),
@@ -146,6 +151,7 @@ def eval_cmd(
     from edgegrasp.evaluation import evaluate, write_coco_results
     from edgegrasp.runtime.detector import PRESETS
     from edgegrasp.runtime.evaluate import (
+        BOX_VOTE_IOU,
         MAP_CONF,
         MAP_IOU,
         MAP_MULTI_LABEL,
@@ -172,6 +178,7 @@ def eval_cmd(
     base = PRESETS["paper"] if paper else None
     conf_ = conf if conf is not None else (base.conf if base else MAP_CONF)
     iou_ = iou if iou is not None else (base.iou if base else MAP_IOU)
+    vote_ = vote_iou if vote_iou is not None else BOX_VOTE_IOU
 
     try:
         ds = load_dataset(data, split)
@@ -182,7 +189,7 @@ def eval_cmd(
 
     det = model = None
     if suffix in ONNX_SUFFIXES:
-        det = _open_onnx(weights, size, conf_, iou_, threads, simulate_qdq)
+        det = _open_onnx(weights, size, conf_, iou_, threads, simulate_qdq, vote_)
         try:
             names = check_names(det.names, ds.names, allow_name_mismatch, f"model {weights}", f"dataset {data}")
         except NameMismatchError as e:
@@ -202,7 +209,8 @@ def eval_cmd(
         else:
             from edgegrasp.model_zoo.validate import predict_dataset
 
-            preds = predict_dataset(model, ds, tuple(info["imgsz"]), conf=conf_, iou=iou_, progress=advance)
+            preds = predict_dataset(model, ds, tuple(info["imgsz"]), conf=conf_, iou=iou_, progress=advance,
+                                    vote_iou=vote_)
     seconds = time.perf_counter() - t0
     result = evaluate(ds, preds, names=names, conf=OPERATING_CONF, iou=OPERATING_IOU)
 
@@ -218,7 +226,8 @@ def eval_cmd(
         "data": {"path": str(data), "split": split, "format": ds.format, "images": len(ds), "boxes": ds.num_boxes,
                  "skipped_images": ds.dropped_images, "issues": len(ds.issues)},
         **result.to_dict(),
-        "nms": {"conf": conf_, "iou": iou_, "multi_label": MAP_MULTI_LABEL, "preset": "paper" if paper else "map"},
+        "nms": {"conf": conf_, "iou": iou_, "vote_iou": vote_, "multi_label": MAP_MULTI_LABEL,
+                "preset": "paper" if paper else "map"},
         "seconds": round(seconds, 3),
         "ms_per_image": round(1e3 * seconds / len(ds), 3),
     }

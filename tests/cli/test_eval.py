@@ -41,7 +41,7 @@ def test_eval_json_keys_and_function(toy_onnx, toy_data):
     assert d["per_class"]["bowl"]["f1"] == pytest.approx(1.0) and d["per_class"]["cup"]["recall"] == 0.0
     assert d["model"]["type"] == "onnx" and d["model"]["names"] == ["plate", "bowl", "cup"]
     assert d["data"]["split"] == "val" and d["data"]["images"] == 2 and d["n_images"] == 2
-    assert d["nms"] == {"conf": 0.001, "iou": 0.6, "multi_label": True, "preset": "map"}
+    assert d["nms"] == {"conf": 0.001, "iou": 0.6, "vote_iou": 0.65, "multi_label": True, "preset": "map"}
     assert (d["conf"], d["iou"]) == (0.5, 0.5)  # the P/R/F1 operating point
 
     from edgegrasp.runtime.evaluate import evaluate_onnx
@@ -53,6 +53,9 @@ def test_eval_json_keys_and_function(toy_onnx, toy_data):
     d = json.loads(r.stdout)
     assert r.exit_code == 0 and d["nms"]["conf"] == 0.5 and d["nms"]["iou"] == 0.3
     assert d["map50"] == pytest.approx(2 / 3)  # both toy boxes score above 0.5
+
+    r = run(toy_onnx, "--data", toy_data, "--json", "--vote-iou", "0")
+    assert r.exit_code == 0 and json.loads(r.stdout)["nms"]["vote_iou"] == 0.0
 
 
 def test_eval_save_json_coco_results(toy_onnx, toy_data, tmp_path):

@@ -57,6 +57,22 @@ def test_conf_and_iou_thresholds(make_model, rows_to_preds):
         Detector.from_preset(model, "nope")
 
 
+def test_box_voting_in_original_pixels(make_model, rows_to_preds):
+    """Two anchors on one object (IoU 0.9): the detection is their score-weighted box, mapped back like
+    any other; vote_iou=0 gives the top anchor's box; the score stays the top anchor's."""
+    rows = [(32, 32, 20, 20, 0.9, 0, 1.0), (34, 32, 20, 20, 0.6, 0, 1.0)]
+    model = make_model(rows_to_preds(rows, anchors=10))
+    img = np.zeros((32, 64, 3), np.uint8)  # the 64 x 64 input holds it unscaled, 16 rows of padding above
+    voted = Detector(model, threads=1)(img)
+    plain = Detector(model, threads=1, vote_iou=0)(img)
+    assert np.allclose(plain.xyxy, [[22, 6, 42, 26]], atol=1e-4)
+    cx = (0.9 * 32 + 0.6 * 34) / 1.5  # 32.8
+    assert np.allclose(voted.xyxy, [[cx - 10, 6, cx + 10, 26]], atol=1e-4)
+    assert np.allclose(voted.confidence, plain.confidence) and np.allclose(voted.confidence, [0.9])
+    with pytest.raises(ValueError, match="vote_iou"):
+        Detector(model, vote_iou=1.5)
+
+
 def test_timings_and_session_options(toy_model):
     det = Detector(toy_model, threads=1)
     assert det.last_timing is None

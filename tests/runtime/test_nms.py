@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 
 import edgegrasp.runtime.nms as nms_module
-from edgegrasp.runtime.nms import batched_nms, nms, postprocess
+from edgegrasp.runtime.nms import BOX_VOTE_IOU, batched_nms, nms, postprocess, vote_boxes
 
 
 def iou_ref(a, b):
@@ -92,10 +92,14 @@ def test_postprocess_conf_scores_and_decode():
         (60, 60, 0, 8, 0.9, (1.0, 0.0, 0.0)),     # degenerate w = 0: dropped
         (70, 70, np.nan, 8, 0.9, (1.0, 0, 0)),    # non-finite: dropped
     ])
-    xyxy, s, c = postprocess(p, conf=0.25, iou=0.45)
+    xyxy, s, c = postprocess(p, conf=0.25, iou=0.45, vote_iou=0)
     assert c.tolist() == [1, 0, 2]
     assert np.allclose(s, sorted(s, reverse=True))
     assert np.allclose(xyxy[0], [40, 45, 60, 55])
+    # box voting (the default): the suppressed second box (IoU 0.82) pulls the first by its score share
+    xyxy_v, s_v, c_v = postprocess(p, conf=0.25, iou=0.45)
+    assert np.allclose(xyxy_v[0], [40.8, 45, 60.8, 55]) and np.allclose(s_v, s) and c_v.tolist() == c.tolist()
+    assert np.allclose(xyxy_v[1:], xyxy[1:])
     xyxy, s, c = postprocess(p, conf=0.5, iou=0.45)  # conf keeps score >= conf
     assert np.allclose(s, [0.9, 0.5]) and c.tolist() == [1, 0]
     xyxy, s, c = postprocess(p, conf=0.5, iou=0.9)  # looser IoU keeps the overlapping box
@@ -115,3 +119,47 @@ def test_postprocess_multi_label():
 def test_postprocess_rejects_bad_shape():
     with pytest.raises(ValueError, match="5 \\+ C"):
         postprocess(np.zeros((10, 5), np.float32))
+
+
+def test_box_voting_weights_owned_candidates_of_the_same_class():
+    boxes = np.array([
+        [0, 0, 10, 10],      # 0 kept, score 0.9
+        [1, 0, 11, 10],      # 1 IoU 0.82 with 0: voted, score 0.6
+        [4, 0, 14, 10],      # 2 IoU 0.43 with 0: below the voting IoU, not voted
+        [0, 1, 10, 11],      # 3 another class: never voted into box 0
+        [40, 40, 50, 50],    # 4 kept, nothing near it
+    ], float)
+    scores = np.array([0.9, 0.6, 0.8, 0.7, 0.5])
+    cls = np.array([0, 0, 0, 1, 0])
+    out = vote_boxes(boxes, scores, cls, np.array([0, 4]), 0.65)
+    assert np.allclose(out[0], (0.9 * boxes[0] + 0.6 * boxes[1]) / 1.5)
+    assert np.allclose(out[1], boxes[4])
+    assert np.allclose(vote_boxes(boxes, scores, cls, np.array([0, 4]), 0.0), boxes[[0, 4]])
+    assert vote_boxes(boxes, scores, cls, np.zeros(0, np.int64)).shape == (0, 4)
+
+
+def test_box_voting_kept_boxes_never_pull_each_other():
+    """Two kept boxes of one class (a loose NMS IoU) overlapping by 0.74: each keeps its place, and a
+    candidate between them is voted into the one it overlaps most only."""
+    boxes = np.array([[0, 0, 20, 10], [3, 0, 23, 10], [0.5, 0, 20.5, 10]], float)
+    scores = np.array([0.9, 0.8, 0.4])
+    cls = np.zeros(3, np.int64)
+    out = vote_boxes(boxes, scores, cls, np.array([0, 1]), 0.65)
+    assert np.allclose(out[0], (0.9 * boxes[0] + 0.4 * boxes[2]) / 1.3)
+    assert np.allclose(out[1], boxes[1])
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_box_voting_off_is_plain_nms_and_on_stays_inside_the_candidates(seed):
+    rng = np.random.default_rng(seed)
+    n = 200
+    c = rng.uniform(20, 300, (n, 2))
+    wh = rng.uniform(8, 60, (n, 2))
+    p = np.concatenate([c, wh, rng.uniform(0.3, 1, (n, 1)), rng.uniform(0, 1, (n, 3))], axis=1).astype(np.float32)
+    plain, s0, c0 = postprocess(p, conf=0.25, iou=0.45, vote_iou=0)
+    voted, s1, c1 = postprocess(p, conf=0.25, iou=0.45)
+    assert BOX_VOTE_IOU > 0 and np.array_equal(s0, s1) and np.array_equal(c0, c1)
+    xyxy = np.concatenate([p[:, :2] - p[:, 2:4] / 2, p[:, :2] + p[:, 2:4] / 2], axis=1)
+    assert np.all(voted[:, :2] >= xyxy[:, :2].min(0) - 1e-3) and np.all(voted[:, 2:] <= xyxy[:, 2:].max(0) + 1e-3)
+    moved = np.abs(voted - plain).max(axis=1) > 1e-4
+    assert 0 < moved.sum() < len(voted)  # some kept boxes have voters at IoU >= 0.65, some do not
