@@ -39,6 +39,20 @@ def test_predict_table_and_thresholds(toy_model, folder):
     assert r.exit_code == 0 and all(len(json.loads(x)["objects"]) == 2 for x in r.stdout.splitlines())
 
 
+def test_predict_vote_iou(make_model, rows_to_preds, folder):
+    """Two anchors on one dish: by default the box is their score-weighted mean; --vote-iou 0 keeps the top one."""
+    model = make_model(rows_to_preds([(32, 32, 20, 20, 0.9, 0, 1.0), (34, 32, 20, 20, 0.6, 0, 1.0)], anchors=8))
+    img = str(folder / "000001.png")  # 80 x 80: letterboxed 0.8x into the 64 x 64 input, no padding
+    boxes = {}
+    for extra in ([], ["--vote-iou", "0"]):
+        r = CliRunner().invoke(app, ["predict", str(model), img, "--json", "--no-grasp", "--threads", "1", *extra])
+        assert r.exit_code == 0, r.output
+        (obj,) = json.loads(r.stdout)["objects"]
+        boxes[bool(extra)] = np.array(obj["box"])
+    assert np.allclose(boxes[True], np.array([22, 22, 42, 42]) / 0.8, atol=1e-3)
+    assert np.allclose(boxes[False], np.array([22.8, 22, 42.8, 42]) / 0.8, atol=1e-3)
+
+
 def test_predict_bad_inputs_exit_2(toy_model, folder, tmp_path):
     runner = CliRunner()
     broken = tmp_path / "broken.onnx"
