@@ -300,6 +300,14 @@ Pale rims behind short boxes (session 14, the default detector's INT8 boxes,
   straight edges and the side snapping, and an overhang of 0.03: detector
   boxes p95 8.63 -> 6.47 but truth boxes 4.15 -> 4.88, and 1.25x the time.
 
+Box voting (session 14, `edgegrasp.runtime.nms.BOX_VOTE_IOU`): the detector's
+kept boxes become the score-weighted mean of the anchors' boxes they
+overlap by IoU 0.65 or more. With the default's INT8 boxes, held out, px
+median / p95: circle 0.47 / 3.74 -> 0.45 / 3.56, square 0.85 / 6.79 -> 0.79 /
+6.32, polygon 0.66 / 4.10 -> 0.67 / 4.00, ellipse 0.46 / 5.45 -> 0.47 / 5.70,
+irregular 1.35 / 11.9 -> 1.29 / 11.2, all 0.68 / 6.78 -> 0.67 / 6.10; cut dishes
+refused 612 of 626 -> 619 of 625 (seeds 5000 + 1000: all 7.33 -> 6.39 px p95).
+
 Time inside the pipeline (session 11):
 
 - After inference a detection costs more: on the 8 bench frames
