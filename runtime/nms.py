@@ -37,6 +37,9 @@ plain NMS 0.7549 / 0.9694 / 0.8460; voting at 0.65: 0.7752 / 0.9683 / 0.8556 (0.
 0.7749 / 0.7754 / 0.7749 / 0.7738: flat); yolo-gs-synth INT8 0.7503 -> 0.7682, yolo-gs-tableware INT8
 on the real photos 0.2779 -> 0.2882 (`edgegrasp eval --vote-iou 0` gives the plain figures). The grasp points follow the boxes: see `grasp/extract.py`."""
 
+VOTE_CHUNK = 4096
+"""Box voting compares the kept boxes of a class with at most this many candidates at a time."""
+
 MATRIX_NMS_MAX = 1024
 """Up to this many candidates the pairwise IoU matrix is computed at once (fast, O(K^2) memory)."""
 
@@ -147,21 +150,24 @@ def vote_boxes(boxes: np.ndarray, scores: np.ndarray, class_ids: np.ndarray, kee
         cand = np.flatnonzero((class_ids == c) & ~kept)
         if len(cand) == 0:
             continue
-        kb, cb = out[kj], boxes[cand]
-        iw = np.minimum(kb[:, None, 2], cb[None, :, 2]) - np.maximum(kb[:, None, 0], cb[None, :, 0])
-        ih = np.minimum(kb[:, None, 3], cb[None, :, 3]) - np.maximum(kb[:, None, 1], cb[None, :, 1])
-        inter = np.maximum(iw, 0.0) * np.maximum(ih, 0.0)
-        ka = (kb[:, 2] - kb[:, 0]) * (kb[:, 3] - kb[:, 1])
-        ca = (cb[:, 2] - cb[:, 0]) * (cb[:, 3] - cb[:, 1])
-        union = ka[:, None] + ca[None, :] - inter
-        with np.errstate(divide="ignore", invalid="ignore"):
-            iou = np.where(union > 0, inter / union, 0.0)
-        owner = np.argmax(iou, axis=0)  # the kept box each candidate overlaps most (the first on ties)
-        w = np.where(iou[owner, np.arange(len(cand))] >= vote_iou, scores[cand], 0.0)
-        W = np.zeros((len(kj), len(cand)))
-        W[owner, np.arange(len(cand))] = w
+        kb = out[kj]
         ks = scores[keep[kj]]
-        out[kj] = (ks[:, None] * kb + W @ cb) / (ks + W.sum(axis=1))[:, None]
+        ka = (kb[:, 2] - kb[:, 0]) * (kb[:, 3] - kb[:, 1])
+        num, den = ks[:, None] * kb, ks.copy()
+        for lo in range(0, len(cand), VOTE_CHUNK):  # bounded memory: (kept x chunk) matrices
+            cb, cs = boxes[cand[lo : lo + VOTE_CHUNK]], scores[cand[lo : lo + VOTE_CHUNK]]
+            iw = np.minimum(kb[:, None, 2], cb[None, :, 2]) - np.maximum(kb[:, None, 0], cb[None, :, 0])
+            ih = np.minimum(kb[:, None, 3], cb[None, :, 3]) - np.maximum(kb[:, None, 1], cb[None, :, 1])
+            inter = np.maximum(iw, 0.0) * np.maximum(ih, 0.0)
+            union = ka[:, None] + ((cb[:, 2] - cb[:, 0]) * (cb[:, 3] - cb[:, 1]))[None, :] - inter
+            with np.errstate(divide="ignore", invalid="ignore"):
+                iou = np.where(union > 0, inter / union, 0.0)
+            cols = np.arange(len(cb))
+            owner = np.argmax(iou, axis=0)  # the kept box each candidate overlaps most (the first on ties)
+            w = np.where(iou[owner, cols] >= vote_iou, cs, 0.0)
+            np.add.at(den, owner, w)
+            np.add.at(num, owner, w[:, None] * cb)
+        out[kj] = num / den[:, None]
     return out
 
 

@@ -163,3 +163,19 @@ def test_box_voting_off_is_plain_nms_and_on_stays_inside_the_candidates(seed):
     assert np.all(voted[:, :2] >= xyxy[:, :2].min(0) - 1e-3) and np.all(voted[:, 2:] <= xyxy[:, 2:].max(0) + 1e-3)
     moved = np.abs(voted - plain).max(axis=1) > 1e-4
     assert 0 < moved.sum() < len(voted)  # some kept boxes have voters at IoU >= 0.65, some do not
+
+
+def test_box_voting_in_chunks_gives_the_same_boxes(monkeypatch):
+    import edgegrasp.runtime.nms as nms_mod
+
+    rng = np.random.default_rng(7)
+    n = 300
+    c = rng.uniform(20, 200, (n, 2))
+    wh = rng.uniform(10, 50, (n, 2))
+    boxes = np.concatenate([c - wh / 2, c + wh / 2], axis=1)
+    scores, cls = rng.uniform(0.1, 1, n), rng.integers(0, 3, n)
+    keep = batched_nms(boxes, scores, cls, 0.45)
+    whole = vote_boxes(boxes, scores, cls, keep)
+    monkeypatch.setattr(nms_mod, "VOTE_CHUNK", 7)
+    assert np.allclose(vote_boxes(boxes, scores, cls, keep), whole)
+    assert not np.allclose(whole, boxes[keep])
