@@ -307,6 +307,9 @@ median / p95: circle 0.47 / 3.74 -> 0.45 / 3.56, square 0.85 / 6.79 -> 0.79 /
 6.32, polygon 0.66 / 4.10 -> 0.67 / 4.00, ellipse 0.46 / 5.45 -> 0.47 / 5.70,
 irregular 1.35 / 11.9 -> 1.29 / 11.2, all 0.68 / 6.78 -> 0.67 / 6.10; cut dishes
 refused 612 of 626 -> 619 of 625 (seeds 5000 + 1000: all 7.33 -> 6.39 px p95).
+With these boxes the squares' side snapping on the weak edges (box + 2 px) again
+helped the tuning seeds (square p95 6.86 -> 6.13, truth boxes 4.15 either way)
+but not the held-out ones (6.32 -> 6.60; truth boxes 3.84 -> 3.68): not kept.
 
 Time inside the pipeline (session 11):
 
