@@ -159,6 +159,7 @@ def create_app(
     threads: int | None = None,
     conf: float | None = None,
     iou: float | None = None,
+    vote_iou: float | None = None,
     max_upload_bytes: int = DEFAULT_MAX_UPLOAD,
     max_pending: int = 8,
 ):
@@ -169,7 +170,7 @@ def create_app(
     else:
         from edgegrasp.runtime.detector import Detector
 
-        kw = {k: v for k, v in (("conf", conf), ("iou", iou)) if v is not None}
+        kw = {k: v for k, v in (("conf", conf), ("iou", iou), ("vote_iou", vote_iou)) if v is not None}
         pipeline = GraspPipeline(
             Detector(pipeline_or_model_path, threads=threads, **kw),
             camera=camera,
@@ -226,6 +227,7 @@ def create_app(
             "providers": det.active_providers,
             "conf": det.conf,
             "iou": det.iou,
+            "vote_iou": det.vote_iou,
             "max_det": det.max_det,
             "camera": None if pipeline.camera is None else pipeline.camera.to_dict(),
             "robot_frame": pipeline.cam_to_robot is not None,

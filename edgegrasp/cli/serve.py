@@ -19,6 +19,7 @@ def serve(
     cam_to_robot: Optional[Path] = typer.Option(None, "--cam-to-robot", help="4x4 camera-to-robot transform file."),
     conf: Optional[float] = typer.Option(None, "--conf", min=0.0, max=1.0, help="Default confidence threshold."),
     iou: Optional[float] = typer.Option(None, "--iou", min=0.0, max=1.0, help="Default NMS IoU threshold."),
+    vote_iou: Optional[float] = typer.Option(None, "--vote-iou", min=0.0, max=1.0, help="Box voting's IoU after NMS (default 0.65; 0 = plain NMS boxes)."),
     threads: Optional[int] = typer.Option(None, "--threads", min=1, help="onnxruntime intra-op threads."),
     max_upload_mb: float = typer.Option(32.0, "--max-upload-mb", min=0.01, help="Largest accepted request body (MiB)."),
     log_level: str = typer.Option("info", "--log-level", help="uvicorn log level."),
@@ -36,6 +37,7 @@ def serve(
             threads=threads,
             conf=conf,
             iou=iou,
+            vote_iou=vote_iou,
             max_upload_bytes=int(max_upload_mb * 1024 * 1024),
         )
     except (ModelError, OSError, ValueError, TypeError) as e:

@@ -56,6 +56,7 @@ def test_health_and_model(server):
     assert r.status_code == 200 and r.json()["status"] == "ok"
     m = server.get("/v1/model").json()
     assert m["names"] == ["plate", "bowl", "cup"] and m["imgsz"] == [64, 64] and m["runtime"]["conf"] == 0.25
+    assert m["runtime"]["vote_iou"] == 0.65  # box voting on by default (create_app(vote_iou=...), serve --vote-iou)
 
 
 def test_detect_multipart_and_raw(server, image):
@@ -152,3 +153,8 @@ def test_event_loop_stays_responsive_during_inference(server, image, monkeypatch
         assert health.status_code == 200 and health.json()["pending"] == 1
         assert latency < 0.4, f"health took {latency:.2f} s while a frame was processed"
         assert fut.result(timeout=10).status_code == 200
+
+
+def test_create_app_passes_vote_iou_to_its_detector(module_model):
+    app = create_app(module_model, threads=1, vote_iou=0.0)
+    assert app.state.service.pipeline.detector.vote_iou == 0.0
