@@ -35,10 +35,12 @@ regress the same object's box with their own error; their score-weighted mean is
 On the synthetic validation split (300 images), yolo-gs-relu-synth INT8, mAP@0.5:0.95 / @0.5 / @0.75:
 plain NMS 0.7549 / 0.9694 / 0.8460; voting at 0.65: 0.7752 / 0.9683 / 0.8556 (0.6 / 0.7 / 0.75 / 0.8:
 0.7749 / 0.7754 / 0.7749 / 0.7738: flat); yolo-gs-synth INT8 0.7503 -> 0.7682, yolo-gs-tableware INT8
-on the real photos 0.2779 -> 0.2882 (`edgegrasp eval --vote-iou 0` gives the plain figures). The grasp points follow the boxes: see `grasp/extract.py`."""
+on the real photos 0.2779 -> 0.2882 (`edgegrasp eval --vote-iou 0` gives the plain figures). The grasp
+points follow the boxes: see `grasp/extract.py`. Cost at the runtime's conf 0.25: NMS 0.61 -> 0.75 ms
+median per frame (8 synthetic scenes, yolo-gs-relu-synth INT8, the two settings alternating)."""
 
-VOTE_CHUNK = 4096
-"""Box voting compares the kept boxes of a class with at most this many candidates at a time."""
+VOTE_CHUNK = 1024
+"""Box voting compares the kept boxes with at most this many candidates at a time (memory)."""
 
 MATRIX_NMS_MAX = 1024
 """Up to this many candidates the pairwise IoU matrix is computed at once (fast, O(K^2) memory)."""
@@ -144,31 +146,26 @@ def vote_boxes(boxes: np.ndarray, scores: np.ndarray, class_ids: np.ndarray, kee
     class_ids = np.asarray(class_ids).reshape(-1)
     kept = np.zeros(len(boxes), dtype=bool)
     kept[keep] = True
-    kc = class_ids[keep]
-    for c in np.unique(kc):
-        kj = np.flatnonzero(kc == c)  # rows of `out` of this class
-        cand = np.flatnonzero((class_ids == c) & ~kept)
-        if len(cand) == 0:
-            continue
-        kb = out[kj]
-        ks = scores[keep[kj]]
-        ka = (kb[:, 2] - kb[:, 0]) * (kb[:, 3] - kb[:, 1])
-        num, den = ks[:, None] * kb, ks.copy()
-        for lo in range(0, len(cand), VOTE_CHUNK):  # bounded memory: (kept x chunk) matrices
-            cb, cs = boxes[cand[lo : lo + VOTE_CHUNK]], scores[cand[lo : lo + VOTE_CHUNK]]
-            iw = np.minimum(kb[:, None, 2], cb[None, :, 2]) - np.maximum(kb[:, None, 0], cb[None, :, 0])
-            ih = np.minimum(kb[:, None, 3], cb[None, :, 3]) - np.maximum(kb[:, None, 1], cb[None, :, 1])
-            inter = np.maximum(iw, 0.0) * np.maximum(ih, 0.0)
-            union = ka[:, None] + ((cb[:, 2] - cb[:, 0]) * (cb[:, 3] - cb[:, 1]))[None, :] - inter
-            with np.errstate(divide="ignore", invalid="ignore"):
-                iou = np.where(union > 0, inter / union, 0.0)
-            cols = np.arange(len(cb))
-            owner = np.argmax(iou, axis=0)  # the kept box each candidate overlaps most (the first on ties)
-            w = np.where(iou[owner, cols] >= vote_iou, cs, 0.0)
-            np.add.at(den, owner, w)
-            np.add.at(num, owner, w[:, None] * cb)
-        out[kj] = num / den[:, None]
-    return out
+    cand = np.flatnonzero(~kept)
+    kb, kc, ks = out, class_ids[keep], scores[keep]
+    ka = (kb[:, 2] - kb[:, 0]) * (kb[:, 3] - kb[:, 1])
+    num, den = ks[:, None] * kb, ks.copy()
+    for lo in range(0, len(cand), VOTE_CHUNK):  # bounded memory: (kept x chunk) matrices
+        idx = cand[lo : lo + VOTE_CHUNK]
+        cb, cs = boxes[idx], scores[idx]
+        iw = np.minimum(kb[:, None, 2], cb[None, :, 2]) - np.maximum(kb[:, None, 0], cb[None, :, 0])
+        ih = np.minimum(kb[:, None, 3], cb[None, :, 3]) - np.maximum(kb[:, None, 1], cb[None, :, 1])
+        inter = np.maximum(iw, 0.0) * np.maximum(ih, 0.0)
+        union = ka[:, None] + ((cb[:, 2] - cb[:, 0]) * (cb[:, 3] - cb[:, 1]))[None, :] - inter
+        with np.errstate(divide="ignore", invalid="ignore"):
+            iou = np.where((union > 0) & (kc[:, None] == class_ids[idx][None, :]), inter / union, 0.0)
+        cols = np.arange(len(idx))
+        owner = np.argmax(iou, axis=0)  # the kept box of its class each candidate overlaps most (first on ties)
+        W = np.zeros_like(iou)
+        W[owner, cols] = np.where(iou[owner, cols] >= vote_iou, cs, 0.0)
+        num += W @ cb
+        den += W.sum(axis=1)
+    return num / den[:, None]
 
 
 def cxcywh_to_xyxy(b: np.ndarray) -> np.ndarray:
