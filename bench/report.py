@@ -49,6 +49,7 @@ from edgegrasp.bench.peers import is_peer_spec
 from edgegrasp.bench.render import Figure, Section, Table, Text, to_html, to_markdown
 from edgegrasp.runtime.detector import PAPER_THRESHOLDS
 from edgegrasp.runtime.evaluate import (
+    BOX_VOTE_IOU,
     MAP_CONF,
     MAP_IOU,
     MAP_MAX_DET,
@@ -375,7 +376,8 @@ def build_report(
     settings = {
         "data": str(data), "split": split, "images": len(ds.samples), "classes": list(ds.names),
         "precisions": list(precisions), "threads": threads, "platforms": platforms, "reference_platform": ref_platform,
-        "map": {"conf": MAP_CONF, "nms_iou": MAP_IOU, "max_det": MAP_MAX_DET, "multi_label": MAP_MULTI_LABEL,
+        "map": {"conf": MAP_CONF, "nms_iou": MAP_IOU, "vote_iou": BOX_VOTE_IOU, "max_det": MAP_MAX_DET,
+                "multi_label": MAP_MULTI_LABEL,
                 "evaluator": "edgegrasp.evaluation.evaluate"},
         "operating_point": {"conf": OP_CONF, "nms_iou": OP_NMS_IOU, "match_iou": MATCH_IOU},
         "bench": bres.settings, "export": export,
@@ -584,8 +586,8 @@ def _sections(results, rows, main, platforms, ref_platform, ablation, rob, plots
           _pct(r.accuracy.get("precision")), _pct(r.accuracy.get("recall")), _pct(r.accuracy.get("f1")),
           _f(_lat(r, ref_platform)), _f(_lat(r, ref_platform, "inference", "fps"), 1),
           _f(_lat(r, ref_platform, "pipeline")), _f(r.spec.file_mb, 2)] for r in rows],
-        caption=(f"mAP: detections at conf {MAP_CONF}, NMS IoU {MAP_IOU}; P/R/F1: conf {OP_CONF}, NMS IoU "
-                 f"{OP_NMS_IOU}, matched at IoU {MATCH_IOU}. ms / FPS: median onnxruntime inference on "
+        caption=(f"mAP: detections at conf {MAP_CONF}, NMS IoU {MAP_IOU}, box voting IoU {BOX_VOTE_IOU}; P/R/F1: "
+                 f"conf {OP_CONF}, NMS IoU {OP_NMS_IOU}, matched at IoU {MATCH_IOU}. ms / FPS: median onnxruntime inference on "
                  f"{ref_platform}; pipeline: preprocess + inference + NMS + grasps."),
         id="table-accuracy", align=["l", "l"] + ["r"] * 12)
     secs.append(Section("Accuracy and speed (Table II)", [t2], id="accuracy"))

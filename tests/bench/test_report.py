@@ -66,6 +66,7 @@ def test_html_is_self_contained_with_tables_and_images(report):
     assert "<style>" in html and "CPU 1 thread" in html and "CPU 2 threads" in html
     md = (out / "report.md").read_text()
     assert "](plots/pr_curves.png)" in md and "| Model | Precision |" in md and "Neck ablation" in md
+    assert res["settings"]["map"]["vote_iou"] == 0.65 and "box voting IoU 0.65" in md  # how the boxes were scored
     thr = res["throughput"]
     assert [r["model"] for r in thr["results"]] == ["neck-gs fp32", "neck-gs fp16"]  # the main family only
     assert thr["settings"]["threads"] == 2 and "Pipeline throughput" in md
