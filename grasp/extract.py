@@ -310,6 +310,10 @@ refused 612 of 626 -> 619 of 625 (seeds 5000 + 1000: all 7.33 -> 6.39 px p95).
 With these boxes the squares' side snapping on the weak edges (box + 2 px) again
 helped the tuning seeds (square p95 6.86 -> 6.13, truth boxes 4.15 either way)
 but not the held-out ones (6.32 -> 6.60; truth boxes 3.84 -> 3.68): not kept.
+Nor growing an irregular dish's box (0.1 / 0.2 of its long side, up to 3
+times) on the sides where the fitted hull reached the crop's edge: seeds
+5000 + 1000 irregular p95 11.1 -> 11.0 / 11.2 (the hulls are built from the
+edges inside the box, so a short box seldom shows that way).
 
 Time inside the pipeline (session 11):
 
