@@ -302,6 +302,7 @@ def export_int8(
     calib_batch: int = 1,
     targets: Sequence[str] = ("cpu",),
     options: CalibrationOptions | None = None,
+    cpu_weight_bits: int = 7,
     log: Log = _nolog,
 ) -> dict[str, tuple[onnx.ModelProto, QuantizationInfo]]:
     """Static PTQ (QDQ) of the FP32 model: {"cpu": (model, info), "tensorrt": (model, info)}.
@@ -320,7 +321,7 @@ def export_int8(
         raise ExportError(f"calibration batch size {calib_batch} needs a dynamic-batch model (--dynamic-batch)")
     if len(calib) < calib_batch:
         raise ExportError(f"calibration source {calib.source}: {len(calib)} image(s), fewer than the batch size {calib_batch}")
-    options = options or CalibrationOptions(method=method)
+    options = options or CalibrationOptions(method=method, cpu_weight_bits=cpu_weight_bits)
     names = json.loads(meta["names"])
     levels = len(json.loads(meta.get("strides", "[8, 16, 32]")))
     results = quantize_int8(
@@ -383,6 +384,7 @@ def export_onnx(
     int8_target: str = "cpu",
     exporter: str = "torchscript",
     simplify: bool = True,
+    cpu_weight_bits: int = 7,
     log: Log = _nolog,
 ) -> Path:
     """Export one precision to `out_path` (atomically) and return the path."""
@@ -400,7 +402,8 @@ def export_onnx(
     elif precision == "fp16":
         model = export_fp16(fp32, log)
     else:
-        model = export_int8(fp32, cset, method=calib_method, calib_batch=calib_batch, targets=(int8_target,), log=log)[int8_target][0]
+        model = export_int8(fp32, cset, method=calib_method, calib_batch=calib_batch, targets=(int8_target,),
+                            cpu_weight_bits=cpu_weight_bits, log=log)[int8_target][0]
     return save_model(model, out_path)
 
 
@@ -443,9 +446,12 @@ def export_all(
     max_map_drop: float | None = None,
     exporter: str = "torchscript",
     simplify: bool = True,
+    cpu_weight_bits: int = 7,
     log: Log = _nolog,
 ):
     """Export every precision asked for into out_dir, check, verify and benchmark them.
+
+    cpu_weight_bits: the CPU INT8 file's weight range (`CalibrationOptions.cpu_weight_bits`).
 
     max_map_drop (mAP points, e.g. 1.0): with val, fail (VerificationError, after the
     files and export.json are written) when a reduced precision's mAP@0.5:0.95 or
@@ -462,6 +468,8 @@ def export_all(
     bad = [p for p in precisions if p not in PRECISIONS]
     if bad or not precisions:
         raise ExportError(f"precision must be a comma list of {', '.join(PRECISIONS)}, got {','.join(precisions) or 'nothing'}")
+    if cpu_weight_bits not in (7, 8):
+        raise ExportError(f"CPU INT8 weight bits must be 7 or 8, got {cpu_weight_bits!r}")
     if max_map_drop is not None and (val is None or not verify):
         raise ExportError("max_map_drop (--max-map-drop) needs val data (--val) and verification (--verify)")
     out = check_output_dir(out_dir)
@@ -495,7 +503,8 @@ def export_all(
         t = time.perf_counter()
         targets = ("cpu", "tensorrt") if tensorrt else ("cpu",)
         log(f"INT8: {len(cset)} calibration images from {cset.source}, {calib_method}, QDQ U8/S8 per-channel ...")
-        q = export_int8(fp32, cset, method=calib_method, calib_batch=calib_batch, targets=targets, log=log)
+        q = export_int8(fp32, cset, method=calib_method, calib_batch=calib_batch, targets=targets,
+                        cpu_weight_bits=cpu_weight_bits, log=log)
         times["int8"] = time.perf_counter() - t
         models["int8"] = q["cpu"][0]
         report.quantization = q["cpu"][1].to_dict()

@@ -74,10 +74,17 @@ class CalibrationOptions:
     #: points of FP32 and latency did not suffer (the head is depthwise convs, which gain nothing
     #: from INT8 here, and its Q/DQ pairs cost time)
     float_head: bool = True
+    #: the CPU target's weight range: 7 bits (the default) on x86 CPUs without VNNI, where onnxruntime's
+    #: u8 x s8 kernels saturate (see `quantize`); 8 on CPUs that do not (VNNI x86, ARM), which then keep
+    #: the full range (yolo-gs-tableware: 0.2882 against 0.2841 mAP@0.5:0.95 on an AVX-512 VNNI EPYC).
+    #: TensorRT files always have 8-bit weights.
+    cpu_weight_bits: int = 7
 
     def __post_init__(self) -> None:
         if self.method not in CALIB_METHODS:
             raise ExportError(f"calibration method must be one of {', '.join(CALIB_METHODS)}, got {self.method!r}")
+        if self.cpu_weight_bits not in (7, 8):
+            raise ExportError(f"CPU INT8 weight bits must be 7 or 8, got {self.cpu_weight_bits!r}")
         if not 0 < self.percentile <= 100:
             raise ExportError(f"calibration percentile must be in (0, 100], got {self.percentile}")
 
@@ -104,6 +111,7 @@ class QuantizationInfo:
     dequantize_nodes: int = 0
     float_convs: tuple[str, ...] = ()
     warnings: list[str] = field(default_factory=list)
+    weight_bits: int = 8
 
     def to_dict(self) -> dict:
         return {
@@ -111,7 +119,7 @@ class QuantizationInfo:
             "target": self.target,
             "images": self.images,
             "activations": "int8 symmetric" if self.target == "tensorrt" else "uint8 asymmetric",
-            "weights": "int8 symmetric per-channel" + ("" if self.target == "tensorrt" else ", 7-bit range"),
+            "weights": "int8 symmetric per-channel" + (", 7-bit range" if self.weight_bits == 7 else ""),
             "excluded_nodes": len(self.excluded),
             "float_convs": list(self.float_convs),
             "quantize_nodes": self.quantize_nodes,
@@ -326,6 +334,7 @@ def quantize(
     tail: HeadTail,
     target: str,
     workdir: Path,
+    cpu_weight_bits: int = 7,
 ) -> onnx.ModelProto:
     """QDQ-quantize `pre_model_path` with precomputed ranges, leaving `tail` in float."""
     from onnxruntime.quantization import QuantFormat, QuantType, quantize_static
@@ -336,8 +345,8 @@ def quantize(
     cache = workdir / "ranges.json"
     if not cache.exists():
         save_tensors_data(ranges, cache)
-    out = workdir / f"int8_{target}.onnx"
     trt = target == "tensorrt"
+    out = workdir / f"int8_{target}{'' if trt else cpu_weight_bits}.onnx"
     with _quiet():
         quantize_static(
             str(pre_model_path),
@@ -349,7 +358,7 @@ def quantize(
             # u8 x s8 kernels add pairs of products in int16 and saturate. Measured on an AVX2 EPYC,
             # yolo-gs-synth INT8 mAP@0.5:0.95 71.97 (full range) against 74.74 (FP32 75.38); the file
             # made on an AVX-512 VNNI Xeon had scored 75.24 there. TensorRT's S8S8 is not affected.
-            reduce_range=not trt,
+            reduce_range=not trt and cpu_weight_bits == 7,
             activation_type=QuantType.QInt8 if trt else QuantType.QUInt8,
             weight_type=QuantType.QInt8,
             nodes_to_exclude=list(tail.nodes),
@@ -420,7 +429,7 @@ def quantize_int8(
         ranges, seen = collect_ranges(pre_path, batches, options, work, skip_tensors=tail_outputs)
         out = {}
         for target in targets:
-            q = quantize(pre_path, ranges, tail, target, work)
+            q = quantize(pre_path, ranges, tail, target, work, options.cpu_weight_bits)
             problems = check_float_tail(q, tail)
             if problems:
                 raise ExportError("INT8: the head's float tail was quantized: " + "; ".join(problems[:5]))
@@ -435,6 +444,7 @@ def quantize_int8(
                 quantize_nodes=counts["QuantizeLinear"],
                 dequantize_nodes=counts["DequantizeLinear"],
                 float_convs=tail.pred_convs,
+                weight_bits=8 if target == "tensorrt" else options.cpu_weight_bits,
             )
             out[target] = (q, info)
         return out

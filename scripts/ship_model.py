@@ -28,6 +28,8 @@ def main() -> None:
     ap.add_argument("--data", required=True, help="data.yaml: calibration from train, accuracy on val")
     ap.add_argument("--calib-images", type=int, default=300)
     ap.add_argument("--calib-method", default="minmax")
+    ap.add_argument("--cpu-weight-bits", type=int, default=7, choices=(7, 8),
+                    help="the CPU INT8 file's weight range (edgegrasp export --cpu-weight-bits)")
     ap.add_argument("--threads", type=int, default=2)
     args = ap.parse_args()
 
@@ -37,7 +39,8 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         report = export_all(
             shipped, tmp, precisions=("fp32", "fp16", "int8"), calib=f"{args.data}:train",
-            calib_images=args.calib_images, calib_method=args.calib_method, val=f"{args.data}:val",
+            calib_images=args.calib_images, calib_method=args.calib_method, cpu_weight_bits=args.cpu_weight_bits,
+            val=f"{args.data}:val",
             threads=args.threads, log=print,
         )
         for f in Path(tmp).iterdir():

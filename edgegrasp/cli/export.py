@@ -25,6 +25,11 @@ def export(
     calib_images: int = typer.Option(300, "--calib-images", min=1, help="Calibration images to use (spread over the source)."),
     calib_method: str = typer.Option("minmax", "--calib-method", help="minmax, percentile or entropy."),
     calib_batch: int = typer.Option(1, "--calib-batch", min=1, help="Calibration batch size (> 1 needs --dynamic-batch)."),
+    cpu_weight_bits: int = typer.Option(
+        7, "--cpu-weight-bits", min=7, max=8,
+        help="Weight range of the CPU INT8 file: 7 (safe on x86 CPUs without VNNI, whose int8 kernels saturate) "
+             "or 8 (full range, for VNNI x86 and ARM CPUs). The TensorRT file always has 8.",
+    ),
     opset: int = typer.Option(18, "--opset", help="ONNX opset (13-21; the dynamo exporter needs >= 18)."),
     exporter: str = typer.Option("torchscript", "--exporter", help="torch.onnx exporter: torchscript (fast) or dynamo."),
     simplify: bool = typer.Option(True, "--simplify/--no-simplify", help="Simplify the FP32 graph with onnxslim."),
@@ -68,6 +73,7 @@ def export(
             calib_images=calib_images,
             calib_method=calib_method,
             calib_batch=calib_batch,
+            cpu_weight_bits=cpu_weight_bits,
             tensorrt=tensorrt,
             verify=verify,
             val=val,

@@ -57,6 +57,11 @@ def test_int8_without_calibration_source_exits_2(tmp_path, ckpt_path):
     assert r.exit_code == 2 and "--calib" in r.output
 
 
+def test_cpu_weight_bits_other_than_7_or_8_exits_2(tmp_path, ckpt_path, calib_dir):
+    r = run(ckpt_path, "--out", tmp_path / "o", "-p", "int8", "--calib", calib_dir, "--cpu-weight-bits", 6)
+    assert r.exit_code == 2 and "--cpu-weight-bits" in r.output and not (tmp_path / "o").exists()
+
+
 def test_unwritable_output_exits_2(tmp_path, ckpt_path):
     blocker = tmp_path / "file"
     blocker.write_text("x")

@@ -7,6 +7,7 @@ import json
 import numpy as np
 import onnx
 import onnxruntime as ort
+import pytest
 
 from edgegrasp.export import find_head_tail, read_metadata
 from edgegrasp.export.graph import HEAD_SCOPE
@@ -191,3 +192,35 @@ def test_entropy_range_matches_a_loop_reference():
         assert got[1] < 0.6 * x.max()  # clipped well below the outliers
         if relu_like:
             assert float(got[0]) == np.float32(-0.2)  # clipped to the observed minimum
+
+
+def test_cpu_weight_bits_sets_the_int8_weight_range(fp32_path, calib_dir):
+    """7 bits (the default) keeps every CPU INT8 weight in [-64, 63] (x86 CPUs without VNNI saturate
+    beyond); 8 uses the full range; the TensorRT file always has 8; the metadata says which."""
+    from edgegrasp.export import ExportError
+    from edgegrasp.export.exporter import export_int8
+
+    cset = calibration_set(calib_dir, 6)
+    fp32 = onnx.load(str(fp32_path))
+
+    def weight_peak(q):
+        inits = {i.name: i for i in q.graph.initializer}
+        deq = [n for n in q.graph.node if n.op_type == "DequantizeLinear" and n.input[0] in inits]
+        vals = [onnx.numpy_helper.to_array(inits[n.input[0]]) for n in deq]
+        return max(int(np.abs(v.astype(np.int32)).max()) for v in vals if v.dtype == np.int8)
+
+    peaks = {}
+    for bits in (7, 8):
+        out = export_int8(fp32, cset, targets=("cpu", "tensorrt"), cpu_weight_bits=bits)
+        q, info = out["cpu"]
+        peaks[bits] = weight_peak(q)
+        assert json.loads(get_meta(q)["quantization"])["weights"] == (
+            "int8 symmetric per-channel, 7-bit range" if bits == 7 else "int8 symmetric per-channel")
+        assert weight_peak(out["tensorrt"][0]) == 127 and out["tensorrt"][1].weight_bits == 8
+    assert peaks[7] <= 64 and peaks[8] == 127
+    with pytest.raises(ExportError, match="7 or 8"):
+        CalibrationOptions(cpu_weight_bits=6)
+
+
+def get_meta(model):
+    return {p.key: p.value for p in model.metadata_props}
