@@ -28,7 +28,7 @@ def export(
     cpu_weight_bits: int = typer.Option(
         7, "--cpu-weight-bits", min=7, max=8,
         help="Weight range of the CPU INT8 file: 7 (safe on x86 CPUs without VNNI, whose int8 kernels saturate) "
-             "or 8 (full range, for VNNI x86 and ARM CPUs). The TensorRT file always has 8.",
+             "or 8 (full range, for CPUs whose int8 kernels do not saturate, e.g. x86 with VNNI). The TensorRT file always has 8.",
     ),
     opset: int = typer.Option(18, "--opset", help="ONNX opset (13-21; the dynamo exporter needs >= 18)."),
     exporter: str = typer.Option("torchscript", "--exporter", help="torch.onnx exporter: torchscript (fast) or dynamo."),
