@@ -76,7 +76,7 @@ class CalibrationOptions:
     float_head: bool = True
     #: the CPU target's weight range: 7 bits (the default) on x86 CPUs without VNNI, where onnxruntime's
     #: u8 x s8 kernels saturate (see `quantize`); 8 where they do not (x86 with VNNI, measured here), which then keep
-    #: the full range (yolo-gs-tableware: 0.2882 against 0.2841 mAP@0.5:0.95 on an AVX-512 VNNI EPYC).
+    #: the full range (yolo-gs-tableware with box voting, AVX-512 VNNI EPYC: 0.2875 against 0.2841 mAP@0.5:0.95).
     #: TensorRT files always have 8-bit weights.
     cpu_weight_bits: int = 7
 
