@@ -313,7 +313,12 @@ but not the held-out ones (6.32 -> 6.60; truth boxes 3.84 -> 3.68): not kept.
 Nor growing an irregular dish's box (0.1 / 0.2 of its long side, up to 3
 times) on the sides where the fitted hull reached the crop's edge: seeds
 5000 + 1000 irregular p95 11.1 -> 11.0 / 11.2 (the hulls are built from the
-edges inside the box, so a short box seldom shows that way).
+edges inside the box, so a short box seldom shows that way). Nor a square
+candidate inscribed in the box with the side ratio of another candidate (near
+45 deg the box gives only the sum of the sides, and the inscribed rectangle
+assumes a square: long towel dishes at 40-50 deg miss by 20-45 px): truth boxes
+held out 3.84 -> 3.60, but detector boxes 6.32 -> 6.73 (seeds 5000 + 1000:
+6.86 -> 6.64, truth 4.15 either way).
 
 Time inside the pipeline (session 11):
 
