@@ -302,7 +302,6 @@ def export_int8(
     calib_batch: int = 1,
     targets: Sequence[str] = ("cpu",),
     options: CalibrationOptions | None = None,
-    cpu_weight_bits: int = 7,
     log: Log = _nolog,
 ) -> dict[str, tuple[onnx.ModelProto, QuantizationInfo]]:
     """Static PTQ (QDQ) of the FP32 model: {"cpu": (model, info), "tensorrt": (model, info)}.
@@ -321,7 +320,7 @@ def export_int8(
         raise ExportError(f"calibration batch size {calib_batch} needs a dynamic-batch model (--dynamic-batch)")
     if len(calib) < calib_batch:
         raise ExportError(f"calibration source {calib.source}: {len(calib)} image(s), fewer than the batch size {calib_batch}")
-    options = options or CalibrationOptions(method=method, cpu_weight_bits=cpu_weight_bits)
+    options = options or CalibrationOptions(method=method)
     names = json.loads(meta["names"])
     levels = len(json.loads(meta.get("strides", "[8, 16, 32]")))
     results = quantize_int8(
@@ -402,8 +401,9 @@ def export_onnx(
     elif precision == "fp16":
         model = export_fp16(fp32, log)
     else:
-        model = export_int8(fp32, cset, method=calib_method, calib_batch=calib_batch, targets=(int8_target,),
-                            cpu_weight_bits=cpu_weight_bits, log=log)[int8_target][0]
+        options = CalibrationOptions(method=calib_method, cpu_weight_bits=cpu_weight_bits)
+        model = export_int8(fp32, cset, calib_batch=calib_batch, targets=(int8_target,), options=options,
+                            log=log)[int8_target][0]
     return save_model(model, out_path)
 
 
@@ -468,8 +468,8 @@ def export_all(
     bad = [p for p in precisions if p not in PRECISIONS]
     if bad or not precisions:
         raise ExportError(f"precision must be a comma list of {', '.join(PRECISIONS)}, got {','.join(precisions) or 'nothing'}")
-    if cpu_weight_bits not in (7, 8):
-        raise ExportError(f"CPU INT8 weight bits must be 7 or 8, got {cpu_weight_bits!r}")
+    # checked before any export work (CalibrationOptions validates the method and the weight bits)
+    int8_options = CalibrationOptions(method=calib_method, cpu_weight_bits=cpu_weight_bits) if "int8" in precisions else None
     if max_map_drop is not None and (val is None or not verify):
         raise ExportError("max_map_drop (--max-map-drop) needs val data (--val) and verification (--verify)")
     out = check_output_dir(out_dir)
@@ -503,8 +503,7 @@ def export_all(
         t = time.perf_counter()
         targets = ("cpu", "tensorrt") if tensorrt else ("cpu",)
         log(f"INT8: {len(cset)} calibration images from {cset.source}, {calib_method}, QDQ U8/S8 per-channel ...")
-        q = export_int8(fp32, cset, method=calib_method, calib_batch=calib_batch, targets=targets,
-                        cpu_weight_bits=cpu_weight_bits, log=log)
+        q = export_int8(fp32, cset, calib_batch=calib_batch, targets=targets, options=int8_options, log=log)
         times["int8"] = time.perf_counter() - t
         models["int8"] = q["cpu"][0]
         report.quantization = q["cpu"][1].to_dict()

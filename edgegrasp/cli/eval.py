@@ -95,14 +95,14 @@ def _load_checkpoint(weights: Path, ds, imgsz: Optional[tuple[int, int]], thread
 
 
 def _open_onnx(weights: Path, imgsz: Optional[tuple[int, int]], conf: float, iou: float, threads: Optional[int],
-               simulate_qdq: bool = False, vote_iou: Optional[float] = None):
+               simulate_qdq: bool, vote_iou: float):
     from edgegrasp.runtime.detector import Detector
     from edgegrasp.runtime.evaluate import MAP_MAX_DET, MAP_MULTI_LABEL
     from edgegrasp.runtime.model_info import ModelError
 
     try:
         det = Detector(weights, threads=threads, conf=conf, iou=iou, max_det=MAP_MAX_DET, multi_label=MAP_MULTI_LABEL,
-                       simulate_qdq=simulate_qdq, **({} if vote_iou is None else {"vote_iou": vote_iou}))
+                       simulate_qdq=simulate_qdq, vote_iou=vote_iou)
     except (ModelError, ValueError) as e:
         raise fail(str(e))
     if imgsz and tuple(imgsz) != tuple(det.info.imgsz):

@@ -211,7 +211,7 @@ def test_cpu_weight_bits_sets_the_int8_weight_range(fp32_path, calib_dir):
 
     peaks = {}
     for bits in (7, 8):
-        out = export_int8(fp32, cset, targets=("cpu", "tensorrt"), cpu_weight_bits=bits)
+        out = export_int8(fp32, cset, targets=("cpu", "tensorrt"), options=CalibrationOptions(cpu_weight_bits=bits))
         q, info = out["cpu"]
         peaks[bits] = weight_peak(q)
         assert json.loads(get_meta(q)["quantization"])["weights"] == (
