@@ -320,6 +320,46 @@ assumes a square: long towel dishes at 40-50 deg miss by 20-45 px): truth boxes
 held out 3.84 -> 3.60, but detector boxes 6.32 -> 6.73 (seeds 5000 + 1000:
 6.86 -> 6.64, truth 4.15 either way).
 
+How far box fixes on the grasp side can go (session 15, the default's INT8
+boxes, irregular dishes over 6 px, detector box / truth box, of n): seeds
+5000 + 1000 chopsticks 40 / 8 of 94 (box IoU median 0.79), fish 8 / 1 of 55,
+spoons 7 / 0 of 135; held out chopsticks 47 / 21 of 136, fish 12 / 4 of 77,
+spoons 11 / 1 of 158, 74 of 597 in all. Giving the chopsticks alone their truth
+box would bring irregular p95 only to 6.17 (5000 + 1000) and 7.27 (held out),
+and the union of their detector and truth boxes (a perfect growth of short
+boxes, none of long ones) to 7.62 and 8.92. So the 6 px p95 with detector
+boxes needs better boxes from the detector for spoons and fish too, and
+better centroids on the chopsticks whose truth box already misses (taper:
+the thick end is 1-2 px wider at 416 px). Tried, not kept:
+
+- Growing a stick's box along its edges: when one of the long straight edges
+  that cross the box near a diagonal (the stick's slant, parallel within 3
+  deg, within 6 % of the diagonal of each other) reaches within 2 work px of
+  a box end, search a crop reaching 0.35 of the long side past the box (at
+  160 work px, the detection box's Canny thresholds) for two distinct edges
+  that run past it, grow the box to where the second one ends and fit again.
+  Without a check on the pixels past the box, table seams, wood grain and a
+  second stick grow boxes that were right (one box by 40 px): 5000 + 1000
+  detector boxes 11.1 -> 11.0, truth 4.71 -> 4.78, held out 11.2 -> 10.4 /
+  5.37 -> 5.43. With the strip across the stick compared past the box against
+  inside it (the steadier half of its lateral positions, where the stick
+  keeps its colour): 11.1 -> 11.0 / 4.71 -> 4.70, held out 11.2 -> 10.8 / 5.37
+  -> 5.37. Irregular time 1.22x and all shapes 1.06x (seeds 5000, fastest of
+  3, interleaved; median 0.98 -> 1.05 ms) for at most 0.4 px of p95.
+- Squares: each of the best candidates also with every side moved to its
+  best-supported offset within 3 (or 5) px: seeds 5000 + 1000 detector boxes
+  p95 6.86 -> 6.83, median 0.83 -> 0.87, truth 4.15 -> 4.02, 1.3x the square
+  time.
+- The long-edge hull left out (`irregular_long_precheck` 1e9): irregular 0.87x
+  the time, truth boxes 4.71 -> 4.80 (5000 + 1000) but 5.37 -> 4.82 held out,
+  detector boxes 11.1 -> 11.1 and held out 11.2 -> 11.6. The long-edge Hough on
+  a 2x2 max-pooled edge map: 0.86x, held out truth 5.37 -> 6.09. On the pixels
+  of edge chains at least 0.1 / 0.2 of the long-edge length: held out truth
+  5.37 -> 5.17 / 5.18 but no faster (HoughLinesP costs ~0.6 us per edge pixel
+  at 1 deg, and the chains it drops hold few pixels). An early acceptance of
+  the edge-chain hull at a score of 0.6 / 0.7: no faster, the same grasps
+  within 0.01 px p95.
+
 Time inside the pipeline (session 11):
 
 - After inference a detection costs more: on the 8 bench frames
