@@ -357,8 +357,8 @@ the thick end is 1-2 px wider at 416 px). Tried, not kept:
   of edge chains at least 0.1 / 0.2 of the long-edge length: held out truth
   5.37 -> 5.17 / 5.18 but no faster (HoughLinesP costs ~0.6 us per edge pixel
   at 1 deg, and the chains it drops hold few pixels). An early acceptance of
-  the edge-chain hull at a score of 0.6 / 0.7: no faster, the same grasps
-  within 0.01 px p95.
+  the edge-chain hull at a score of 0.6 / 0.7: no faster (p95 unchanged,
+  medians within 0.01 px).
 
 Time inside the pipeline (session 11):
 
