@@ -95,7 +95,10 @@ class Grasp:
     yaw_deg: gripper yaw about the camera's optical axis in image
     coordinates (0 = jaws close along the image x axis, positive towards +y
     (clockwise on screen), folded into [-90, 90)). ok/reason: whether a
-    grasp was found and, if not, why.
+    grasp was found and, if not, why. quality: how well the fitted outline
+    fits the image, 0..1 (the share of its length on image edges that run
+    along it, less the box misfit; see `GraspParams.min_quality`), None when
+    no outline was fitted.
     """
 
     shape: ShapeType
@@ -107,6 +110,7 @@ class Grasp:
     camera_xyz: tuple[float, float, float] | None = None
     robot_xyz: tuple[float, float, float] | None = None
     reason: str | None = None
+    quality: float | None = None
 
     @classmethod
     def failed(cls, shape: "ShapeType | str", reason: str) -> "Grasp":
@@ -128,6 +132,7 @@ class Grasp:
             "depth_m": num(self.depth_m, 4),
             "camera_xyz": vec(self.camera_xyz),
             "robot_xyz": vec(self.robot_xyz),
+            "quality": num(self.quality, 3),
         }
 
 

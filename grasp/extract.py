@@ -13,6 +13,11 @@ camera). With `GraspParams.note_method` it also says which non-paper
 candidate won. Several notes are joined with "; ". A missing depth frame
 (None) is not an issue: depth fields stay None, reason None.
 
+`quality` is the fitted outline's score (`ShapeFit.score`) clipped to 0..1,
+on ok grasps and on those refused after the fit (`GraspParams.min_quality`:
+"doubtful fit: ..."); None where nothing was fitted. The README ("Grasp
+quality") measures what refusing below 0.4 / 0.5 buys per shape.
+
 Steps: validate the box (pixel-edge convention, `box_pixel_edges`), refuse a
 box touching the image border ("cut off by the image border",
 `reject_cut_off`, `border_margin_px`), crop with a margin (a view, no copy, when possible), downscale big
@@ -512,6 +517,10 @@ def extract_grasp_geometry(
             return Grasp.failed(shape, CUT_OFF_REASON), None
     if not (math.isfinite(u) and math.isfinite(v) and math.isfinite(fit.yaw_deg)) or not (-1 <= u <= W and -1 <= v <= H):
         return Grasp.failed(shape, "grasp point outside the image"), None
+    quality = min(max(float(fit.score), 0.0), 1.0) if not math.isnan(fit.score) else None
+    if p.min_quality > 0 and (quality or 0.0) < p.min_quality:
+        reason = f"doubtful fit: quality {quality or 0.0:.2f} < min_quality {p.min_quality:g}"
+        return Grasp(shape=shape, ok=False, reason=reason, quality=quality), None
     center = (float(fit.center[0]) + cx0, float(fit.center[1]) + cy0)
     geom = GraspGeometry(center, float(fit.extent_closing), float(fit.extent_across), fit.rim)
 
@@ -522,6 +531,7 @@ def extract_grasp_geometry(
     g = Grasp(
         shape=shape, ok=True, u=u, v=v, yaw_deg=float(fit.yaw_deg), depth_m=depth_m,
         camera_xyz=cam_xyz, robot_xyz=rob_xyz, reason=_join(fit.note if p.note_method else None, depth_note),
+        quality=quality,
     )  # fmt: skip
     return g, geom
 

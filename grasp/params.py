@@ -66,6 +66,13 @@ class GraspParams:
     """Put which candidate won into an ok grasp's `reason` when it is not the paper's (for debugging)."""
     min_score: float = 0.2
     """The best candidate must score at least this, else the grasp fails."""
+    min_quality: float = 0.0
+    """Refuse a grasp whose `Grasp.quality` (the fitted outline's score, clipped to 0..1) is below this,
+    with the reason "doubtful fit: ..." (0 = never). For the robot's policy, not tuned here: a refused
+    dish is one the robot does not try (another view may fit better). For circles, squares, polygons and
+    ellipses the quality is the score that `min_score` already bounds; for irregular dishes it is the
+    fitted hull's, whose centroid the centroid network may replace, and a band (no outline) has 0. The
+    trade-off per shape is measured in the README ("Grasp quality")."""
 
     work_px: int = 96
     """Crops whose box is longer than this are downscaled to it before fitting (speed; the errors

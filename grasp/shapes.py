@@ -98,6 +98,9 @@ class ShapeFit:
     ellipse), False when it straddles the whole dish (polygon, irregular).
     note: set when a non-paper candidate or a fallback won.
     outline: the dish outline (centre grasps), the region whose top gives the depth.
+    score: how well the fitted outline fits the crop (`Crop.score`: edge support minus box misfit; for
+    irregular dishes without the area term that ranks their hulls, and -inf for a band, which is no
+    outline); `extract` reports it, clipped to 0..1, as `Grasp.quality`.
     """
 
     point: np.ndarray
@@ -108,6 +111,7 @@ class ShapeFit:
     rim: bool
     note: str | None = None
     outline: np.ndarray | None = None
+    score: float = float("nan")
 
 
 _KERNELS: dict = {}
@@ -643,7 +647,7 @@ def fit_circle(crop: Crop) -> ShapeFit:
         raise NoGrasp("no plausible circle in the box")
     return ShapeFit(
         point=np.array([xc, yc - r]), yaw_deg=-90.0, center=np.array([xc, yc]),
-        extent_closing=2 * r, extent_across=2 * r, rim=True, note=note,
+        extent_closing=2 * r, extent_across=2 * r, rim=True, note=note, score=s_best,
     )  # fmt: skip
 
 
@@ -876,7 +880,7 @@ def fit_square(crop: Crop) -> ShapeFit:
     l0, l1 = rect.side_lengths
     # Edge k has length l_{k%2}; the closing axis is its normal, across which the dish spans the other side.
     ext_closing, ext_across = (l1, l0) if k % 2 == 0 else (l0, l1)
-    return ShapeFit(mids[k], yaw, rect.center, ext_closing, ext_across, rim=True, note=note)
+    return ShapeFit(mids[k], yaw, rect.center, ext_closing, ext_across, rim=True, note=note, score=float(best_s))
 
 
 # ---------------------------------------------------------------- polygon
@@ -909,7 +913,10 @@ def fit_polygon(crop: Crop) -> ShapeFit:
     rect = cvc.min_area_rect(c)
     yaw = rect.short_side_direction_deg()
     l0, l1 = rect.side_lengths
-    return ShapeFit(rect.center.copy(), yaw, rect.center.copy(), min(l0, l1), max(l0, l1), rim=False, note=note, outline=c)
+    return ShapeFit(
+        rect.center.copy(), yaw, rect.center.copy(), min(l0, l1), max(l0, l1), rim=False, note=note, outline=c,
+        score=float(scores[k]),
+    )  # fmt: skip
 
 
 # ---------------------------------------------------------------- ellipse
@@ -1061,7 +1068,7 @@ def fit_ellipse(crop: Crop) -> ShapeFit:
     yaw = direction_deg(pt - e.center)
     on_major = p.ellipse_axis == "major" or (p.ellipse_axis == "any" and k < 2)
     ext = (2 * e.a, 2 * e.b) if on_major else (2 * e.b, 2 * e.a)
-    return ShapeFit(pt, yaw, e.center.copy(), ext[0], ext[1], rim=True, note=note)
+    return ShapeFit(pt, yaw, e.center.copy(), ext[0], ext[1], rim=True, note=note, score=float(s))
 
 
 # ---------------------------------------------------------------- irregular
@@ -1192,6 +1199,9 @@ def fit_irregular(crop: Crop) -> ShapeFit:
             if float(sb.max()) > float(scores[k]):
                 hull, note = bands[int(np.argmax(sb))], "band along the box diagonal (no outline fits)"
                 fit_score = -np.inf  # a band is a guess at the extent, never an outline
+    quality = fit_score  # the outline's fit, without the area term that ranked the hulls
+    if math.isfinite(fit_score) and p.irregular_area_weight:
+        quality += p.irregular_area_weight * abs(cv2.contourArea(hull.astype(np.float32))) / _box_area(crop)
     center, yaw = _hull_centroid_axes(hull)
     ec, ea = _extents(hull, yaw)
     if p.use_fallbacks and p.irregular_centroid_model:
@@ -1205,7 +1215,7 @@ def fit_irregular(crop: Crop) -> ShapeFit:
             if math.hypot(*(est - center)) > p.irregular_centroid_agree * math.hypot(b[2] - b[0], b[3] - b[1]):
                 center = est
                 note = "centroid network" + (f" (yaw from the {note})" if note else "")
-    return ShapeFit(center, yaw, center.copy(), ec, ea, rim=False, note=note, outline=hull)
+    return ShapeFit(center, yaw, center.copy(), ec, ea, rim=False, note=note, outline=hull, score=quality)
 
 
 def fit_round(crop: Crop) -> ShapeFit:
