@@ -229,6 +229,7 @@ def create_app(
             "iou": det.iou,
             "vote_iou": det.vote_iou,
             "max_det": det.max_det,
+            "min_grasp_quality": getattr(pipeline.grasp_params, "min_quality", 0.0),
             "camera": None if pipeline.camera is None else pipeline.camera.to_dict(),
             "robot_frame": pipeline.cam_to_robot is not None,
             "max_upload_bytes": max_upload_bytes,

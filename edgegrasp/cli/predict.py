@@ -29,7 +29,7 @@ def frame_table(result_json: dict):
     table = Table(title=title, title_justify="left")
     for col, just in (
         ("#", "right"), ("class", "left"), ("score", "right"), ("box x1,y1,x2,y2", "right"),
-        ("grasp u,v", "right"), ("yaw°", "right"), ("depth m", "right"), ("XYZ m", "right"), ("pick", "right"),
+        ("grasp u,v", "right"), ("yaw°", "right"), ("quality", "right"), ("depth m", "right"), ("XYZ m", "right"), ("pick", "right"),
         ("note", "left"),
     ):
         table.add_column(col, justify=just)
@@ -45,6 +45,7 @@ def frame_table(result_json: dict):
             ",".join(f"{v:.0f}" for v in obj["box"]),
             "-" if not px else f"{px[0]:.1f},{px[1]:.1f}",
             _fmt(g.get("yaw_deg")),
+            _fmt(g.get("quality"), 2),
             _fmt(g.get("depth_m"), 3),
             "-" if not xyz else f"{frame} " + ",".join(f"{v:.3f}" for v in xyz),
             "-" if obj.get("pick") is None else str(obj["pick"]),
@@ -69,6 +70,7 @@ def predict(
     threads: Optional[int] = typer.Option(None, "--threads", min=1, help="onnxruntime intra-op threads (default: all cores; with --streams: per stream, default cores / N)."),
     streams: int = typer.Option(1, "--streams", min=1, help="Run N pipelines side by side on successive frames (folders, videos): more frames per second, each frame about a one-thread pipeline's latency; output stays in order."),
     no_grasp: bool = typer.Option(False, "--no-grasp", help="Detection only, skip grasp extraction."),
+    min_grasp_quality: float = typer.Option(0.0, "--min-grasp-quality", min=0.0, max=1.0, help="Refuse grasps whose fitted outline's quality (0..1) is below this: reason 'doubtful fit', left out of the pick order (default 0: off)."),
     missing_depth: str = typer.Option("error", "--missing-depth", help="A frame without depth: error, or warn and go on without."),
     skip_bad: bool = typer.Option(False, "--skip-bad", help="Warn about and skip unreadable images instead of stopping."),
     max_frames: Optional[int] = typer.Option(None, "--max-frames", min=1, help="Stop after this many frames (videos, cameras)."),
@@ -87,6 +89,10 @@ def predict(
     nms = {"conf": th.conf if conf is None else conf, "iou": th.iou if iou is None else iou, "max_det": max_det,
            **({} if vote_iou is None else {"vote_iou": vote_iou})}
     options = {"camera": camera, "cam_to_robot": cam_to_robot, "grasps": not no_grasp}
+    if min_grasp_quality > 0:
+        from edgegrasp.grasp.params import GraspParams
+
+        options["grasp_params"] = GraspParams(min_quality=min_grasp_quality)
     try:
         if streams > 1:
             from edgegrasp.runtime.streams import StreamPipeline

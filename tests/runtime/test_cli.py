@@ -97,3 +97,28 @@ def test_predict_streams_gives_the_same_frames_in_order(toy_model, folder, tmp_p
 def test_serve_help():
     r = CliRunner().invoke(app, ["serve", "--help"])
     assert r.exit_code == 0 and "--port" in r.output
+
+
+
+def test_predict_min_grasp_quality(make_model, rows_to_preds, tmp_path):
+    """Each grasp carries its fit's quality; --min-grasp-quality refuses those below it as doubtful fits."""
+    model = make_model(rows_to_preds([(32, 32, 34, 34, 0.9, 0, 1.0)], anchors=8))  # a plate (circle)
+    img = np.full((80, 80, 3), 40, np.uint8)
+    cv2.circle(img, (40, 40), 21, (210, 210, 210), -1)
+    img[:, 54:] = 40  # the dish's right third in shadow: no edge there
+    path = tmp_path / "frame.png"
+    cv2.imwrite(str(path), img)
+
+    def grasp(*extra):
+        r = CliRunner().invoke(app, ["predict", str(model), str(path), "--json", "--threads", "1", *extra])
+        assert r.exit_code == 0, r.output
+        (obj,) = json.loads(r.stdout)["objects"]
+        return obj["grasp"]
+
+    g = grasp()
+    assert g["ok"] and 0.3 < g["quality"] < 0.8
+    assert grasp("--min-grasp-quality", "0.3")["ok"]
+    refused = grasp("--min-grasp-quality", "0.8")
+    assert not refused["ok"] and refused["reason"].startswith("doubtful fit") and refused["quality"] == g["quality"]
+    r = CliRunner().invoke(app, ["predict", str(model), str(path), "--min-grasp-quality", "1.5"])
+    assert r.exit_code == 2 and "min-grasp-quality" in r.output

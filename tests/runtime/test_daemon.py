@@ -10,6 +10,7 @@ import cv2
 import httpx
 import numpy as np
 import pytest
+from typer.testing import CliRunner
 
 from edgegrasp.runtime.daemon import MultipartError, create_app, parse_multipart
 
@@ -57,6 +58,7 @@ def test_health_and_model(server):
     m = server.get("/v1/model").json()
     assert m["names"] == ["plate", "bowl", "cup"] and m["imgsz"] == [64, 64] and m["runtime"]["conf"] == 0.25
     assert m["runtime"]["vote_iou"] == 0.65  # box voting on by default (create_app(vote_iou=...), serve --vote-iou)
+    assert m["runtime"]["min_grasp_quality"] == 0.0  # no grasp refused for its quality unless asked (serve --min-grasp-quality)
 
 
 def test_detect_multipart_and_raw(server, image):
@@ -158,3 +160,14 @@ def test_event_loop_stays_responsive_during_inference(server, image, monkeypatch
 def test_create_app_passes_vote_iou_to_its_detector(module_model):
     app = create_app(module_model, threads=1, vote_iou=0.0)
     assert app.state.service.pipeline.detector.vote_iou == 0.0
+
+
+def test_serve_passes_min_grasp_quality_to_the_pipeline(module_model, monkeypatch):
+    import edgegrasp.runtime.daemon as daemon
+    from edgegrasp.cli import app as cli
+
+    seen = {}
+    monkeypatch.setattr(daemon, "serve", lambda application, **kw: seen.update(app=application, **kw))
+    r = CliRunner().invoke(cli, ["serve", str(module_model), "--threads", "1", "--port", "8123", "--min-grasp-quality", "0.4"])
+    assert r.exit_code == 0, r.output
+    assert seen["app"].state.service.pipeline.grasp_params.min_quality == 0.4 and seen["port"] == 8123
