@@ -16,7 +16,9 @@ more than --max-occluded), per shape type:
                    another crop) left them, as in a pipeline; the repeats run warm
   cpu_ms_med       the same in process CPU time (less sensitive to other load on the machine)
 
-Also reported: how many dishes cut by the image border are rejected ("cut off").
+Also reported: how many dishes cut by the image border are rejected ("cut off"), and with
+--quality-levels, per shape, the ok share and px error if grasps under each quality level were
+refused (GraspParams.min_quality).
 
 Timings on a shared machine drift by tens of per cent within minutes, so
 compare settings inside one run: --compare JSON times every detection with
@@ -243,6 +245,7 @@ def run(args: argparse.Namespace) -> dict:
                 continue
             e = _px_error(o, g)
             st["px"].append(e)
+            st["quality"].append(-1.0 if g.quality is None else g.quality)
             if e > args.show_over:
                 failures.append({"scene": s, "obj": oi, "name": o.name, "px": round(e, 2), "note": g.reason})
             st["has3d"].append(g.camera_xyz is not None)
@@ -264,6 +267,16 @@ def run(args: argparse.Namespace) -> dict:
             allst[k].extend(v)
         rows[shape] = _row(st, q)
     rows["all"] = _row(allst, q)
+    levels = {}
+    for level in _levels(args.quality_levels):
+        # What GraspParams(min_quality=level) would give: the same fits, those below it refused.
+        levels[f"{level:g}"] = {}
+        for shape, st in list((s_, stats[s_]) for s_ in rows if s_ != "all") + [("all", allst)]:
+            keep = [e for e, qv in zip(st["px"], st["quality"]) if qv >= level]
+            levels[f"{level:g}"][shape] = {
+                "n": len(st["ok"]), "ok": round(len(keep) / len(st["ok"]), 4) if st["ok"] else None,
+                "px_med": q(keep, 50), "px_p95": q(keep, 95),
+            }
     return {
         "config": {
             "scenes": args.scenes, "seed": seeds[0] if len(seeds) == 1 else seeds, "imgsz": args.imgsz, "jitter": args.jitter,
@@ -275,7 +288,20 @@ def run(args: argparse.Namespace) -> dict:
         "rows": rows,
         "cut_off": dict(cut),
         "failures": failures[: args.max_failures],
+        **({"quality_levels": levels} if levels else {}),
     }
+
+
+def _levels(spec: str | None) -> list[float]:
+    if not spec:
+        return []
+    try:
+        out = [float(v) for v in spec.split(",")]
+    except ValueError:
+        sys.exit(f"--quality-levels {spec}: expected comma-separated numbers in 0..1")
+    if not all(0.0 <= v <= 1.0 for v in out):
+        sys.exit(f"--quality-levels {spec}: expected comma-separated numbers in 0..1")
+    return out
 
 
 def _row(st: dict, q) -> dict:
@@ -329,6 +355,13 @@ def print_table(res: dict) -> None:
           + (f"; times: fastest of {cfg['repeat']} runs" if cfg.get("repeat", 1) > 1 else "")
           + f"; grasp kernels: {cfg['kernels']}"
           + (f"; B = {cfg['compare']} (ms_ratio = B / A, interleaved)" if cfg.get("compare") else ""))
+    for level, rows in res.get("quality_levels", {}).items():
+        print(f"refusing grasps of quality under {level} (GraspParams.min_quality): "
+              + "; ".join(f"{shape} ok {r['ok']:.3f} px {_g(r['px_med'])} / {_g(r['px_p95'])}" for shape, r in rows.items()))
+
+
+def _g(v: float | None) -> str:
+    return "-" if v is None else f"{v:.3g}"
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -360,6 +393,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--show-over", type=float, default=6.0, help="list grasps with a larger px error")
     ap.add_argument("--max-failures", type=int, default=40)
     ap.add_argument("--failures", action="store_true", help="print the failures list")
+    ap.add_argument("--quality-levels", default=None, metavar="Q1,Q2",
+                    help="also report, per shape, the ok share and px error if grasps of quality (Grasp.quality) "
+                    "under each level were refused (GraspParams.min_quality), from the same fits")
     args = ap.parse_args(argv)
     res = run(args)
     if args.json == "-":

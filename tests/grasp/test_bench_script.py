@@ -55,3 +55,24 @@ def test_bench_grasp_pools_several_seed_ranges(tmp_path: Path, load_script) -> N
         bench.main(["--scenes", "1", "--seed", "5000,x"])
     with pytest.raises(SystemExit, match="overlap"):
         bench.main(["--scenes", "300", "--seed", "5000,5200"])
+
+
+def test_bench_grasp_quality_levels_match_refusing_below_them(tmp_path: Path, load_script) -> None:
+    """--quality-levels L reports, from the same fits, what --params '{"min_quality": L}' measures."""
+    pytest.importorskip("edgegrasp.synth")
+    bench = load_script("bench_grasp")
+    cache = str(tmp_path / "c")
+    common = ["--scenes", "3", "--seed", "5000", "--cache", cache]
+    out = tmp_path / "levels.json"
+    assert bench.main([*common, "--quality-levels", "0,0.6", "--json", str(out)]) == 0
+    levels = json.loads(out.read_text())["quality_levels"]
+    ref = tmp_path / "ref.json"
+    assert bench.main([*common, "--params", '{"min_quality": 0.6}', "--json", str(ref)]) == 0
+    refused = json.loads(ref.read_text())["rows"]
+    plain = json.loads(out.read_text())["rows"]
+    for shape, row in refused.items():
+        assert {k: levels["0.6"][shape][k] for k in ("n", "ok", "px_med", "px_p95")} == {k: row[k] for k in ("n", "ok", "px_med", "px_p95")}
+        assert {k: levels["0"][shape][k] for k in ("ok", "px_med", "px_p95")} == {k: plain[shape][k] for k in ("ok", "px_med", "px_p95")}
+    assert levels["0.6"]["all"]["ok"] < levels["0"]["all"]["ok"]  # some grasps of these scenes are doubtful at 0.6
+    with pytest.raises(SystemExit, match="quality-levels"):
+        bench.main([*common, "--quality-levels", "1.5"])
