@@ -88,6 +88,10 @@ class PickStep:
     `blocked_by` lists the neighbours that blocked it at the start (empty if
     it was free from the start). axis: "closing" (the grasp's yaw), "across"
     (yaw + 90, centre grasps only) or "rim". yaw_deg: the yaw to execute.
+    opening: the jaw opening to approach with (the one checked against the
+    neighbours: `rim_opening`, or the dish's extent on that axis plus twice
+    `clearance`), in the plan's units (pixels, or metres for a gripper in
+    metres).
     """
 
     index: int
@@ -97,6 +101,7 @@ class PickStep:
     yaw_deg: float | None = None
     blocked_by: list[int] = field(default_factory=list)
     reason: str | None = None
+    opening: float | None = None
 
 
 @dataclass
@@ -202,6 +207,7 @@ def plan_picks(
 
     # Per-dish gripper in pixels.
     specs: list[GripperSpec] = []
+    px_per_unit = [1.0] * n  # gripper units -> pixels, per dish
     if gripper.units == "m":
         if camera is None:
             raise ValueError("a gripper in metres needs the camera intrinsics")
@@ -209,9 +215,10 @@ def plan_picks(
         if not zs:
             raise ValueError("a gripper in metres needs grasp depths (pass depth to extract_grasps)")
         zmed = float(np.median(zs))
-        for g in grasps:
+        for i, g in enumerate(grasps):
             z = g.depth_m if (g.depth_m is not None and np.isfinite(g.depth_m) and g.depth_m > 0) else zmed
-            specs.append(gripper.scaled(camera.metres_to_px(1.0, z)))
+            px_per_unit[i] = camera.metres_to_px(1.0, z)
+            specs.append(gripper.scaled(px_per_unit[i]))
     else:
         specs = [gripper] * n
 
@@ -239,18 +246,19 @@ def plan_picks(
                 on_top[j].add(i)
                 below[i].add(j)
 
-    def options(i: int) -> list[tuple[str, float, list[np.ndarray]]]:
+    def options(i: int) -> list[tuple[str, float, float, list[np.ndarray]]]:
+        """(axis, yaw, opening in px, jaw rectangles) for each way the gripper could take dish i."""
         g, sp = grasps[i], specs[i]
         p = np.array([g.u, g.v])
         if g.shape in RIM_SHAPES:
             out = p - centers[i]
             yaw = _fold(np.degrees(np.arctan2(out[1], out[0]))) if np.hypot(*out) > 1e-6 else g.yaw_deg
-            return [("rim", g.yaw_deg, jaw_footprints(p, yaw, sp.rim_opening, sp))]
+            return [("rim", g.yaw_deg, sp.rim_opening, jaw_footprints(p, yaw, sp.rim_opening, sp))]
         res = []
         for axis, yaw, e in (("closing", g.yaw_deg, ext[i][0]), ("across", _fold(g.yaw_deg + 90.0), ext[i][1])):
             opening = e + 2 * sp.clearance
             if opening <= sp.max_opening:
-                res.append((axis, yaw, jaw_footprints(p, yaw, opening, sp)))
+                res.append((axis, yaw, opening, jaw_footprints(p, yaw, opening, sp)))
         return res
 
     # Per candidate and jaw option, every detection its jaws touch: the geometry does not change while
@@ -267,21 +275,22 @@ def plan_picks(
             continue
         candidates.append(i)
         touched[i] = [
-            (axis, yaw, frozenset(j for j in range(n)
-                                  if j != i and j not in below[i] and any(rect_intersects_box(c, boxes[j]) for c in jaws)))
-            for axis, yaw, jaws in opts
+            (axis, yaw, opening, frozenset(j for j in range(n)
+                                           if j != i and j not in below[i] and any(rect_intersects_box(c, boxes[j]) for c in jaws)))
+            for axis, yaw, opening, jaws in opts
         ]  # fmt: skip
 
-    def evaluate(i: int, present: set[int]) -> tuple[bool, str | None, float | None, list[int]]:
-        """(pickable, axis, yaw, blockers) for candidate i with `present` others on the table."""
+    def evaluate(i: int, present: set[int]) -> tuple[tuple[str, float, float] | None, list[int]]:
+        """((axis, yaw, opening in px) of the first way that is free, or None; blockers) for candidate i
+        with `present` others on the table."""
         stacked = sorted(on_top[i] & present)
         blockers: set[int] = set(stacked)
-        for axis, yaw, hits in touched[i]:
+        for axis, yaw, opening, hits in touched[i]:
             hit = hits & present
             if not hit and not stacked:
-                return True, axis, yaw, []
+                return (axis, yaw, opening), []
             blockers |= hit
-        return False, None, None, sorted(blockers)
+        return None, sorted(blockers)
 
     def distance(i: int) -> float:
         g = grasps[i]
@@ -296,23 +305,26 @@ def plan_picks(
         return -float(detections.confidence[i])
 
     present = set(range(n))
-    first_blockers = {i: evaluate(i, present - {i})[3] for i in candidates}
+    first_blockers = {i: evaluate(i, present - {i})[1] for i in candidates}
     todo = set(candidates)
     order: list[int] = []
     while todo:
         free = []
         for i in todo:
-            ok, axis, yaw, _ = evaluate(i, present - {i})
-            if ok:
-                free.append((distance(i), i, axis, yaw))
+            way, _ = evaluate(i, present - {i})
+            if way is not None:
+                free.append((distance(i), i, way))
         if not free:
             break
-        _, i, axis, yaw = min(free)
-        steps[i] = PickStep(index=i, status="pick", order=len(order), axis=axis, yaw_deg=yaw, blocked_by=first_blockers[i])
+        _, i, (axis, yaw, opening) = min(free)
+        steps[i] = PickStep(
+            index=i, status="pick", order=len(order), axis=axis, yaw_deg=yaw, blocked_by=first_blockers[i],
+            opening=float(opening / px_per_unit[i]),
+        )  # fmt: skip
         order.append(i)
         todo.discard(i)
         present.discard(i)
     for i in sorted(todo):
-        blockers = evaluate(i, present - {i})[3]
+        blockers = evaluate(i, present - {i})[1]
         steps[i] = PickStep(index=i, status="blocked", blocked_by=blockers, reason="jaws would touch a neighbour" if blockers else None)
     return PickPlan(order=order, objects=steps, units="m" if gripper.units == "m" else "px")

@@ -77,7 +77,7 @@ def test_never_free_and_no_grasp() -> None:
 def test_large_plate_rim_grasp_vs_centre_grasp() -> None:
     big = [50, 50, 250, 250]  # 200 px: wider than the 90 px opening on both axes
     plan = plan_picks(dets([big]), [rim_grasp(big)], gripper=G)
-    assert plan.order == [0] and plan.objects[0].axis == "rim"
+    assert plan.order == [0] and plan.objects[0].axis == "rim" and plan.objects[0].opening == G.rim_opening
     plan2 = plan_picks(dets([big]), [centre_grasp(big)], gripper=G)
     assert plan2.order == [] and plan2.objects[0].status == "too_large"
 
@@ -86,6 +86,7 @@ def test_centre_grasp_uses_the_axis_that_fits() -> None:
     box = [100, 100, 220, 150]  # 120 x 50: too long for the opening along x, fits across
     plan = plan_picks(dets([box]), [centre_grasp(box, yaw=0.0)], gripper=G)
     assert plan.objects[0].axis == "across" and plan.objects[0].yaw_deg == pytest.approx(-90.0)
+    assert plan.objects[0].opening == pytest.approx(50 + 2 * G.clearance)  # the dish's 50 px across, plus clearance
     # with a neighbour above, across is blocked too
     plan2 = plan_picks(dets([box, [100, 60, 220, 95]]), [centre_grasp(box, yaw=0.0), Grasp.failed("polygon", "x")], gripper=G)
     assert plan2.objects[0].status == "blocked" and plan2.objects[0].blocked_by == [1]
@@ -119,6 +120,9 @@ def test_metres_and_drop_point_in_3d() -> None:
     assert plan_picks(dets(boxes), grasps, gripper=small, camera=cam).order == []
     plan = plan_picks(dets(boxes), grasps, gripper=big, camera=cam, drop_point_xyz=(0.2, 0.2, 0.5))
     assert plan.order == [1, 0] and plan.units == "m"
+    # the opening in metres: the 40 px dish at 0.5 m (fx 400: 800 px per metre) plus 3 mm on each side
+    assert all(s.opening == pytest.approx(40 / 800 + 2 * 0.003) for s in plan.objects)
+    assert plan.to_dict()["objects"][0]["opening"] == plan.objects[0].opening
     with pytest.raises(ValueError):
         plan_picks(dets(boxes), grasps, gripper=big)  # metres without a camera
     with pytest.raises(ValueError):
@@ -137,7 +141,7 @@ def test_mismatched_lengths_raise() -> None:
 
 
 def _free_axes(i, boxes, grasps, geoms, present, g=G):
-    """Reference: the (axis, yaw) options of centre grasp i whose jaws touch no box in `present`."""
+    """Reference: the (axis, yaw, opening) options of centre grasp i whose jaws touch no box in `present`."""
     out = []
     for axis, yaw, ext in (("closing", grasps[i].yaw_deg, geoms[i].extent_closing),
                            ("across", (grasps[i].yaw_deg + 180.0) % 180.0 - 90.0, geoms[i].extent_across)):
@@ -146,7 +150,7 @@ def _free_axes(i, boxes, grasps, geoms, present, g=G):
             continue
         jaws = jaw_footprints(np.array([grasps[i].u, grasps[i].v]), yaw, opening, g)
         if not any(rect_intersects_box(c, np.array(boxes[j], np.float64)) for j in present if j != i for c in jaws):
-            out.append((axis, yaw))
+            out.append((axis, yaw, opening))
     return out
 
 
@@ -170,7 +174,7 @@ def test_random_clutter_plans_against_a_geometric_reference(seed: int) -> None:
     for i in plan.order:
         step = plan.objects[i]
         free_now = {k: _free_axes(k, boxes, grasps, geoms, present) for k in present}
-        assert (step.axis, step.yaw_deg) == free_now[i][0]
+        assert (step.axis, step.yaw_deg, step.opening) == free_now[i][0]
         assert conf[i] == max(conf[k] for k, opts in free_now.items() if opts)
         present.discard(i)
     assert not any(_free_axes(k, boxes, grasps, geoms, present) for k in present)
