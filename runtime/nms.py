@@ -18,6 +18,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from edgegrasp.datasets.dataset import box_iou
+
 MAX_NMS_CANDIDATES = 30000
 
 #: NMS settings for mAP: the one definition behind `edgegrasp eval`, `edgegrasp export --val`,
@@ -148,17 +150,11 @@ def vote_boxes(boxes: np.ndarray, scores: np.ndarray, class_ids: np.ndarray, kee
     kept[keep] = True
     cand = np.flatnonzero(~kept)
     kb, kc, ks = out, class_ids[keep], scores[keep]
-    ka = (kb[:, 2] - kb[:, 0]) * (kb[:, 3] - kb[:, 1])
     num, den = ks[:, None] * kb, ks.copy()
     for lo in range(0, len(cand), VOTE_CHUNK):  # bounded memory: (kept x chunk) matrices
         idx = cand[lo : lo + VOTE_CHUNK]
         cb, cs = boxes[idx], scores[idx]
-        iw = np.minimum(kb[:, None, 2], cb[None, :, 2]) - np.maximum(kb[:, None, 0], cb[None, :, 0])
-        ih = np.minimum(kb[:, None, 3], cb[None, :, 3]) - np.maximum(kb[:, None, 1], cb[None, :, 1])
-        inter = np.maximum(iw, 0.0) * np.maximum(ih, 0.0)
-        union = ka[:, None] + ((cb[:, 2] - cb[:, 0]) * (cb[:, 3] - cb[:, 1]))[None, :] - inter
-        with np.errstate(divide="ignore", invalid="ignore"):
-            iou = np.where((union > 0) & (kc[:, None] == class_ids[idx][None, :]), inter / union, 0.0)
+        iou = np.where(kc[:, None] == class_ids[idx][None, :], box_iou(kb, cb), 0.0)
         cols = np.arange(len(idx))
         owner = np.argmax(iou, axis=0)  # the kept box of its class each candidate overlaps most (first on ties)
         W = np.zeros_like(iou)
