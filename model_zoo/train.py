@@ -48,6 +48,8 @@ class TrainConfig:
     ema: bool = True
     ema_decay: float = 0.9998
     close_mosaic: int = 5  # final epochs trained without mosaic (and with milder augmentation)
+    l1_epochs: int = 0  # final epochs with YOLOX's L1 box term added to the loss (losses.DetectionLoss)
+    l1_weight: float = 1.0
     workers: int = 1
     seed: int = 0
     out: str = "runs/train"
@@ -295,6 +297,7 @@ def _train(cfg: TrainConfig | None, resume: str | None, verbose: bool,
     summary: dict = {"out": str(out), "history": history}
     for epoch in range(start_epoch, cfg.epochs):
         dataset.augment = closing if epoch >= cfg.epochs - cfg.close_mosaic else cfg.augment
+        loss_fn.l1_weight = cfg.l1_weight if epoch >= cfg.epochs - cfg.l1_epochs else 0.0
         dataset.set_epoch(epoch)
         sampler.set_epoch(epoch)
         loader = DataLoader(
@@ -302,7 +305,7 @@ def _train(cfg: TrainConfig | None, resume: str | None, verbose: bool,
             drop_last=True, persistent_workers=False,
         )
         log.start_epoch(epoch, cfg.epochs, steps_per_epoch)
-        t0, seen, sums = time.perf_counter(), 0, np.zeros(4)
+        t0, seen, sums = time.perf_counter(), 0, np.zeros(5)
         for i, (images, targets, _) in enumerate(loader):
             lr = lr_at(step, total_steps, warmup_steps, cfg.lr0, cfg.lr_min)
             for g in optimizer.param_groups:
@@ -316,16 +319,17 @@ def _train(cfg: TrainConfig | None, resume: str | None, verbose: bool,
                 ema.update(model)
             step += 1
             seen += len(images) * world
-            sums += (float(items.total.detach()), items.box, items.obj, items.cls)
+            sums += (float(items.total.detach()), items.box, items.obj, items.cls, items.l1)
             ips = seen / (time.perf_counter() - t0)
-            log.step(i, f"loss {sums[0] / (i + 1):.3f} (box {sums[1] / (i + 1):.3f} obj {sums[2] / (i + 1):.3f} cls {sums[3] / (i + 1):.3f}) lr {lr:.2e} {ips:.1f} img/s")
+            l1 = f" l1 {sums[4] / (i + 1):.3f}" if loss_fn.l1_weight else ""
+            log.step(i, f"loss {sums[0] / (i + 1):.3f} (box {sums[1] / (i + 1):.3f} obj {sums[2] / (i + 1):.3f} cls {sums[3] / (i + 1):.3f}{l1}) lr {lr:.2e} {ips:.1f} img/s")
             if cfg.max_steps and step >= cfg.max_steps:
                 break
         log.end_epoch()
         train_s = time.perf_counter() - t0
         row = {
             "epoch": epoch + 1, "lr": lr, "loss": sums[0] / max(1, i + 1), "box": sums[1] / max(1, i + 1),
-            "obj": sums[2] / max(1, i + 1), "cls": sums[3] / max(1, i + 1), "train_s": round(train_s, 1),
+            "obj": sums[2] / max(1, i + 1), "cls": sums[3] / max(1, i + 1), "l1": sums[4] / max(1, i + 1), "train_s": round(train_s, 1),
             "img_per_s": round(seen / max(train_s, 1e-9), 2),
         }
         deploy = ema.module if ema is not None else model
@@ -377,6 +381,9 @@ def _maybe_split(data: str, split: str) -> DetectionDataset | None:
 def _append_csv(path: Path, row: dict) -> None:
     new = not path.exists()
     keys = list(row)
+    if not new:  # a resumed run keeps the header it began with (a column added since stays out)
+        with open(path, newline="") as fh:
+            keys = next(csv.reader(fh), keys)
     with open(path, "a", newline="") as fh:
         w = csv.DictWriter(fh, fieldnames=keys, extrasaction="ignore")
         if new:

@@ -22,6 +22,8 @@ def train(
     lr_min: float = typer.Option(1e-5, help="Final learning rate of the cosine decay."),
     warmup_epochs: float = typer.Option(1.0),
     close_mosaic: int = typer.Option(5, help="Final epochs without mosaic."),
+    l1_epochs: int = typer.Option(0, min=0, help="Final epochs with YOLOX's L1 box term in the loss (0 = none)."),
+    l1_weight: float = typer.Option(1.0, min=0.0, help="Weight of that L1 term."),
     mosaic: float = typer.Option(1.0, min=0.0, max=1.0, help="Mosaic probability."),
     degrees: float = typer.Option(10.0, help="Random rotation range (+-deg)."),
     scale: str = typer.Option("0.5,1.5", help="Random zoom range LO,HI (a fixed overhead camera sees dishes near true size)."),
@@ -56,7 +58,8 @@ def train(
         raise fail(f"training needs the training extra (pip install 'edgegrasp[train]'): {e}")
     cfg = TrainConfig(
         data=data or "", model=model, epochs=epochs, batch=batch, imgsz=imgsz, val_imgsz=val_imgsz, lr0=lr0, lr_min=lr_min,
-        warmup_epochs=warmup_epochs, close_mosaic=close_mosaic, workers=workers, seed=seed, out=out, init=init,
+        warmup_epochs=warmup_epochs, close_mosaic=close_mosaic, l1_epochs=l1_epochs,
+        l1_weight=l1_weight, workers=workers, seed=seed, out=out, init=init,
         ema=not no_ema, threads=threads, max_steps=max_steps, augment=AugmentConfig(mosaic=mosaic, degrees=degrees, scale=(lo, hi)),
     )
     try:

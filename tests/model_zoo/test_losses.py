@@ -6,7 +6,7 @@ import torch
 
 from edgegrasp.model_zoo.assign import simota_assign
 from edgegrasp.model_zoo.boxes import ciou, pairwise_iou
-from edgegrasp.model_zoo.losses import DetectionLoss
+from edgegrasp.model_zoo.losses import DetectionLoss, encode_boxes
 from edgegrasp.model_zoo.train import lr_at
 
 
@@ -83,6 +83,43 @@ def test_loss_decreases_when_fitting_one_image():
         opt.step()
         first = first if first is not None else float(items.total.detach())
     assert float(items.total.detach()) < 0.6 * first
+
+
+def test_encode_boxes_inverts_the_heads_decode():
+    boxes = torch.tensor([[10.0, 20, 50, 28], [100, 100, 180, 300]])
+    cells, strides = torch.tensor([[3.0, 2], [8, 12]]), torch.tensor([[8.0], [16.0]])
+    raw = encode_boxes(boxes, cells, strides)
+    xy, wh = (raw[:, :2] + cells) * strides, torch.exp(raw[:, 2:]) * strides
+    assert torch.allclose(torch.cat((xy - wh / 2, xy + wh / 2), 1), boxes, atol=1e-4)
+    assert torch.allclose(raw[0], torch.tensor([30 / 8 - 3, 24 / 8 - 2, math.log(5), math.log(1)]))
+
+
+def _outputs_predicting(box, num_classes=2, size=64, strides=(8, 16, 32)):
+    """Training-mode maps in which every anchor predicts `box` exactly."""
+    outs = []
+    for s in strides:
+        n = size // s
+        out = torch.zeros(1, 5 + num_classes, n, n)
+        ys, xs = torch.meshgrid(torch.arange(n), torch.arange(n), indexing="ij")
+        cells = torch.stack((xs.flatten(), ys.flatten()), 1).float()
+        enc = encode_boxes(box.expand(n * n, 4), cells, torch.full((n * n, 1), float(s)))
+        out[0, :4] = enc.T.reshape(4, n, n)
+        outs.append(out)
+    return outs
+
+
+def test_l1_term_is_the_mean_absolute_error_of_the_raw_box_outputs():
+    box = torch.tensor([[10.0, 12, 40, 44]])
+    targets = [(box, torch.tensor([1]))]
+    outs = _outputs_predicting(box)
+    exact = DetectionLoss(2, (8, 16, 32), l1_weight=1.0)(outs, targets)
+    assert exact.l1 < 1e-5 and exact.box < 1e-5
+    for o in outs:
+        o[0, 0] += 0.1  # every centre 0.1 stride to the right: |error| summed over the 4 outputs is 0.1
+    shifted = DetectionLoss(2, (8, 16, 32), l1_weight=1.0)(outs, targets)
+    off = DetectionLoss(2, (8, 16, 32))(outs, targets)
+    assert abs(shifted.l1 - 0.1) < 1e-5 and off.l1 == 0.0
+    assert abs(float(shifted.total) - float(off.total) - 0.1) < 1e-5
 
 
 def test_lr_schedule_warms_up_then_decays_to_min():

@@ -1,5 +1,6 @@
 """Training runs end to end, resumes exactly, and keeps DDP replicas identical."""
 
+import csv
 import os
 import socket
 import subprocess
@@ -22,7 +23,7 @@ def _cfg(data, out, **kw):
 
 
 def test_train_writes_checkpoints_that_load_weights_only(tiny_data, tmp_path):
-    summary = train(_cfg(tiny_data, tmp_path / "run"), verbose=False)
+    summary = train(_cfg(tiny_data, tmp_path / "run", l1_epochs=1), verbose=False)
     ck = load_checkpoint(summary["best"])
     assert ck.names == ["box", "disc"] and ck.shapes == ["square", "circle"] and ck.imgsz == (64, 64)
     model = ck.build()
@@ -30,6 +31,8 @@ def test_train_writes_checkpoints_that_load_weights_only(tiny_data, tmp_path):
         assert model(torch.rand(1, 3, 64, 64)).shape == (1, 84, 7)
     assert (tmp_path / "run" / "results.csv").read_text().count("\n") == 3  # header + 2 epochs
     assert "map50" in (tmp_path / "run" / "results.csv").read_text().splitlines()[0]
+    rows = list(csv.DictReader(open(tmp_path / "run" / "results.csv")))
+    assert float(rows[0]["l1"]) == 0.0 and float(rows[1]["l1"]) > 0.0  # the L1 term only in the final epoch
     assert torch.load(summary["last"], weights_only=True)["epoch"] == 1
 
 
@@ -151,10 +154,11 @@ def test_cli_scale_reaches_the_saved_config(tiny_data, tmp_path):
     out = tmp_path / "run"
     common = [str(tiny_data), "--epochs", "1", "--batch", "4", "--imgsz", "64", "--workers", "0", "--threads", "1",
               "--max-steps", "1", "--out", str(out)]
-    r = CliRunner().invoke(app, ["train", *common, "--scale", "0.9,1.1"])
+    r = CliRunner().invoke(app, ["train", *common, "--scale", "0.9,1.1", "--l1-epochs", "3", "--l1-weight", "0.5"])
     assert r.exit_code == 0, r.output
     saved = TrainConfig.from_dict(load_checkpoint(out / "last.pt").extra["train_args"])
     assert saved.augment.scale == (0.9, 1.1)
+    assert (saved.l1_epochs, saved.l1_weight) == (3, 0.5)
     for bad, why in (("1.1", "LO,HI"), ("a,b", "LO,HI"), ("1.2,0.8", "LO <= HI"), ("0,1", "0 < LO")):
         r = CliRunner().invoke(app, ["train", *common, "--scale", bad])
         assert r.exit_code == 2 and why in r.output, (bad, r.output)
