@@ -162,3 +162,13 @@ def test_cli_scale_reaches_the_saved_config(tiny_data, tmp_path):
     for bad, why in (("1.1", "LO,HI"), ("a,b", "LO,HI"), ("1.2,0.8", "LO <= HI"), ("0,1", "0 < LO")):
         r = CliRunner().invoke(app, ["train", *common, "--scale", bad])
         assert r.exit_code == 2 and why in r.output, (bad, r.output)
+
+
+def test_results_csv_keeps_the_header_a_resumed_run_began_with(tmp_path):
+    from edgegrasp.model_zoo.train import _append_csv
+
+    path = tmp_path / "results.csv"
+    path.write_text("epoch,loss,map50\n1,2.0,0.5\n")  # written before the l1 column existed
+    _append_csv(path, {"epoch": 2, "loss": 1.5, "l1": 0.3, "map50": 0.6})
+    rows = list(csv.DictReader(open(path)))
+    assert rows[1] == {"epoch": "2", "loss": "1.5", "map50": "0.6"}
