@@ -16,9 +16,12 @@ more than --max-occluded), per shape type:
                    another crop) left them, as in a pipeline; the repeats run warm
   cpu_ms_med       the same in process CPU time (less sensitive to other load on the machine)
 
-Also reported: how many dishes cut by the image border are rejected ("cut off"), and with
---quality-levels, per shape, the ok share and px error if grasps under each quality level were
-refused (GraspParams.min_quality).
+Also reported: how many dishes cut by the image border are rejected ("cut off"); 95 % intervals
+of px_med and px_p95 from a bootstrap over whole scenes (--ci N resamples; a p95 over a few hundred
+dishes rests on a dozen of them: held-out square p95 6.32 px came with 4.74 to 7.61), and with
+--compare the interval of B's p95 minus A's on the same resampled scenes; and with --quality-levels,
+per shape, the ok share and px error if grasps under each quality level were refused
+(GraspParams.min_quality).
 
 Timings on a shared machine drift by tens of per cent within minutes, so
 compare settings inside one run: --compare JSON times every detection with
@@ -191,7 +194,8 @@ def run(args: argparse.Namespace) -> dict:
     stats: dict[str, dict[str, list]] = defaultdict(lambda: defaultdict(list))
     cut = {"n": 0, "rejected": 0, "touching": 0, "touching_rejected": 0}
     failures: list[dict] = []
-    for s in (start + i for start in seeds for i in range(args.scenes)):
+    scene_ids = [start + i for start in seeds for i in range(args.scenes)]
+    for s in scene_ids:
         sc = _render(s, args.imgsz, args.cache)
         cam = CameraIntrinsics.from_dict(sc.camera.to_dict())
         objs = sc.objects
@@ -240,11 +244,13 @@ def run(args: argparse.Namespace) -> dict:
                 st["ms_b"].append(db)
                 if gb.ok:
                     st["px_b"].append(_px_error(o, gb))
+                    st["px_b_scene"].append(s)
             if not g.ok:
                 failures.append({"scene": s, "obj": oi, "name": o.name, "reason": g.reason})
                 continue
             e = _px_error(o, g)
             st["px"].append(e)
+            st["px_scene"].append(s)
             st["quality"].append(-1.0 if g.quality is None else g.quality)
             if e > args.show_over:
                 failures.append({"scene": s, "obj": oi, "name": o.name, "px": round(e, 2), "note": g.reason})
@@ -267,6 +273,10 @@ def run(args: argparse.Namespace) -> dict:
             allst[k].extend(v)
         rows[shape] = _row(st, q)
     rows["all"] = _row(allst, q)
+    if args.ci > 0:
+        shape_stats = {shape: (allst if shape == "all" else stats[shape]) for shape in rows}
+        for shape, ci in _bootstrap_intervals(shape_stats, scene_ids, args.ci, seeds[0]).items():
+            rows[shape].update(ci)
     levels = {}
     for level in _levels(args.quality_levels):
         # What GraspParams(min_quality=level) would give: the same fits, those below it refused.
@@ -281,7 +291,7 @@ def run(args: argparse.Namespace) -> dict:
         "config": {
             "scenes": args.scenes, "seed": seeds[0] if len(seeds) == 1 else seeds, "imgsz": args.imgsz, "jitter": args.jitter,
             "model": args.model, "vote_iou": args.vote_iou, "max_occluded": args.max_occluded, "cv_threads": cv2.getNumThreads(),
-            "repeat": args.repeat, "kernels": "numba" if kernels.COMPILED else "numpy",
+            "repeat": args.repeat, "ci_resamples": args.ci, "kernels": "numba" if kernels.COMPILED else "numpy",
             "compare": args.compare or ("numpy kernels" if args.compare_numpy else None),
         },
         "targets": TARGETS,
@@ -290,6 +300,46 @@ def run(args: argparse.Namespace) -> dict:
         "failures": failures[: args.max_failures],
         **({"quality_levels": levels} if levels else {}),
     }
+
+
+def _bootstrap_intervals(shape_stats: dict, scene_ids: list[int], resamples: int, seed: int) -> dict:
+    """95 % intervals of the px median and p95 per shape, resampling whole scenes with replacement (the
+    dishes of one scene share its table, light and clutter, so they are not independent draws). With
+    --compare also the interval of B's p95 minus A's on the same resampled scenes: whether B is really
+    better. Percentiles of the resamples are nearest-rank (the first value whose cumulative weight
+    reaches the share), close to np.percentile's interpolation at these sample sizes."""
+    index = {s: i for i, s in enumerate(scene_ids)}
+    rng = np.random.default_rng(seed + 54321)
+    weights = np.stack([np.bincount(rng.integers(0, len(scene_ids), len(scene_ids)), minlength=len(scene_ids))
+                        for _ in range(resamples)])  # [R, scenes]: how often each scene is drawn
+
+    def resampled(values: list, scenes: list, p: float) -> np.ndarray | None:
+        if not values:
+            return None
+        order = np.argsort(values)
+        v = np.asarray(values, np.float64)[order]
+        w = weights[:, np.asarray([index[s] for s in scenes])[order]]  # [R, dishes]
+        c = np.cumsum(w, axis=1)
+        k = np.minimum((c < (p / 100.0) * c[:, -1:]).sum(axis=1), len(v) - 1)
+        out = v[k]
+        out[c[:, -1] == 0] = np.nan  # a resample without any of these dishes
+        return out
+
+    def interval(x: np.ndarray | None) -> list | None:
+        if x is None or np.all(np.isnan(x)):
+            return None
+        lo, hi = np.nanpercentile(x, [2.5, 97.5])
+        return [round(float(lo), 3), round(float(hi), 3)]
+
+    out = {}
+    for shape, st in shape_stats.items():
+        p95 = resampled(st["px"], st["px_scene"], 95)
+        ci = {"px_med_ci": interval(resampled(st["px"], st["px_scene"], 50)), "px_p95_ci": interval(p95)}
+        if st.get("ms_b"):
+            p95_b = resampled(st["px_b"], st["px_b_scene"], 95)
+            ci["px_p95_b_minus_a_ci"] = interval(None if p95 is None or p95_b is None else p95_b - p95)
+        out[shape] = ci
+    return out
 
 
 def _levels(spec: str | None) -> list[float]:
@@ -355,6 +405,15 @@ def print_table(res: dict) -> None:
           + (f"; times: fastest of {cfg['repeat']} runs" if cfg.get("repeat", 1) > 1 else "")
           + f"; grasp kernels: {cfg['kernels']}"
           + (f"; B = {cfg['compare']} (ms_ratio = B / A, interleaved)" if cfg.get("compare") else ""))
+    if cfg.get("ci_resamples"):
+        print(f"95 % intervals over scenes (bootstrap, {cfg['ci_resamples']} resamples of whole scenes): px_med, px_p95"
+              + (", B's px_p95 - A's on the same scenes" if "ms_ratio" in res["rows"].get("all", {}) else ""))
+        for shape, r in res["rows"].items():
+            line = f"  {shape:<10} {_span(r.get('px_med_ci'))}, {_span(r.get('px_p95_ci'))}"
+            if "px_p95_b_minus_a_ci" in r:
+                d = r["px_p95_b_minus_a_ci"]
+                line += ", " + ("-" if d is None else f"{d[0]:+.2f} to {d[1]:+.2f}")
+            print(line)
     for level, rows in res.get("quality_levels", {}).items():
         print(f"refusing grasps of quality under {level} (GraspParams.min_quality): "
               + "; ".join(f"{shape} ok {r['ok']:.3f} px {_g(r['px_med'])} / {_g(r['px_p95'])}" for shape, r in rows.items()))
@@ -362,6 +421,10 @@ def print_table(res: dict) -> None:
 
 def _g(v: float | None) -> str:
     return "-" if v is None else f"{v:.3g}"
+
+
+def _span(ci: list | None) -> str:
+    return "-" if ci is None else f"{ci[0]:.3g} to {ci[1]:.3g}"
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -393,6 +456,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--show-over", type=float, default=6.0, help="list grasps with a larger px error")
     ap.add_argument("--max-failures", type=int, default=40)
     ap.add_argument("--failures", action="store_true", help="print the failures list")
+    ap.add_argument("--ci", type=int, default=1000, metavar="N",
+                    help="bootstrap resamples of whole scenes for 95 %% intervals of px_med and px_p95 (and of B - A "
+                    "with --compare); 0 = none. A p95 over a few hundred dishes rests on a dozen of them")
     ap.add_argument("--quality-levels", default=None, metavar="Q1,Q2",
                     help="also report, per shape, the ok share and px error if grasps of quality (Grasp.quality) "
                     "under each level were refused (GraspParams.min_quality), from the same fits")

@@ -76,3 +76,37 @@ def test_bench_grasp_quality_levels_match_refusing_below_them(tmp_path: Path, lo
     assert levels["0.6"]["all"]["ok"] < levels["0"]["all"]["ok"]  # some grasps of these scenes are doubtful at 0.6
     with pytest.raises(SystemExit, match="quality-levels"):
         bench.main([*common, "--quality-levels", "1.5"])
+
+
+def test_bench_grasp_bootstrap_intervals_on_known_samples(load_script) -> None:
+    """Scene-bootstrap intervals: a constant error has a zero-width interval; the median of 0..99 (one
+    dish per scene) has a standard error near 3.6, so its 95 % interval is about 49.5 +- 7."""
+    bench = load_script("bench_grasp")
+    scenes = list(range(100))
+    const = {"px": [2.0] * 300, "px_scene": [s for s in scenes for _ in range(3)]}
+    ramp = {"px": [float(v) for v in range(100)], "px_scene": scenes}
+    ci = bench._bootstrap_intervals({"const": const, "ramp": ramp}, scenes, 1000, 0)
+    assert ci["const"]["px_med_ci"] == [2.0, 2.0] and ci["const"]["px_p95_ci"] == [2.0, 2.0]
+    lo, hi = ci["ramp"]["px_med_ci"]
+    assert 38 < lo < 49.5 < hi < 61
+    lo, hi = ci["ramp"]["px_p95_ci"]
+    assert 85 < lo <= 94.05 <= hi <= 99
+    # a scene without any dish of the shape still counts as a scene: the resamples are of all scenes
+    sparse = bench._bootstrap_intervals({"one": {"px": [1.0], "px_scene": [7]}}, scenes, 200, 0)
+    assert sparse["one"]["px_p95_ci"] == [1.0, 1.0]
+
+
+def test_bench_grasp_reports_intervals_and_a_paired_difference(tmp_path: Path, load_script) -> None:
+    pytest.importorskip("edgegrasp.synth")
+    bench = load_script("bench_grasp")
+    out = tmp_path / "r.json"
+    common = ["--scenes", "3", "--seed", "5000", "--cache", str(tmp_path / "c"), "--json", str(out)]
+    assert bench.main([*common, "--compare", "{}", "--ci", "200"]) == 0  # B = A's settings: same grasps
+    res = json.loads(out.read_text())
+    assert res["config"]["ci_resamples"] == 200
+    for row in res["rows"].values():
+        lo, hi = row["px_p95_ci"]
+        assert lo <= row["px_p95"] + 1e-9 and row["px_p95"] - 1e-9 <= hi
+        assert row["px_p95_b_minus_a_ci"] == [0.0, 0.0]
+    assert bench.main([*common, "--ci", "0"]) == 0
+    assert "px_p95_ci" not in json.loads(out.read_text())["rows"]["all"]
