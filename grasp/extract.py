@@ -221,6 +221,11 @@ it was trained on. Both settings were chosen on 1000 / 5000 / 7000:
 
 Second speed pass (each detection timed interleaved with the previous code in
 one process, fastest of 3; held out 3000 / 9000 / 11000, 2436 detections):
+(Every interleaved ratio in these notes was measured with the new code always
+running second, which finds the crop warm: identical settings measure 0.97x that
+way with the fastest of 3, 0.92x with one run. Read the ratios as about 3 %
+flattering to the change. Since session 16, `bench_grasp.py --compare`
+alternates the order.)
 
 - The blur by cv2.sepFilter2D with the Gaussian kernel instead of
   cv2.GaussianBlur, whose bit-exact 8-bit path takes 2.5-3x as long on a

@@ -13,7 +13,8 @@ more than --max-occluded), per shape type:
                    --repeat N each detection's fastest of N runs)
   ms_first_med     with --repeat N: the median of each detection's first run alone, which finds
                    the caches and branch predictors as the previous detection (another shape,
-                   another crop) left them, as in a pipeline; the repeats run warm
+                   another crop) left them, as in a pipeline; the repeats run warm (with
+                   --compare, only the detections where A runs before B)
   cpu_ms_med       the same in process CPU time (less sensitive to other load on the machine)
 
 Also reported: how many dishes cut by the image border are rejected ("cut off"); 95 % intervals
@@ -25,7 +26,10 @@ per shape, the ok share and px error if grasps under each quality level were ref
 
 Timings on a shared machine drift by tens of per cent within minutes, so
 compare settings inside one run: --compare JSON times every detection with
---params (A) and with these overrides (B) in turn and adds B's accuracy and
+--params (A) and with these overrides (B) back to back, which of them first
+alternating from one detection to the next (the second finds the crop warm:
+before session 16 A always went first, and identical settings measured 0.92x for
+B with one run each, 0.97x with --repeat 3), and adds B's accuracy and
 the ratio of B's median time to A's; --compare-numpy does the same with B
 running the numpy forms of the grasp kernels instead of the numba-compiled
 loops (edgegrasp.grasp.kernels).
@@ -180,6 +184,14 @@ def _variant_b(args: argparse.Namespace, params: GraspParams):
     return None
 
 
+def _run_b(variant, sc, box, shape, cam):
+    """Setting B's grasp for one detection and its time (ms)."""
+    with variant[1]():
+        t0 = time.perf_counter()
+        g = extract_grasp(sc.image, box, shape, depth=sc.depth_mm, camera=cam, params=variant[0])
+        return g, (time.perf_counter() - t0) * 1000.0
+
+
 def run(args: argparse.Namespace) -> dict:
     if args.cv_threads is not None and args.cv_threads >= 0:
         cv2.setNumThreads(args.cv_threads)
@@ -195,6 +207,7 @@ def run(args: argparse.Namespace) -> dict:
     cut = {"n": 0, "rejected": 0, "touching": 0, "touching_rejected": 0}
     failures: list[dict] = []
     scene_ids = [start + i for start in seeds for i in range(args.scenes)]
+    timed = 0  # detections timed so far (with --compare, odd ones run B first)
     for s in scene_ids:
         sc = _render(s, args.imgsz, args.cache)
         cam = CameraIntrinsics.from_dict(sc.camera.to_dict())
@@ -224,20 +237,29 @@ def run(args: argparse.Namespace) -> dict:
             dt = dc = db = float("inf")
             first = None
             gb = None
+            # With B, A and B run back to back so both see the same machine, and which goes first alternates
+            # from one detection to the next: the second run finds the crop, the image rows and the code
+            # warm (identical settings measured 0.92x for the second with one run each, 0.97x with 3).
+            b_first = variant is not None and timed % 2 == 1
+            timed += 1
             for _ in range(max(1, args.repeat)):  # the fastest of --repeat runs: less sensitive to other load
+                if b_first:
+                    gb, ms_b = _run_b(variant, sc, box, o.shape, cam)
+                    db = min(db, ms_b)
                 t0, c0 = time.perf_counter(), time.process_time()
                 g = extract_grasp(sc.image, box, o.shape, depth=sc.depth_mm, camera=cam, params=params)
                 ms = (time.perf_counter() - t0) * 1000.0
                 dc = min(dc, (time.process_time() - c0) * 1000.0)
-                dt, first = min(dt, ms), ms if first is None else first
-                if variant is not None:  # B right after A: both see the same machine
-                    with variant[1]():
-                        t0 = time.perf_counter()
-                        gb = extract_grasp(sc.image, box, o.shape, depth=sc.depth_mm, camera=cam, params=variant[0])
-                        db = min(db, (time.perf_counter() - t0) * 1000.0)
+                dt = min(dt, ms)
+                if first is None and not b_first:  # with B first, A's first run would find everything warm
+                    first = ms
+                if variant is not None and not b_first:
+                    gb, ms_b = _run_b(variant, sc, box, o.shape, cam)
+                    db = min(db, ms_b)
             st = stats[o.shape]
             st["ms"].append(dt)
-            st["ms_first"].append(first)
+            if first is not None:
+                st["ms_first"].append(first)
             st["cpu_ms"].append(dc)
             st["ok"].append(g.ok)
             if gb is not None:

@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 
@@ -110,3 +111,29 @@ def test_bench_grasp_reports_intervals_and_a_paired_difference(tmp_path: Path, l
         assert row["px_p95_b_minus_a_ci"] == [0.0, 0.0]
     assert bench.main([*common, "--ci", "0"]) == 0
     assert "px_p95_ci" not in json.loads(out.read_text())["rows"]["all"]
+
+
+def test_bench_grasp_compare_alternates_which_setting_runs_first(tmp_path: Path, load_script, monkeypatch) -> None:
+    """The second of two back-to-back runs finds the crop warm, so A and B take turns going first."""
+    pytest.importorskip("edgegrasp.synth")
+    bench = load_script("bench_grasp")
+    calls: list[tuple[tuple, str]] = []
+    real = bench.extract_grasp
+
+    def spy(image, box, shape, **kw):
+        calls.append(((tuple(np.round(box, 6)), shape), "B" if kw["params"].work_px == 0 else "A"))
+        return real(image, box, shape, **kw)
+
+    monkeypatch.setattr(bench, "extract_grasp", spy)
+    out = tmp_path / "r.json"
+    assert bench.main(["--scenes", "4", "--seed", "5000", "--cache", str(tmp_path / "c"), "--ci", "0",
+                       "--compare", '{"work_px": 0}', "--json", str(out)]) == 0
+    firsts: dict[tuple, str] = {}
+    timed = {key for key, who in calls if who == "B"}  # detections timed with both (not cut / touching)
+    for key, who in calls:
+        if key in timed:
+            firsts.setdefault(key, who)
+    order = list(firsts.values())
+    assert len(order) >= 4 and order == ["A", "B"] * (len(order) // 2) + ["A"] * (len(order) % 2)
+    rows = json.loads(out.read_text())["rows"]
+    assert rows["all"]["ms_med_b"] > 0 and rows["all"]["ms_first_med"] > 0
