@@ -370,6 +370,25 @@ the thick end is 1-2 px wider at 416 px). Tried, not kept:
   the edge-chain hull at a score of 0.6 / 0.7: no faster (p95 unchanged,
   medians within 0.01 px).
 
+Squares with detector boxes, judged on the paired interval (session 16). Pooled over the 2,400 scenes
+of seeds 5000, 1000, 3000, 9000, 11000, 20000, 22000 and 24000, `bench_grasp.py --shapes square
+--compare ...` gives the 95 % interval of B's p95 minus A's over resampled scenes. With the default's
+INT8 boxes, square p95 is 6.60 px (5.48 to 7.49); 42 of 743 squares are over 6 px, 13 of them over 6
+with their truth box too. Many of the other 29 have box IoU 0.88-0.97: square bowls whose fit moves
+onto the inner edge of the lip, or along an edge, after a 1-3 px box error. With the truth box, the
+rectangle inscribed in the box wins at 0.95-1.0 support. With the detector's box it drops to about 0.6,
+and its snapped version lands on the lip's strong inner edge. The detector's square boxes have no side
+bias to correct (median under 0.3 px per side). Tried, none kept (detector / truth boxes, B - A interval):
+- A bonus for larger rectangles (+w x area / box area): w 0.2 +0.00 to +1.20 / +0.15 to +1.69, w 0.5
+  +0.35 to +2.64 / +1.40 to +4.49.
+- w -0.1 (smaller preferred): p95 -0.58 to +0.85 / -0.30 to +1.20. The medians did improve,
+  0.788 -> 0.684 and 0.735 -> 0.564, but p95 is the miss.
+- Snapping and the outer-edge rectangles on edges up to 4 / 6 px past the box instead of 2: -0.36 to
+  +1.06 / -0.56 to +0.26 and -0.26 to +1.44 / -0.55 to +0.41.
+- Snapping on the weak (support) edges: -0.73 to +1.06 / -0.86 to +0.38. Snapping and the outer-edge
+  rectangles both on the weak edges: 6.60 -> 6.27 (-1.21 to +0.87) / 4.24 -> 4.69 (-0.40 to +1.13).
+  This is session 14's "helped the tuning seeds, not the held-out ones", now seen as noise.
+
 Time inside the pipeline (session 11):
 
 - After inference a detection costs more: on the 8 bench frames
