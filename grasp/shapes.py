@@ -518,16 +518,19 @@ def _frac(n: int) -> np.ndarray:
     return _FRAC[n]
 
 
-def _contour_scores(crop: Crop, polys: list[np.ndarray], n: int = 96, area_weight: float = 0.0) -> np.ndarray:
-    """Scores of closed outlines (each (K, 2)); the box misfit uses their vertices' extent. With
-    `area_weight`, minus that times the outline's area in box areas."""
+def _contour_fits(crop: Crop, polys: list[np.ndarray], n: int = 96) -> tuple[np.ndarray, np.ndarray]:
+    """Scores of closed outlines (each (K, 2); the box misfit uses their vertices' extent) and their
+    areas in box areas."""
     if not polys:
-        return np.zeros(0)
+        return np.zeros(0), np.zeros(0)
     q, nrm, lo, hi, area = _polylines_samples(polys, n, extra=True)
-    sc = crop.score(q, lo, hi, normals=nrm)
-    if area_weight:
-        sc = sc - area_weight * area / _box_area(crop)
-    return sc
+    return crop.score(q, lo, hi, normals=nrm), area / _box_area(crop)
+
+
+def _contour_scores(crop: Crop, polys: list[np.ndarray], n: int = 96, area_weight: float = 0.0) -> np.ndarray:
+    """`_contour_fits`' scores, with `area_weight` minus that times the outline's area in box areas."""
+    fit, area = _contour_fits(crop, polys, n)
+    return fit - area_weight * area if area_weight else fit
 
 
 # ---------------------------------------------------------------- circle
@@ -1186,10 +1189,12 @@ def fit_irregular(crop: Crop) -> ShapeFit:
         raise NoGrasp("no outline found in the box")
     # Background edges or pixels only ever add area to a hull: among equally supported hulls
     # that fit the box, prefer the smaller.
-    scores = _contour_scores(crop, [h for h, _ in cands], area_weight=p.irregular_area_weight)
+    fits, areas = _contour_fits(crop, [h for h, _ in cands])
+    scores = fits - p.irregular_area_weight * areas if p.irregular_area_weight else fits
     k = pick_best(scores, [n for _, n in cands], p.prefer_paper_margin)
     hull, note = cands[k]
     fit_score = float(scores[k])
+    quality = float(fits[k])  # the outline's fit, without the area term that ranked the hulls
     if p.use_fallbacks and float(scores[k]) < p.irregular_stick_score:
         # Nothing fits the box: the best straight band along a box diagonal (centroid: the box centre),
         # when it scores better.
@@ -1198,10 +1203,7 @@ def fit_irregular(crop: Crop) -> ShapeFit:
             sb = _contour_scores(crop, bands, area_weight=p.irregular_area_weight)
             if float(sb.max()) > float(scores[k]):
                 hull, note = bands[int(np.argmax(sb))], "band along the box diagonal (no outline fits)"
-                fit_score = -np.inf  # a band is a guess at the extent, never an outline
-    quality = fit_score  # the outline's fit, without the area term that ranked the hulls
-    if math.isfinite(fit_score) and p.irregular_area_weight:
-        quality += p.irregular_area_weight * abs(cv2.contourArea(hull.astype(np.float32))) / _box_area(crop)
+                fit_score = quality = -np.inf  # a band is a guess at the extent, never an outline
     center, yaw = _hull_centroid_axes(hull)
     ec, ea = _extents(hull, yaw)
     if p.use_fallbacks and p.irregular_centroid_model:
