@@ -3,7 +3,7 @@
 Public API
 ----------
 Detector(model_path, threads=None, providers=None, conf=0.25, iou=0.45, max_det=300, multi_label=False,
-         vote_iou=BOX_VOTE_IOU)
+         vote_iou=BOX_VOTE_IOU, tta=False)
     .info (ModelInfo), .detect(image, color="bgr") / __call__ -> Detections (conf= / iou= /
     max_det= / multi_label= override the detector's NMS settings for one call),
     .detect_batch(images), .detect_with_timing(image) -> (Detections, Timing),
@@ -18,7 +18,8 @@ read_model_info(path) -> ModelInfo; ModelLoadError / ModelMetadataError.
 letterbox(image, imgsz, pad_value=114) -> (chw float32, LetterboxTransform); to_rgb(image, color).
 batched_nms / postprocess / vote_boxes (numpy, class-aware NMS, then box voting: each kept box
     becomes the score-weighted mean of the candidates it overlaps by IoU >= BOX_VOTE_IOU 0.65;
-    edgegrasp.runtime.nms).
+    edgegrasp.runtime.nms); fuse_passes (weighted boxes fusion of several passes' detections, what
+    Detector(tta=True) does with its mirrored pass).
 open_source(source, depth=None, missing_depth="error") -> iterable of Frame.
 annotate(image, detections, grasps, pick_order) -> BGR image (edgegrasp.runtime.draw).
 create_app(pipeline_or_model_path, ...) -> FastAPI app (edgegrasp.runtime.daemon; imports fastapi).
@@ -34,7 +35,7 @@ from edgegrasp.runtime.model_info import (
     Preprocess,
     read_model_info,
 )
-from edgegrasp.runtime.nms import BOX_VOTE_IOU, batched_nms, postprocess, vote_boxes
+from edgegrasp.runtime.nms import BOX_VOTE_IOU, batched_nms, fuse_passes, postprocess, vote_boxes
 from edgegrasp.runtime.pipeline import FrameResult, GraspPipeline, load_camera, load_transform
 from edgegrasp.runtime.preprocess import LetterboxTransform, letterbox, letterbox_transform, preprocess, to_rgb
 from edgegrasp.runtime.sources import (
@@ -71,6 +72,7 @@ __all__ = [
     "Thresholds",
     "Timing",
     "batched_nms",
+    "fuse_passes",
     "letterbox",
     "letterbox_transform",
     "load_camera",

@@ -11,8 +11,11 @@ import numpy as np
 
 from edgegrasp.results import Detections
 from edgegrasp.runtime.model_info import ModelInfo, ModelMetadataError, create_session
-from edgegrasp.runtime.nms import BOX_VOTE_IOU, postprocess
+from edgegrasp.runtime.nms import BOX_VOTE_IOU, FUSE_IOU, fuse_passes, postprocess
 from edgegrasp.runtime.preprocess import LetterboxTransform, letterbox, to_rgb
+
+#: With tta, each pass keeps boxes down to this fraction of conf before the two are fused (see Detector._post).
+TTA_PASS_CONF = 0.5
 
 #: Providers in order of preference; the first ones available are used.
 PREFERRED_PROVIDERS = ("TensorrtExecutionProvider", "CUDAExecutionProvider", "CPUExecutionProvider")
@@ -108,7 +111,20 @@ class Detector:
 
     vote_iou: box voting after NMS (`edgegrasp.runtime.nms.BOX_VOTE_IOU`; 0 = the
     boxes as plain NMS keeps them).
+
+    tta: test-time augmentation. Each image also runs mirrored left to right
+    (in one batch of two when the model's batch is dynamic); each pass is
+    NMS-ed and voted on its own down to half the confidence threshold, the
+    mirrored boxes are mirrored back, and the two passes are fused
+    (`nms.fuse_passes`: matched boxes averaged by score, the score the mean
+    over both passes, so a box only one pass found keeps half its score),
+    then thresholded. The two passes' box errors are partly independent, so
+    the fused boxes are tighter: yolo-gs-relu-synth INT8 on the synthetic
+    validation split, mAP@0.5:0.95 0.7752 -> 0.8016; it costs a second
+    inference per frame (README, "Test-time augmentation").
     """
+
+    tta = False  # subclasses that open their own sessions (the bench's peer adapters) run one pass
 
     def __init__(
         self,
@@ -121,8 +137,10 @@ class Detector:
         multi_label: bool = False,
         simulate_qdq: bool = False,
         vote_iou: float = BOX_VOTE_IOU,
+        tta: bool = False,
     ) -> None:
         self._open_session(model_path, threads, providers, conf, iou, max_det, multi_label, simulate_qdq, vote_iou)
+        self.tta = bool(tta)
         self.info: ModelInfo = ModelInfo.from_session(self.session, self.model_path)
         self._input_dtype = np.float16 if self.info.input_dtype == "float16" else np.float32
 
@@ -163,7 +181,8 @@ class Detector:
     def __repr__(self) -> str:
         return (
             f"Detector({self.info.path.name!r}, model={self.info.model!r}, imgsz={self.info.imgsz}, "
-            f"precision={self.info.precision}, providers={self.active_providers}, conf={self.conf}, iou={self.iou})"
+            f"precision={self.info.precision}, providers={self.active_providers}, conf={self.conf}, iou={self.iou}"
+            + (", tta=True)" if self.tta else ")")
         )
 
     # -- core ---------------------------------------------------------------------------------
@@ -187,8 +206,17 @@ class Detector:
         return out
 
     def _post(self, pred: np.ndarray, t: LetterboxTransform, conf: float, iou: float, max_det: int,
-              multi_label: bool) -> Detections:
-        xyxy, scores, cls = postprocess(pred, conf, iou, max_det, multi_label, vote_iou=self.vote_iou)
+              multi_label: bool, mirrored: np.ndarray | None = None) -> Detections:
+        """NMS (and voting) of one image's predictions; with `mirrored` (the tta pass, already mirrored
+        back into the input's coordinates) each pass on its own, then the two fused."""
+        if mirrored is None:
+            xyxy, scores, cls = postprocess(pred, conf, iou, max_det, multi_label, vote_iou=self.vote_iou)
+        else:
+            # Each pass at half the threshold: a fused score (the mean of the two) reaches conf only when
+            # one pass scored at least conf, and a partner under conf / 2 would add less than conf / 4.
+            passes = [postprocess(p, conf * TTA_PASS_CONF, iou, max_det, multi_label, vote_iou=self.vote_iou)
+                      for p in (pred, mirrored)]
+            xyxy, scores, cls = fuse_passes(passes, FUSE_IOU, conf, max_det)
         boxes = t.to_original(xyxy, clip=True)
         # A box lying wholly in the letterbox padding clips to nothing: drop it.
         ok = (boxes[:, 2] > boxes[:, 0]) & (boxes[:, 3] > boxes[:, 1])
@@ -220,13 +248,19 @@ class Detector:
         prepared = [self._prepare(img, color) for img in images]
         t1 = time.perf_counter()
         timing.preprocess_ms = (t1 - t0) * 1e3
-        if self.info.dynamic_batch and len(prepared) > 1:
-            preds = self._run(np.stack([chw for chw, _ in prepared]))
+        inputs = [chw for chw, _ in prepared]
+        if self.tta:
+            inputs += [np.ascontiguousarray(chw[:, :, ::-1]) for chw in inputs]
+        if self.info.dynamic_batch and len(inputs) > 1:
+            preds = self._run(np.stack(inputs))
         else:
-            preds = [self._run(chw[None])[0] for chw, _ in prepared]
+            preds = [self._run(chw[None])[0] for chw in inputs]
         t2 = time.perf_counter()
         timing.inference_ms = (t2 - t1) * 1e3
-        results = [self._post(preds[i], t, conf, iou, max_det, multi_label) for i, (_, t) in enumerate(prepared)]
+        n = len(prepared)
+        results = [self._post(preds[i], t, conf, iou, max_det, multi_label,
+                              _unmirror(preds[n + i], inputs[i].shape[-1]) if self.tta else None)
+                   for i, (_, t) in enumerate(prepared)]
         timing.nms_ms = (time.perf_counter() - t2) * 1e3
         return results, timing
 
@@ -275,6 +309,14 @@ class Detector:
         blank = np.full((h, w, 3), self.info.preprocess.letterbox_pad, np.uint8)
         for _ in range(runs):
             self.detect_with_timing(blank)
+
+
+def _unmirror(pred: np.ndarray, width: int) -> np.ndarray:
+    """Predictions [A, 5 + C] (centre x, centre y, w, h, ...) of a left-right mirrored input, in the input's
+    own coordinates: pixel column x of the mirror is column width - x."""
+    out = np.array(pred, dtype=np.float32, copy=True)
+    out[:, 0] = width - out[:, 0]
+    return out
 
 
 def _check_thresholds(conf: float, iou: float, max_det: int) -> None:

@@ -218,3 +218,60 @@ def postprocess(
     keep = batched_nms(xyxy, scores, class_ids, iou, max_det)
     out = vote_boxes(xyxy, scores, class_ids, keep, vote_iou)
     return out.astype(np.float32), scores[keep].astype(np.float32), class_ids[keep]
+
+
+FUSE_IOU = 0.55
+"""Test-time augmentation (`Detector(tta=True)`): a box of one pass joins the cluster of another pass's box
+of its class that it overlaps by IoU >= this (the weighted-boxes-fusion paper's default, Solovyev et al.
+2021)."""
+
+
+def fuse_passes(passes: "list[tuple[np.ndarray, np.ndarray, np.ndarray]]", match_iou: float = FUSE_IOU,
+                conf: float = 0.0, max_det: int | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Weighted boxes fusion of the kept detections of several passes over one image.
+
+    passes: one (xyxy [K, 4], scores [K], class ids [K]) per pass (each already NMS-ed), in the same
+    coordinates. All boxes are visited in descending score order (ties: earlier pass, then earlier box);
+    each joins the best-overlapping cluster of its class (IoU with the cluster's fused box >= match_iou)
+    that has no box of its pass yet, else starts one. A cluster's box is the score-weighted mean of its
+    members, its score the sum of their scores over the number of passes: an object found in one pass
+    of two keeps half its score, so a lone box of one pass (a flip's false positive) ranks below
+    agreement. Returns clusters with score >= conf, best first, at most max_det.
+    """
+    n = len(passes)
+    if n == 0:
+        raise ValueError("fuse_passes needs at least one pass")
+    b = np.concatenate([np.asarray(p[0], np.float64).reshape(-1, 4) for p in passes])
+    s = np.concatenate([np.asarray(p[1], np.float64).reshape(-1) for p in passes])
+    c = np.concatenate([np.asarray(p[2], np.int64).reshape(-1) for p in passes])
+    src = np.concatenate([np.full(len(np.asarray(p[1]).reshape(-1)), k) for k, p in enumerate(passes)])
+    if not (len(b) == len(s) == len(c)):
+        raise ValueError(f"fuse_passes: boxes, scores and class ids disagree in length ({len(b)}, {len(s)}, {len(c)})")
+    order = np.lexsort((np.arange(len(s)), -s))  # score descending; ties by pass, then index
+    num = np.zeros((len(s), 4))
+    den = np.zeros(len(s))
+    fused = np.zeros((len(s), 4))
+    ccls = np.zeros(len(s), np.int64)
+    has = np.zeros((len(s), n), bool)
+    m = 0
+    for i in order:
+        j = -1
+        if m:
+            iou = box_iou(b[i : i + 1], fused[:m])[0]
+            iou[(ccls[:m] != c[i]) | has[:m, src[i]]] = -1.0
+            j = int(np.argmax(iou))
+            if iou[j] < match_iou:
+                j = -1
+        if j < 0:
+            j, m = m, m + 1
+            ccls[j] = c[i]
+        num[j] += s[i] * b[i]
+        den[j] += s[i]
+        has[j, src[i]] = True
+        fused[j] = num[j] / den[j] if den[j] > 0 else b[i]
+    scores = den[:m] / n
+    keep = np.flatnonzero(scores >= conf)
+    keep = keep[np.argsort(-scores[keep], kind="stable")]
+    if max_det is not None:
+        keep = keep[: int(max_det)]
+    return fused[keep].astype(np.float32), scores[keep].astype(np.float32), ccls[keep]

@@ -144,3 +144,72 @@ def test_simulate_qdq_scores_a_tensorrt_file_as_its_float_model():
         assert (iou.max(1) > 0.9).all() and (b.class_id[best] == a.class_id).all()
         n += len(a)
     assert n >= 6
+
+
+@pytest.mark.parametrize("dynamic", [True, False])
+def test_tta_fuses_a_left_right_mirrored_pass(make_model, rows_to_preds, dynamic):
+    """The toy model predicts the same anchors whatever it sees, so its mirrored pass, mirrored back, puts
+    every box at its mirror image: a box centred on the middle column is found by both passes (one box,
+    its score), an off-centre one by one pass each (two boxes, half the score each)."""
+    rows = [(32, 32, 20, 10, 0.9, 0, 1.0), (16, 20, 8, 8, 0.8, 1, 0.9)]
+    model = make_model(rows_to_preds(rows, anchors=6), dynamic_batch=dynamic)
+    img = np.zeros((32, 64, 3), np.uint8)  # 16 rows of padding above: y - 16 in the image
+    plain = Detector(model, threads=1)(img)
+    det = Detector(model, threads=1, tta=True)
+    assert "tta=True" in repr(det) and "tta" not in repr(Detector(model, threads=1))
+    d = det(img)
+    assert np.allclose(plain.xyxy, [[22, 11, 42, 21], [12, 0, 20, 8]], atol=1e-4)
+    assert d.class_id.tolist() == [0, 1, 1]
+    assert np.allclose(d.confidence, [0.9, 0.36, 0.36], atol=1e-6)
+    assert np.allclose(d.xyxy[0], [22, 11, 42, 21], atol=1e-4)
+    assert sorted(d.xyxy[1:, 0].round(3).tolist()) == [12, 44]  # 64 - 20 = 44
+    assert len(det(img, conf=0.4)) == 1  # a box only one pass found falls below 0.4 at half its score
+    batch = det.detect_batch([img, img[:, ::-1], np.zeros((64, 32), np.uint8)])
+    assert [len(b) for b in batch] == [3, 3, 3]
+    assert np.allclose(batch[0].xyxy, d.xyxy) and det.last_timing.frames == 3
+
+
+def test_tta_passes_keep_boxes_down_to_half_the_threshold_before_fusing(make_model, rows_to_preds):
+    """Two dishes at each other's mirror positions, scored 0.6 and 0.3: each place is found by one pass at
+    0.6 and by the other at 0.3, so both fuse to 0.45 and pass conf 0.4, which they would not if each pass
+    had dropped its 0.3 box first (0.6 / 2 = 0.3)."""
+    model = make_model(rows_to_preds([(20, 32, 10, 10, 0.6, 0, 1.0), (44, 32, 10, 10, 0.3, 0, 1.0)], anchors=6))
+    d = Detector(model, threads=1, conf=0.4, tta=True)(np.zeros((64, 64, 3), np.uint8))
+    assert np.allclose(d.confidence, [0.45, 0.45]) and sorted(d.xyxy[:, 0].round(3).tolist()) == [15, 39]
+    assert len(Detector(model, threads=1, conf=0.46, tta=True)(np.zeros((64, 64, 3), np.uint8))) == 0
+
+
+def test_tta_on_the_shipped_model_is_mirror_symmetric_and_keeps_the_dishes():
+    """The real network: TTA of a mirrored scene is the mirror of TTA of the scene (its two passes swap),
+    and TTA finds the same confident dishes as one pass, with boxes that moved little."""
+    from edgegrasp.bench.frames import bench_frames
+    from edgegrasp.weights import WEIGHTS_DIR
+
+    frames, _ = bench_frames(3, 416)
+    path = WEIGHTS_DIR / "yolo-gs-relu-synth_int8.onnx"
+    one, tta = Detector(path, threads=1, conf=0.5), Detector(path, threads=1, conf=0.5, tta=True)
+    n = 0
+    for f in frames:
+        h, w = f.bgr.shape[:2]
+        a, m = tta(f.bgr), tta(np.ascontiguousarray(f.bgr[:, ::-1]))
+        assert len(a) == len(m) > 0
+        back = m.xyxy.copy()
+        back[:, [0, 2]] = w - m.xyxy[:, [2, 0]]
+        oa, om = np.lexsort((a.xyxy[:, 0], a.class_id)), np.lexsort((back[:, 0], m.class_id))
+        assert np.allclose(a.xyxy[oa], back[om], atol=1e-2) and (a.class_id[oa] == m.class_id[om]).all()
+        assert np.allclose(a.confidence[oa], m.confidence[om], atol=1e-5)
+        p = one(f.bgr)
+        strong = a[a.confidence >= 0.6]
+        for k in range(len(strong)):
+            same = p.class_id == strong.class_id[k]
+            ious = [_iou(strong.xyxy[k], p.xyxy[j]) for j in np.flatnonzero(same)]
+            assert ious and max(ious) > 0.8
+            n += 1
+    assert n >= 6
+
+
+def _iou(a, b):
+    ix = max(0.0, min(a[2], b[2]) - max(a[0], b[0]))
+    iy = max(0.0, min(a[3], b[3]) - max(a[1], b[1]))
+    inter = ix * iy
+    return inter / ((a[2] - a[0]) * (a[3] - a[1]) + (b[2] - b[0]) * (b[3] - b[1]) - inter)

@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 
 import edgegrasp.runtime.nms as nms_module
-from edgegrasp.runtime.nms import BOX_VOTE_IOU, batched_nms, nms, postprocess, vote_boxes
+from edgegrasp.runtime.nms import BOX_VOTE_IOU, batched_nms, fuse_passes, nms, postprocess, vote_boxes
 
 
 def iou_ref(a, b):
@@ -179,3 +179,47 @@ def test_box_voting_in_chunks_gives_the_same_boxes(monkeypatch):
     monkeypatch.setattr(nms_mod, "VOTE_CHUNK", 7)
     assert np.allclose(vote_boxes(boxes, scores, cls, keep), whole)
     assert not np.allclose(whole, boxes[keep])
+
+
+def test_fuse_passes_averages_matched_boxes_by_score_and_halves_lone_ones():
+    a = (np.array([[10, 10, 30, 30], [50, 50, 60, 60]], float), np.array([0.9, 0.4]), np.array([0, 1]))
+    b = (np.array([[12, 10, 32, 30], [100, 0, 110, 10]], float), np.array([0.6, 0.8]), np.array([0, 2]))
+    xyxy, scores, cls = fuse_passes([a, b])
+    # the two class-0 boxes (IoU 0.82) fuse; the other two have no partner and keep half their score
+    assert cls.tolist() == [0, 2, 1]
+    assert np.allclose(scores, [0.75, 0.4, 0.2])
+    assert np.allclose(xyxy[0], [(0.9 * 10 + 0.6 * 12) / 1.5, 10, (0.9 * 30 + 0.6 * 32) / 1.5, 30])
+    assert np.allclose(xyxy[1:], [[100, 0, 110, 10], [50, 50, 60, 60]])
+    xyxy, scores, cls = fuse_passes([a, b], conf=0.3, max_det=2)
+    assert np.allclose(scores, [0.75, 0.4]) and cls.tolist() == [0, 2]
+
+
+def test_fuse_passes_never_joins_classes_or_two_boxes_of_one_pass():
+    box = np.array([[0, 0, 10, 10]], float)
+    a = (np.vstack([box, box + 0.5]), np.array([0.9, 0.8]), np.array([0, 0]))  # two boxes of one pass: two clusters
+    b = (box, np.array([0.7]), np.array([1]))  # same place, another class
+    xyxy, scores, cls = fuse_passes([a, b])
+    assert sorted(zip(cls.tolist(), np.round(scores.astype(float), 3).tolist())) == [(0, 0.4), (0, 0.45), (1, 0.35)]
+    # below the match IoU two boxes stay apart
+    c = (box + [6, 0, 6, 0], np.array([0.9]), np.array([0]))  # IoU 0.25 with box
+    assert len(fuse_passes([(box, np.array([0.9]), np.array([0])), c], match_iou=0.55)[0]) == 2
+    assert len(fuse_passes([(box, np.array([0.9]), np.array([0])), c], match_iou=0.2)[0]) == 1
+
+
+def test_fuse_passes_of_one_pass_is_that_pass_and_is_symmetric_in_the_passes():
+    rng = np.random.default_rng(3)
+    xy = rng.uniform(0, 300, (40, 2))
+    boxes = np.hstack([xy, xy + rng.uniform(10, 60, (40, 2))])
+    scores, cls = rng.uniform(0.3, 1, 40), rng.integers(0, 3, 40)
+    keep = batched_nms(boxes, scores, cls, 0.45)
+    one = (boxes[keep], scores[keep], cls[keep])
+    xyxy, s, c = fuse_passes([one])
+    assert np.allclose(xyxy, one[0]) and np.allclose(s, one[1]) and (c == one[2]).all()
+    jitter = boxes + rng.normal(0, 2, boxes.shape)
+    other = (jitter[keep], scores[keep] * rng.uniform(0.8, 1.0, len(keep)), cls[keep])
+    f1, f2 = fuse_passes([one, other]), fuse_passes([other, one])
+    key = lambda f: np.lexsort((f[0][:, 0], -f[1]))  # noqa: E731
+    for x, y in zip(f1, f2):
+        assert np.allclose(x[key(f1)], y[key(f2)], atol=1e-4)
+    with pytest.raises(ValueError, match="at least one pass"):
+        fuse_passes([])
