@@ -160,6 +160,7 @@ def create_app(
     conf: float | None = None,
     iou: float | None = None,
     vote_iou: float | None = None,
+    tta: bool = False,
     max_upload_bytes: int = DEFAULT_MAX_UPLOAD,
     max_pending: int = 8,
 ):
@@ -172,7 +173,7 @@ def create_app(
 
         kw = {k: v for k, v in (("conf", conf), ("iou", iou), ("vote_iou", vote_iou)) if v is not None}
         pipeline = GraspPipeline(
-            Detector(pipeline_or_model_path, threads=threads, **kw),
+            Detector(pipeline_or_model_path, threads=threads, tta=tta, **kw),
             camera=camera,
             cam_to_robot=cam_to_robot,
             grasp_params=grasp_params,
@@ -228,6 +229,7 @@ def create_app(
             "conf": det.conf,
             "iou": det.iou,
             "vote_iou": det.vote_iou,
+            "tta": bool(getattr(det, "tta", False)),
             "max_det": det.max_det,
             "min_grasp_quality": getattr(pipeline.grasp_params, "min_quality", 0.0),
             "camera": None if pipeline.camera is None else pipeline.camera.to_dict(),

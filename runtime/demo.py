@@ -300,7 +300,8 @@ def run_demo(
         out_dir.mkdir(parents=True, exist_ok=True)
     report = DemoReport(
         model={**det.info.to_dict(), "providers": det.active_providers},
-        seed=int(seed), thresholds={"conf": det.conf, "iou": det.iou}, cam_to_robot=T, out_dir=out_dir,
+        seed=int(seed), thresholds={"conf": det.conf, "iou": det.iou, "vote_iou": det.vote_iou, "tta": det.tta},
+        cam_to_robot=T, out_dir=out_dir,
     )
     it = iter(scenes)
     i = 0

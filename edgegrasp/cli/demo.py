@@ -145,6 +145,7 @@ def demo(
     conf: float = typer.Option(0.25, "--conf", min=0.0, max=1.0, help="Confidence threshold."),
     iou: float = typer.Option(0.45, "--iou", min=0.0, max=1.0, help="NMS IoU threshold."),
     threads: Optional[int] = typer.Option(None, "--threads", min=1, help="onnxruntime intra-op threads (default: all cores)."),
+    tta: bool = typer.Option(False, "--tta", help="Test-time augmentation: each scene also mirrored, the two passes' boxes fused (twice the inference)."),
     as_json: bool = typer.Option(False, "--json", help="Print results.json on stdout instead of the tables."),
 ) -> None:
     """Run detection, grasp points, robot XYZ and pick order on synthetic scenes and compare with their truth."""
@@ -166,7 +167,7 @@ def demo(
     if out.exists() and not out.is_dir():
         raise fail(f"--out {out} exists and is not a folder")
     try:
-        det = Detector(model, threads=threads, conf=conf, iou=iou)
+        det = Detector(model, threads=threads, conf=conf, iou=iou, tta=tta)
     except (ModelError, ValueError) as e:
         raise fail(str(e))
 
@@ -185,7 +186,7 @@ def demo(
 
         console = Console()
         console.print(f"model {model} ({det.info.model}, {det.info.precision}, {det.info.imgsz[0]}x{det.info.imgsz[1]}, "
-                      f"{det.info.num_classes} classes); {scenes} scene(s) from seed {seed}", markup=False, highlight=False)
+                      f"{det.info.num_classes} classes{', tta' if tta else ''}); {scenes} scene(s) from seed {seed}", markup=False, highlight=False)
 
     def show(scene) -> None:
         if console is not None:

@@ -95,14 +95,14 @@ def _load_checkpoint(weights: Path, ds, imgsz: Optional[tuple[int, int]], thread
 
 
 def _open_onnx(weights: Path, imgsz: Optional[tuple[int, int]], conf: float, iou: float, threads: Optional[int],
-               simulate_qdq: bool, vote_iou: float):
+               simulate_qdq: bool, vote_iou: float, tta: bool = False):
     from edgegrasp.runtime.detector import Detector
     from edgegrasp.runtime.evaluate import MAP_MAX_DET, MAP_MULTI_LABEL
     from edgegrasp.runtime.model_info import ModelError
 
     try:
         det = Detector(weights, threads=threads, conf=conf, iou=iou, max_det=MAP_MAX_DET, multi_label=MAP_MULTI_LABEL,
-                       simulate_qdq=simulate_qdq, vote_iou=vote_iou)
+                       simulate_qdq=simulate_qdq, vote_iou=vote_iou, tta=tta)
     except (ModelError, ValueError) as e:
         raise fail(str(e))
     if imgsz and tuple(imgsz) != tuple(det.info.imgsz):
@@ -127,6 +127,10 @@ def eval_cmd(
         None, "--vote-iou", min=0.0, max=1.0,
         help="Box voting after NMS: each kept box becomes the score-weighted mean of the candidates it overlaps by "
              "this IoU (default 0.65, as the runtime; 0 = the boxes of plain NMS).",
+    ),
+    tta: bool = typer.Option(
+        False, "--tta", help="Test-time augmentation (.onnx models): each image also mirrored left to right, the two "
+                             "passes' boxes fused (the runtime's Detector(tta=True)); twice the inference.",
     ),
     paper: bool = typer.Option(
         False, "--paper", help="The paper's detection thresholds (conf 0.5, NMS IoU 0.3) instead of the mAP ones."
@@ -169,6 +173,8 @@ def eval_cmd(
         raise fail(f"{weights}: no such model file")
     if simulate_qdq and suffix not in ONNX_SUFFIXES:
         raise fail(f"{weights}: --simulate-qdq applies to exported .onnx models, not checkpoints")
+    if tta and suffix not in ONNX_SUFFIXES:
+        raise fail(f"{weights}: --tta applies to exported .onnx models (the runtime's Detector), not checkpoints")
     size = None
     if imgsz:
         try:
@@ -189,7 +195,7 @@ def eval_cmd(
 
     det = model = None
     if suffix in ONNX_SUFFIXES:
-        det = _open_onnx(weights, size, conf_, iou_, threads, simulate_qdq, vote_)
+        det = _open_onnx(weights, size, conf_, iou_, threads, simulate_qdq, vote_, tta)
         try:
             names = check_names(det.names, ds.names, allow_name_mismatch, f"model {weights}", f"dataset {data}")
         except NameMismatchError as e:
@@ -197,7 +203,7 @@ def eval_cmd(
         info: dict[str, Any] = {"path": str(weights), "type": "onnx", "model": det.info.model,
                                 "precision": det.info.precision, "imgsz": list(det.info.imgsz),
                                 "names": list(det.names), "providers": det.active_providers,
-                                "simulate_qdq": simulate_qdq}
+                                "simulate_qdq": simulate_qdq, "tta": tta}
     else:
         model, names, info = _load_checkpoint(weights, ds, size, threads, allow_name_mismatch)
 

@@ -65,6 +65,7 @@ def predict(
     conf: Optional[float] = typer.Option(None, "--conf", min=0.0, max=1.0, help="Confidence threshold (default 0.25, or the preset's)."),
     iou: Optional[float] = typer.Option(None, "--iou", min=0.0, max=1.0, help="NMS IoU threshold (default 0.45, or the preset's)."),
     vote_iou: Optional[float] = typer.Option(None, "--vote-iou", min=0.0, max=1.0, help="Box voting after NMS: a kept box becomes the score-weighted mean of the candidates it overlaps by this IoU (default 0.65, the runtime's; 0 = plain NMS boxes)."),
+    tta: bool = typer.Option(False, "--tta", help="Test-time augmentation: each frame also mirrored left to right and the two passes' boxes fused (tighter boxes, better grasp points; twice the inference time)."),
     preset: str = typer.Option("default", "--preset", help="Threshold preset: default (0.25 / 0.45) or paper (0.5 / 0.3)."),
     max_det: int = typer.Option(300, "--max-det", min=1, help="Maximum detections per image."),
     threads: Optional[int] = typer.Option(None, "--threads", min=1, help="onnxruntime intra-op threads (default: all cores; with --streams: per stream, default cores / N)."),
@@ -87,7 +88,7 @@ def predict(
         raise fail(f"--missing-depth must be error or warn, got {missing_depth!r}")
     th = PRESETS[preset]
     nms = {"conf": th.conf if conf is None else conf, "iou": th.iou if iou is None else iou, "max_det": max_det,
-           **({} if vote_iou is None else {"vote_iou": vote_iou})}
+           **({} if vote_iou is None else {"vote_iou": vote_iou}), **({"tta": True} if tta else {})}
     options = {"camera": camera, "cam_to_robot": cam_to_robot, "grasps": not no_grasp}
     if min_grasp_quality > 0:
         from edgegrasp.grasp.params import GraspParams

@@ -20,6 +20,7 @@ def serve(
     conf: Optional[float] = typer.Option(None, "--conf", min=0.0, max=1.0, help="Default confidence threshold."),
     iou: Optional[float] = typer.Option(None, "--iou", min=0.0, max=1.0, help="Default NMS IoU threshold."),
     vote_iou: Optional[float] = typer.Option(None, "--vote-iou", min=0.0, max=1.0, help="Box voting's IoU after NMS (default 0.65; 0 = plain NMS boxes)."),
+    tta: bool = typer.Option(False, "--tta", help="Test-time augmentation: each frame also mirrored, the two passes' boxes fused (twice the inference)."),
     threads: Optional[int] = typer.Option(None, "--threads", min=1, help="onnxruntime intra-op threads."),
     min_grasp_quality: float = typer.Option(0.0, "--min-grasp-quality", min=0.0, max=1.0, help="Refuse grasps whose fitted outline's quality (0..1) is below this (default 0: off)."),
     max_upload_mb: float = typer.Option(32.0, "--max-upload-mb", min=0.01, help="Largest accepted request body (MiB)."),
@@ -40,6 +41,7 @@ def serve(
             conf=conf,
             iou=iou,
             vote_iou=vote_iou,
+            tta=tta,
             grasp_params=GraspParams(min_quality=min_grasp_quality) if min_grasp_quality > 0 else None,
             max_upload_bytes=int(max_upload_mb * 1024 * 1024),
         )

@@ -143,3 +143,13 @@ def test_demo_default_shipped_model(tmp_path):
     d = json.loads(r.stdout)
     assert d["model"]["file"] == shipped.name and d["summary"]["scenes"] == 1
     assert (tmp_path / "demo" / "results.json").is_file()
+
+
+def test_demo_tta_reaches_the_detector(tmp_path):
+    """--tta: the report's thresholds say so, and the scene still runs end to end on the shipped model."""
+    r = run("--scenes", "1", "--out", tmp_path / "demo", "--json", "--threads", "1", "--tta")
+    assert r.exit_code == 0, r.output
+    d = json.loads(r.stdout)
+    assert d["thresholds"]["tta"] is True and d["summary"]["scenes"] == 1 and d["summary"]["detections"] > 0
+    plain = json.loads(run("--scenes", "1", "--out", tmp_path / "plain", "--json", "--threads", "1").stdout)
+    assert plain["thresholds"]["tta"] is False

@@ -133,3 +133,17 @@ def test_eval_simulate_qdq_runs_the_graph_as_written(toy_onnx, toy_data, tiny_ch
     assert json.loads(run(toy_onnx, "--data", toy_data, "--json").stdout)["model"]["simulate_qdq"] is False
     r = run(tiny_checkpoint, "--data", toy_data, "--simulate-qdq")
     assert r.exit_code != 0 and "--simulate-qdq applies to exported .onnx models" in r.output
+
+
+def test_eval_tta_runs_the_detectors_mirrored_pass(toy_onnx, toy_data, tiny_checkpoint):
+    """The toy model's boxes do not move with the image, so its mirrored pass puts the bowl at its mirror
+    image: the plate (centred) is found by both passes and keeps score 0.9, the bowl by one pass each at
+    half its score (0.36), under the 0.5 operating point."""
+    r = run(toy_onnx, "--data", toy_data, "--json", "--tta")
+    assert r.exit_code == 0, r.output
+    d = json.loads(r.stdout)
+    assert d["model"]["tta"] is True and json.loads(run(toy_onnx, "--data", toy_data, "--json").stdout)["model"]["tta"] is False
+    assert d["per_class"]["plate"]["ap50_95"] == pytest.approx(1.0) and d["per_class"]["plate"]["f1"] == pytest.approx(1.0)
+    assert d["per_class"]["bowl"]["recall"] == 0.0 and d["per_class"]["bowl"]["ap50"] < 1.0
+    r = run(tiny_checkpoint, "--data", toy_data, "--tta")
+    assert r.exit_code != 0 and "--tta applies to exported .onnx models" in r.output

@@ -122,3 +122,15 @@ def test_predict_min_grasp_quality(make_model, rows_to_preds, tmp_path):
     assert not refused["ok"] and refused["reason"].startswith("doubtful fit") and refused["quality"] == g["quality"]
     r = CliRunner().invoke(app, ["predict", str(model), str(path), "--min-grasp-quality", "1.5"])
     assert r.exit_code == 2 and "min-grasp-quality" in r.output
+
+
+def test_predict_tta(make_model, rows_to_preds, folder):
+    """--tta reaches the detector: the toy's off-centre box comes back twice (it and its mirror image), each
+    at half its score, as `Detector(tta=True)` fuses a pass that found it with one that did not."""
+    model = make_model(rows_to_preds([(20, 32, 10, 10, 0.8, 0, 1.0)], anchors=8))
+    img = str(folder / "000001.png")  # 80 x 80: letterboxed 0.8x, no padding
+    r = CliRunner().invoke(app, ["predict", str(model), img, "--json", "--no-grasp", "--threads", "1", "--tta"])
+    assert r.exit_code == 0, r.output
+    objs = json.loads(r.stdout)["objects"]
+    assert sorted(round(o["box"][0] * 0.8, 3) for o in objs) == [15, 39]
+    assert all(abs(o["confidence"] - 0.4) < 1e-4 for o in objs)

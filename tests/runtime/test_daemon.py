@@ -171,3 +171,9 @@ def test_serve_passes_min_grasp_quality_to_the_pipeline(module_model, monkeypatc
     r = CliRunner().invoke(cli, ["serve", str(module_model), "--threads", "1", "--port", "8123", "--min-grasp-quality", "0.4"])
     assert r.exit_code == 0, r.output
     assert seen["app"].state.service.pipeline.grasp_params.min_quality == 0.4 and seen["port"] == 8123
+
+
+def test_create_app_passes_tta_to_its_detector(module_model):
+    app = create_app(module_model, threads=1, tta=True)
+    assert app.state.service.pipeline.detector.tta is True
+    assert create_app(module_model, threads=1).state.service.pipeline.detector.tta is False
