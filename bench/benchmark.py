@@ -128,16 +128,21 @@ class Unit:
     detections: list[int] = field(default_factory=list)
     grasps_ok: list[int] = field(default_factory=list)
     memory: dict | None = None
+    mirrored: list = field(default_factory=list)  # the inputs mirrored left to right (tta)
 
     @property
     def key(self) -> str:
         return f"{self.spec.label} @ {self.threads}t"
 
     def run_inference(self, i: int) -> float:
+        """One frame's session.run; with the detector's tta, its mirrored input's too (the two runs it makes)."""
         info = self.det.info
-        x = self.inputs[i % len(self.inputs)]
+        xs = [self.inputs[i % len(self.inputs)]]
+        if getattr(self.det, "tta", False):
+            xs.append(self.mirrored[i % len(self.inputs)])
         t = time.perf_counter()
-        self.det.session.run([info.output_name], {info.input_name: x})
+        for x in xs:
+            self.det.session.run([info.output_name], {info.input_name: x})
         return (time.perf_counter() - t) * 1e3
 
     def run_pipeline(self, frame: BenchFrame) -> tuple[float, Any]:
@@ -210,7 +215,7 @@ def probe_memory(spec: ModelSpec, threads: int, frames_npz: Path, runs: int = 5,
     cfg = {"path": str(spec.path), "label": spec.label, "kind": spec.kind, "adapter": spec.adapter,
            "names": spec.names if spec.kind == "peer" else None,
            "imgsz": list(spec.imgsz) if spec.kind == "peer" and spec.imgsz else None,
-           "threads": threads, "frames": str(frames_npz), "runs": runs, "conf": conf, "iou": iou}
+           "threads": threads, "frames": str(frames_npz), "runs": runs, "conf": conf, "iou": iou, "tta": spec.tta}
     with tempfile.NamedTemporaryFile("w", suffix=".json", delete=False) as fh:
         json.dump(cfg, fh)
         cfg_path = fh.name
@@ -274,6 +279,7 @@ def run_benchmark(
             u.load_ms = (time.perf_counter() - t0) * 1e3
             u.pipeline = GraspPipeline(u.det, camera=frames[0].camera, grasps=pipeline)
             u.inputs = [input_tensor(u.det, f.bgr) for f in frames]
+            u.mirrored = [np.ascontiguousarray(x[..., ::-1]) for x in u.inputs] if getattr(u.det, "tta", False) else []
             units.append(u)
 
     if memory:

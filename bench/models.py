@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import os
 import re
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, Callable, Sequence
 
@@ -38,6 +38,7 @@ class ModelSpec:
     names: list[str] | None = None  # class names override (peers)
     imgsz: tuple[int, int] | None = None
     metadata: dict[str, str] = field(default_factory=dict)
+    tta: bool = False  # the runtime Detector's test-time augmentation (a mirrored second pass)
 
     @property
     def file_mb(self) -> float:
@@ -52,7 +53,7 @@ class ModelSpec:
         return {
             "label": self.label, "arg": self.arg, "path": str(self.path), "kind": self.kind, "adapter": self.adapter,
             "checkpoint": str(self.checkpoint) if self.checkpoint else None, "precision": self.precision,
-            "model": self.model, "imgsz": list(self.imgsz) if self.imgsz else None,
+            "model": self.model, "imgsz": list(self.imgsz) if self.imgsz else None, "tta": self.tta,
             "num_classes": len(self.names) if self.names else None, "file_mb": round(self.file_mb, 4),
         }
 
@@ -65,7 +66,8 @@ def open_detector(spec: ModelSpec, threads: int | None = None, conf: float = 0.2
         if spec.kind == "peer":
             return open_peer(spec.path, spec.adapter or "yolov8", threads=threads, conf=conf, iou=iou, max_det=max_det,
                              providers=providers, names=spec.names, imgsz=spec.imgsz)
-        return Detector(spec.path, threads=threads, conf=conf, iou=iou, max_det=max_det, providers=providers)
+        return Detector(spec.path, threads=threads, conf=conf, iou=iou, max_det=max_det, providers=providers,
+                        tta=spec.tta)
     except (ModelError, PeerError) as e:
         raise BenchError(str(e)) from None
 
@@ -146,8 +148,11 @@ def describe_peer(spec: str, names: Sequence[str] | None = None, imgsz: Any = No
 
 
 def resolve_models(args: Sequence[str], workdir: Path, imgsz: Any = None, log: Callable[[str], None] | None = None,
-                   peer_names: Sequence[str] | None = None) -> list[ModelSpec]:
-    """The models of `edgegrasp bench`: one ModelSpec per argument (checkpoints exported to FP32 in workdir)."""
+                   peer_names: Sequence[str] | None = None, tta: bool = False) -> list[ModelSpec]:
+    """The models of `edgegrasp bench`: one ModelSpec per argument (checkpoints exported to FP32 in workdir).
+
+    tta: each edgegrasp model (not the peers) also with the Detector's test-time augmentation, right after
+    it, labelled "<label> +tta", so that its cost is measured in the same interleaved rounds."""
     specs: list[ModelSpec] = []
     for a in args:
         if is_peer_spec(a):
@@ -166,6 +171,8 @@ def resolve_models(args: Sequence[str], workdir: Path, imgsz: Any = None, log: C
         else:
             raise BenchError(f"{a}: expected an .onnx model, a .pt checkpoint or PATH.onnx:ADAPTER "
                              f"(adapters: yolov8, yolox, yolox-decoded)")
+        if tta:
+            specs.append(replace(specs[-1], label=f"{specs[-1].label} +tta", tta=True))
     return unique_labels(specs)
 
 

@@ -94,7 +94,7 @@ def probe(cfg: dict) -> dict:
     frames = load_frames(cfg["frames"])
     spec = ModelSpec(arg=cfg["path"], path=__import__("pathlib").Path(cfg["path"]), label=cfg.get("label", ""),
                      kind=cfg.get("kind", "edgegrasp"), adapter=cfg.get("adapter"), names=cfg.get("names"),
-                     imgsz=tuple(cfg["imgsz"]) if cfg.get("imgsz") else None)
+                     imgsz=tuple(cfg["imgsz"]) if cfg.get("imgsz") else None, tta=bool(cfg.get("tta", False)))
     before_init = status_kb()["VmRSS"]
     _warm_runtime(cfg.get("threads"))
     gc.collect()

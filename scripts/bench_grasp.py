@@ -104,12 +104,12 @@ def _iou(a: np.ndarray, b: np.ndarray) -> float:
 class ModelBoxes:
     """Hook for detector boxes: --model MODEL.onnx runs edgegrasp.runtime's Detector (imported lazily)."""
 
-    def __init__(self, path: str, vote_iou: float | None = None) -> None:
+    def __init__(self, path: str, vote_iou: float | None = None, tta: bool = False) -> None:
         try:
             from edgegrasp.runtime.detector import Detector
         except ImportError as e:
             sys.exit(f"--model needs edgegrasp.runtime.detector: {e}")
-        self.det = Detector(path) if vote_iou is None else Detector(path, vote_iou=vote_iou)
+        self.det = Detector(path, tta=tta, **({} if vote_iou is None else {"vote_iou": vote_iou}))
 
     def boxes_for(self, image_rgb: np.ndarray, truth_boxes: list[np.ndarray]) -> list[np.ndarray | None]:
         """One detector box per truth box (greedy IoU >= 0.5 matching), None where missed."""
@@ -202,7 +202,9 @@ def run(args: argparse.Namespace) -> dict:
     if any(b - a < args.scenes for a, b in zip(ordered, ordered[1:])):
         sys.exit(f"--seed {args.seed}: ranges of {args.scenes} scenes overlap (a scene would count twice)")
     rng = np.random.default_rng(seeds[0] + 12345)
-    model = ModelBoxes(args.model, args.vote_iou) if args.model else None
+    if args.tta and not args.model:
+        sys.exit("--tta needs --model (it is the detector's test-time augmentation)")
+    model = ModelBoxes(args.model, args.vote_iou, args.tta) if args.model else None
     stats: dict[str, dict[str, list]] = defaultdict(lambda: defaultdict(list))
     cut = {"n": 0, "rejected": 0, "touching": 0, "touching_rejected": 0}
     failures: list[dict] = []
@@ -312,7 +314,7 @@ def run(args: argparse.Namespace) -> dict:
     return {
         "config": {
             "scenes": args.scenes, "seed": seeds[0] if len(seeds) == 1 else seeds, "imgsz": args.imgsz, "jitter": args.jitter,
-            "model": args.model, "vote_iou": args.vote_iou, "max_occluded": args.max_occluded, "cv_threads": cv2.getNumThreads(),
+            "model": args.model, "vote_iou": args.vote_iou, "tta": args.tta, "max_occluded": args.max_occluded, "cv_threads": cv2.getNumThreads(),
             "repeat": args.repeat, "ci_resamples": args.ci, "kernels": "numba" if kernels.COMPILED else "numpy",
             "compare": args.compare or ("numpy kernels" if args.compare_numpy else None),
         },
@@ -420,6 +422,7 @@ def print_table(res: dict) -> None:
           f"inside but touching it: {c['touching_rejected']}/{c['touching']} rejected (by design, not counted above)")
     cfg = res["config"]
     vote = f" (box voting IoU {cfg['vote_iou']:g})" if cfg["model"] and cfg.get("vote_iou") is not None else ""
+    vote += " (test-time augmentation)" if cfg.get("tta") else ""
     print(f"boxes: {'model ' + cfg['model'] + vote if cfg['model'] else 'truth, jitter +-%g px' % cfg['jitter']}; "
           + (f"scenes {cfg['scenes']} from seed {cfg['seed']}" if isinstance(cfg["seed"], int)
              else f"scenes {cfg['scenes']} from each of seeds {', '.join(map(str, cfg['seed']))}")
@@ -460,6 +463,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--model", default=None, help="ONNX detector for the boxes instead of the truth")
     ap.add_argument("--vote-iou", type=float, default=None,
                     help="with --model: the detector's box voting IoU (default the runtime's; 0 = plain NMS boxes)")
+    ap.add_argument("--tta", action="store_true",
+                    help="with --model: the detector's test-time augmentation (Detector(tta=True): a mirrored second pass, boxes fused)")
     ap.add_argument("--max-occluded", type=float, default=0.0, help="largest occluded_fraction counted as visible")
     ap.add_argument("--params", default=None, help="GraspParams overrides as JSON")
     ap.add_argument("--cv-threads", type=int, default=1,

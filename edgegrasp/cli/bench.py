@@ -36,6 +36,8 @@ def bench(
                                                             "pipelines side by side (StreamPipeline) against one "
                                                             "pipeline with the largest --threads (0: off)."),
     stream_frames: int = typer.Option(40, "--stream-frames", min=1, help="Frames per throughput block (3 blocks)."),
+    tta: bool = typer.Option(False, "--tta", help="Also run each edgegrasp model with the detector's test-time "
+                                                  "augmentation (a mirrored second pass, boxes fused), labelled +tta."),
     as_json: bool = typer.Option(False, "--json", help="Print one JSON object (progress goes to stderr)."),
 ) -> None:
     """Benchmark models on real frames: inference alone and the whole pipeline, interleaved round-robin."""
@@ -50,7 +52,7 @@ def bench(
         thread_list = parse_threads(threads)
         size = _parse_imgsz(imgsz)
         with tempfile.TemporaryDirectory(prefix="edgegrasp-bench-") as tmp:
-            specs = resolve_models(models, Path(tmp), imgsz=size, log=log)
+            specs = resolve_models(models, Path(tmp), imgsz=size, log=log, tta=tta)
             frame_size = size[1] if size else max((s.imgsz[1] if s.imgsz else 416) for s in specs)
             frame_list, desc = bench_frames(frames, frame_size, source)
             result = run_benchmark(specs, thread_list, runs=runs, warmup=warmup, frames=frame_list, frames_desc=desc,

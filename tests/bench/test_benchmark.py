@@ -132,3 +132,31 @@ def test_no_grasp_cost_per_detection_without_grasps(make_toy, bench_dir, frames)
     r = res.to_dict()["results"][0]
     assert r["pipeline"]["detections_mean"] > 0 and r["pipeline"]["grasp_ms_per_detection"] is None
     assert res.table_rows()[0][res.HEADERS.index("grasp / det")] == "-"
+
+
+def test_tta_units_follow_their_model_and_run_two_passes(make_toy, bench_dir, frames, monkeypatch):
+    """--tta adds "<label> +tta" after each edgegrasp model; its inference and its pipeline each make two
+    session.run calls per frame, the plain unit's one (counted, not timed)."""
+    import onnxruntime as ort
+
+    from edgegrasp.runtime import read_model_info
+
+    toy = make_toy(name="bench-tta-fp32.onnx")
+    input_name = read_model_info(toy).input_name
+    specs = resolve_models([str(toy)], bench_dir, tta=True)
+    assert [(s.label, s.tta) for s in specs] == [("bench-tta-fp32", False), ("bench-tta-fp32 +tta", True)]
+    calls: dict[int, int] = {}
+    real = ort.InferenceSession.run
+
+    def counting(self, output_names, input_feed, *a, **k):
+        if input_name in input_feed and input_feed[input_name].shape[-1] == 64:  # the toy's, not the grasp network's
+            calls[id(self)] = calls.get(id(self), 0) + 1
+        return real(self, output_names, input_feed, *a, **k)
+
+    monkeypatch.setattr(ort.InferenceSession, "run", counting)
+    res = run_benchmark(specs, threads=[1], runs=3, warmup=1, frames=frames[0], frames_desc=frames[1], memory=False)
+    d = res.to_dict()
+    assert [r["model"] for r in d["results"]] == ["bench-tta-fp32", "bench-tta-fp32 +tta"]
+    assert len(calls) == 2  # the two units' sessions
+    plain, tta = sorted(calls.values())
+    assert tta == 2 * plain > 0

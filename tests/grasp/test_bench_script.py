@@ -137,3 +137,23 @@ def test_bench_grasp_compare_alternates_which_setting_runs_first(tmp_path: Path,
     assert len(order) >= 4 and order == ["A", "B"] * (len(order) // 2) + ["A"] * (len(order) % 2)
     rows = json.loads(out.read_text())["rows"]
     assert rows["all"]["ms_med_b"] > 0 and rows["all"]["ms_first_med"] > 0
+
+
+def test_bench_grasp_takes_the_detectors_tta_boxes(tmp_path: Path, load_script) -> None:
+    """--model with --tta: the boxes come from Detector(tta=True), recorded in the config; --tta alone is refused."""
+    pytest.importorskip("edgegrasp.synth")
+    from edgegrasp.weights import WEIGHTS_DIR
+
+    bench = load_script("bench_grasp")
+    model = str(WEIGHTS_DIR / "yolo-gs-relu-synth_int8.onnx")
+    common = ["--scenes", "2", "--seed", "5000", "--cache", str(tmp_path / "c"), "--ci", "0", "--model", model]
+    rows = {}
+    for flag in ([], ["--tta"]):
+        out = tmp_path / f"r{len(flag)}.json"
+        assert bench.main([*common, *flag, "--json", str(out)]) == 0
+        res = json.loads(out.read_text())
+        assert res["config"]["tta"] is bool(flag)
+        rows[bool(flag)] = res["rows"]["all"]
+    assert rows[True]["n"] > 0 and rows[False]["n"] > 0 and rows[True]["px_med"] != rows[False]["px_med"]
+    with pytest.raises(SystemExit, match="--tta needs --model"):
+        bench.main(["--scenes", "1", "--seed", "5000", "--tta"])
