@@ -19,6 +19,8 @@ a model's mAP here is `edgegrasp eval`'s; P / R / F1 at the paper's operating
 point (detections at conf 0.5 after NMS at IoU 0.3, one class per box as the
 robot runs it, matched at IoU 0.5). Latency, load time and memory come from
 `edgegrasp.bench.benchmark.run_benchmark` on every row at once (interleaved).
+With tta=True the main model's files also come as rows "<precision>+tta", run
+with the runtime Detector's test-time augmentation.
 """
 
 from __future__ import annotations
@@ -28,7 +30,7 @@ import io
 import json
 import math
 import os
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from types import MappingProxyType
 from typing import TYPE_CHECKING, Any, Callable, Sequence
@@ -217,6 +219,19 @@ def resolve_rows(
     return rows, notes
 
 
+def with_tta_rows(rows: list[Row]) -> list[Row]:
+    """After each row of the main model, the same file with the runtime Detector's test-time augmentation
+    (a mirrored second pass, boxes fused), as precision "<precision>+tta": its accuracy and its cost."""
+    main = next(r for r in rows if r.main)
+    out: list[Row] = []
+    for r in rows:
+        out.append(r)
+        if r.family == main.family and r.kind == "edgegrasp":
+            spec = replace(r.spec, label=f"{r.spec.label} +tta", tta=True)
+            out.append(Row(r.family, f"{r.precision}+tta", spec, r.kind, r.model))
+    return out
+
+
 def _calib_spec(data: Path, split: str) -> str:
     from edgegrasp.datasets import available_splits
 
@@ -304,6 +319,7 @@ def build_report(
     title: str | None = None,
     ablation_families: Sequence[str] | None = None,
     streams: int = 0,
+    tta: bool = False,
     log: Log = _nolog,
 ) -> dict:
     """Evaluate, time and compare; write report.md / report.html / results.json / results.csv / plots (see module doc)."""
@@ -326,6 +342,8 @@ def build_report(
         ds.samples = ds.samples[:max_images]
     rows, notes = resolve_rows(models, list(precisions), out, data, export, peers, list(ds.names), calib_images,
                                split, log)
+    if tta:
+        rows = with_tta_rows(rows)
     picked, why = _ablation_families(rows, ablation_families)  # before the slow part: a bad --ablation fails at once
     if why:
         notes.append(why)
@@ -380,7 +398,7 @@ def build_report(
                 "multi_label": MAP_MULTI_LABEL,
                 "evaluator": "edgegrasp.evaluation.evaluate"},
         "operating_point": {"conf": OP_CONF, "nms_iou": OP_NMS_IOU, "match_iou": MATCH_IOU},
-        "bench": bres.settings, "export": export,
+        "bench": bres.settings, "export": export, "tta": tta,
     }
     results = {
         "title": title or f"edgegrasp report: {main.family}",

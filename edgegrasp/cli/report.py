@@ -52,6 +52,8 @@ def report(
                                  "ablation, Table III: one yolo-gs, one yolo-gs-ghost, one yolo-gs-conv, trained "
                                  "the same way. Needed when a variant comes in several families."
     ),
+    tta: bool = typer.Option(False, "--tta", help="Also score and time the main model's files with the detector's "
+                                                  "test-time augmentation (rows '<precision>+tta')."),
     as_json: bool = typer.Option(False, "--json", help="Print results.json to stdout (progress goes to stderr)."),
 ) -> None:
     """Evaluate and time every model at every precision; write report.md, report.html, results.json/.csv and plots."""
@@ -79,7 +81,7 @@ def report(
             robustness=robustness, robustness_all=robustness_all, threads=parse_threads(threads), runs=runs,
             warmup=warmup, frames=frames, memory=memory, split=split, max_images=max_images,
             calib_images=calib_images, title=title,
-            ablation_families=split_list([ablation]) if ablation else None, streams=streams, log=log,
+            ablation_families=split_list([ablation]) if ablation else None, streams=streams, tta=tta, log=log,
         )
     except (BenchError, FileNotFoundError) as e:
         raise fail(str(e))

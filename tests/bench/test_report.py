@@ -219,3 +219,21 @@ def test_phase_drift_notes_flag_a_machine_that_changed_speed_between_sections():
     edge = {"results": [result("steady int8", 17.53 * PHASE_DRIFT_MAX * 0.999),
                         result("drifted int8", 13.62 / PHASE_DRIFT_MAX * 1.001)]}
     assert phase_drift_notes(rows, edge) == []
+
+
+def test_tta_rows_score_as_edgegrasp_eval_tta(make_toy, truth_preds, tiny_data, bench_dir):
+    """--tta: after the main model's row comes "<precision>+tta", scored exactly as `edgegrasp eval --tta`
+    scores the file, and timed with both passes (its inference is the two session runs)."""
+    model = make_toy("yolo-gs", name="ttarep-fp32.onnx", folder=bench_dir / "ttarep")
+    res = build_report([str(model)], tiny_data, bench_dir / "ttarep-out", precisions=["fp32"], threads=[1], runs=2,
+                       warmup=0, frames=2, memory=False, tta=True)
+    assert [m["label"] for m in res["models"]] == ["ttarep fp32", "ttarep fp32+tta"] and res["settings"]["tta"] is True
+    plain, tta = res["models"]
+    for m, flags in ((plain, []), (tta, ["--tta"])):
+        r = CliRunner().invoke(app, ["eval", str(model), "--data", str(tiny_data), "--threads", "1", "--json", *flags])
+        assert r.exit_code == 0, r.output
+        ev = json.loads(r.stdout)
+        assert (m["accuracy"]["map50_95"], m["accuracy"]["map50"]) == (ev["map50_95"], ev["map50"])
+    # the toy's boxes do not move with the image: its mirrored pass adds each box's mirror image
+    assert tta["eval_counts"]["detections_map"] > plain["eval_counts"]["detections_map"]
+    assert "ttarep fp32+tta" in (bench_dir / "ttarep-out" / "report.md").read_text()
