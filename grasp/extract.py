@@ -389,6 +389,26 @@ bias to correct (median under 0.3 px per side). Tried, none kept (detector / tru
   rectangles both on the weak edges: 6.60 -> 6.27 (-1.21 to +0.87) / 4.24 -> 4.69 (-0.40 to +1.13).
   This is session 14's "helped the tuning seeds, not the held-out ones", now seen as noise.
 
+Squares, session 17 (the same eight ranges; per-dish pairs over the 743 detector / 737 truth squares):
+
+- Kept: `GraspParams.square_box_side`. Long towel dishes near 45 deg whose one end has no edge (a dark
+  dish whose end runs into a dark neighbour or shadow) gave the outer-edge rectangles nothing (one family
+  of edges had a single offset), and the rectangle inscribed in the box, which must assume a square near
+  45 deg, won 18-23 px off. With both long sides and the one visible end, the fourth side is put where
+  the rectangle's far corners meet the box, for rectangles at least 1.25x longer than wide
+  (`shapes.SQUARE_BOX_SIDE_ASPECT`). Detector / truth boxes: p95 6.60 -> 6.49 (B - A -0.45 to +0.00) /
+  4.24 -> 4.22 (-0.37 to +0.00); over 6 px 42 -> 41 / 23 -> 21; four / six dishes moved by more than
+  0.5 px, none worse than 0.3 -> 1.3 px; no slower (1.00x, `--repeat 3`). Without the aspect limit:
+  6.60 -> 6.32 (over 6 px 42 -> 39), but square bowls that the inscribed square had fitted moved with
+  their truth boxes (0.7 -> 7.4, 1.6 -> 4.2 px; held out 3.84 -> 4.19).
+- Tried: up to 3 / 4 offset peaks per side instead of 2 (`_offset_peaks`), where spurious peaks from
+  the table at the box edge had pushed a lip's outer edge out: detector 6.60 -> 6.32 / 6.27 (-0.65 to
+  +0.00) but truth 4.24 -> 4.30 (+0.00 to +0.27), and more candidates to score. No inscribed rectangle
+  at all: 6.60 -> 6.09 over fewer grasps (26 more refused) / truth 4.05 -> 6.19. None near 45 +- 8 deg:
+  level (+0.00 to +0.48).
+- Test-time augmentation (`Detector(tta=True)`, README) takes the detector squares to 5.76 px on the
+  dishes both settings found (-1.49 to +0.36).
+
 Time inside the pipeline (session 11):
 
 - After inference a detection costs more: on the 8 bench frames

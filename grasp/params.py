@@ -158,6 +158,9 @@ class GraspParams:
     square_snap_support: float = 0.4
     """A parallel edge must cover this share of the side's middle 70 % to be snapped to."""
     square_refine_band_px: float = 3.0
+    square_box_side: bool = True
+    """Where straight edges give three sides of a rectangle (both long sides, one end), a candidate whose
+    fourth side is where the rectangle meets the box (an end lost in shadow or against a like-coloured table)."""
     irregular_hull_source: str = "chains"
     """The irregular outline's first candidate: "hough" (the paper: convex hull of the end points of short
     HoughLinesP segments) or "chains" (hull of the Canny edge chains at least irregular_min_line_px long:

@@ -772,15 +772,52 @@ def _oriented_rects(crop: Crop, theta_deg: float) -> list[cvc.Rect]:
         sel = np.abs(((gang - a + 90.0) % 180.0) - 90.0) <= 12.0
         fam.append(_offset_peaks(pts[sel] @ n, max(6.0, 0.15 * crop.side)))
     rects = []
-    for lo1 in fam[0][0]:
-        for hi1 in fam[0][1]:
-            for lo2 in fam[1][0]:
-                for hi2 in fam[1][1]:
-                    if hi1 - lo1 < 0.3 * crop.side or hi2 - lo2 < 0.3 * crop.side:
-                        continue
-                    corners = np.array([lo1 * n1 + lo2 * n2, hi1 * n1 + lo2 * n2, hi1 * n1 + hi2 * n2, lo1 * n1 + hi2 * n2])
-                    rects.append(cvc.Rect(center=corners.mean(axis=0), corners=corners))
+    spans = [[(lo, hi) for lo in f[0] for hi in f[1] if hi - lo >= 0.3 * crop.side] for f in fam]
+    for lo1, hi1 in spans[0]:
+        for lo2, hi2 in spans[1]:
+            rects.append(_rect_from_offsets(lo1, hi1, lo2, hi2, n1, n2))
+    if crop.params.square_box_side:
+        for k in (0, 1):
+            if spans[k] and not spans[1 - k]:  # both sides of one pair, one end of the other: close it at the box
+                for lo, hi in spans[k]:
+                    for t0 in dict.fromkeys(fam[1 - k][0] + fam[1 - k][1]):
+                        for far in _box_reach(crop, (n1, n2)[k], lo, hi, (n1, n2)[1 - k], t0):
+                            if abs(far - t0) < SQUARE_BOX_SIDE_ASPECT * (hi - lo):
+                                continue  # a near-square: the rectangle inscribed in the box covers it
+                            a, b = sorted((t0, far))
+                            rects.append(_rect_from_offsets(lo, hi, a, b, n1, n2) if k == 0
+                                         else _rect_from_offsets(a, b, lo, hi, n1, n2))
     return rects
+
+
+#: The box-closed rectangle (GraspParams.square_box_side) is a candidate only when this much longer than wide.
+SQUARE_BOX_SIDE_ASPECT = 1.25
+
+
+def _rect_from_offsets(lo1: float, hi1: float, lo2: float, hi2: float, n1: np.ndarray, n2: np.ndarray) -> cvc.Rect:
+    corners = np.array([lo1 * n1 + lo2 * n2, hi1 * n1 + lo2 * n2, hi1 * n1 + hi2 * n2, lo1 * n1 + hi2 * n2])
+    return cvc.Rect(center=corners.mean(axis=0), corners=corners)
+
+
+def _box_reach(crop: Crop, n_pair: np.ndarray, lo: float, hi: float, n_end: np.ndarray, t0: float) -> list[float]:
+    """Offsets (along n_end) of the far end of a rectangle between offsets lo and hi along n_pair with one end
+    at t0: in each direction, as far as its two far corners stay in the box; those at least 0.3 of the box's
+    shorter side from t0."""
+    b = crop.box
+    out = []
+    for sgn in (-1.0, 1.0):
+        reach = np.inf
+        for a in (lo, hi):
+            base = a * n_pair + t0 * n_end
+            for axis, (bmin, bmax) in enumerate(((b[0], b[2]), (b[1], b[3]))):
+                d = sgn * n_end[axis]
+                if d > 1e-9:
+                    reach = min(reach, (bmax - base[axis]) / d)
+                elif d < -1e-9:
+                    reach = min(reach, (bmin - base[axis]) / d)
+        if np.isfinite(reach) and reach >= 0.3 * crop.side:
+            out.append(t0 + sgn * reach)
+    return out
 
 
 _RECT_T = np.linspace(0.15, 0.85, 20)

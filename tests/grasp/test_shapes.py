@@ -122,6 +122,32 @@ def test_rectangle_edge_midpoint(deg: int) -> None:
     assert yaw_err(g.yaw_deg, deg, 90.0) < YAW_TOL
 
 
+@pytest.mark.parametrize("deg,seed", [(43, 0), (47, 1), (40, 2)])
+def test_rectangle_whose_end_merges_into_a_shadow_is_closed_at_the_box(deg: int, seed: int) -> None:
+    """A long dark dish near 45 deg whose upper end runs into a wide shadow of its colour: straight edges give
+    both long sides and one end only, and near 45 deg the box alone cannot tell a long rectangle from a
+    square. The fourth side is put where the rectangle meets the box (GraspParams.square_box_side);
+    without that candidate the fit misses the true edge midpoints."""
+    img = np.full((200, 240, 3), (150, 180, 200), np.uint8)
+    rng = np.random.default_rng(seed)
+    c = np.array([120.0, 100.0])
+    t = np.radians(deg)
+    e1, e2 = np.array([np.cos(t), np.sin(t)]), np.array([-np.sin(t), np.cos(t)])
+    corners = np.array([c + sx * 60 * e1 + sy * 24 * e2 for sx, sy in ((-1, -1), (1, -1), (1, 1), (-1, 1))])
+    dark = (45, 45, 45)
+    D.fill(img, corners, dark)
+    D.fill(img, np.array([c - 60 * e1 - 45 * e2, c - 95 * e1 - 45 * e2, c - 95 * e1 + 45 * e2, c - 60 * e1 + 45 * e2]),
+           dark)  # a wide shadow beyond the upper end, whose midpoint is the grasp (the topmost edge midpoint)
+    img = D.noise(img, rng, 3.0)
+    mids = (corners + np.roll(corners, -1, 0)) / 2
+    g = extract_grasp(img, D.bbox(corners), "square")
+    assert g.ok, g.reason
+    assert nearest(g, mids) < PX_TOL
+    assert yaw_err(g.yaw_deg, deg, 90.0) < YAW_TOL
+    off = extract_grasp(img, D.bbox(corners), "square", params=GraspParams(square_box_side=False))
+    assert not off.ok or nearest(off, mids) > 2 * PX_TOL
+
+
 # ------------------------------------------------------------------ polygon
 
 
