@@ -406,8 +406,8 @@ Squares, session 17 (the same eight ranges; per-dish pairs over the 743 detector
   +0.00) but truth 4.24 -> 4.30 (+0.00 to +0.27), and more candidates to score. No inscribed rectangle
   at all: 6.60 -> 6.09 over fewer grasps (26 more refused) / truth 4.05 -> 6.19. None near 45 +- 8 deg:
   level (+0.00 to +0.48).
-- Test-time augmentation (`Detector(tta=True)`, README) takes the detector squares to 5.76 px on the
-  dishes both settings found (-1.49 to +0.36).
+- Test-time augmentation (`Detector(tta=True)`, README) takes the detector squares from 6.33 to 5.71 px
+  on the dishes both settings found (-1.49 to +0.34).
 
 Time inside the pipeline (session 11):
 
