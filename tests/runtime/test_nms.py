@@ -223,3 +223,8 @@ def test_fuse_passes_of_one_pass_is_that_pass_and_is_symmetric_in_the_passes():
         assert np.allclose(x[key(f1)], y[key(f2)], atol=1e-4)
     with pytest.raises(ValueError, match="at least one pass"):
         fuse_passes([])
+    empty = (np.zeros((0, 4)), np.zeros(0), np.zeros(0, np.int64))
+    xyxy, s, c = fuse_passes([empty, empty])
+    assert xyxy.shape == (0, 4) and s.shape == (0,) and c.shape == (0,)
+    with pytest.raises(ValueError, match=r"disagree in length \(2, 3, 2\)"):
+        fuse_passes([(np.zeros((2, 4)), np.zeros(3), np.zeros(2, np.int64))])
