@@ -4,7 +4,8 @@ Endpoints
 - POST /v1/detect: multipart form with an image file (field `image`, or the
   first file field) and an optional 16-bit depth PNG (field `depth`); or raw
   image bytes with Content-Type image/* (or application/octet-stream).
-  Query: conf, iou (0..1), grasp (bool). Returns the CLI's JSON plus timings.
+  Query: conf, iou (0..1), grasp (bool), tta (bool: this frame with or without the detector's
+  test-time augmentation; default the server's). Returns the CLI's JSON plus timings.
 - GET /v1/health, GET /v1/model (the model's metadata).
 
 Bad input never gives a 500: empty or undecodable body -> 400, body over the
@@ -122,7 +123,8 @@ class _Service:
         self.rejected = 0
         self.started = time.time()
 
-    def process(self, image_bytes: bytes, depth_bytes: bytes | None, conf, iou, grasp: bool, name: str | None) -> dict:
+    def process(self, image_bytes: bytes, depth_bytes: bytes | None, conf, iou, grasp: bool, name: str | None,
+                tta: bool | None = None) -> dict:
         t0 = time.perf_counter()
         image = decode_image(image_bytes, what="image")
         depth = None
@@ -137,7 +139,7 @@ class _Service:
             old = self.pipeline.grasps_enabled
             self.pipeline.grasps_enabled = grasp and old
             try:
-                res = self.pipeline.run(image, depth, conf=conf, iou=iou, name=name)
+                res = self.pipeline.run(image, depth, conf=conf, iou=iou, tta=tta, name=name)
             finally:
                 self.pipeline.grasps_enabled = old
         out = res.to_json()
@@ -244,6 +246,7 @@ def create_app(
         conf: float | None = Query(None, ge=0.0, le=1.0, description="confidence threshold"),
         iou: float | None = Query(None, ge=0.0, le=1.0, description="NMS IoU threshold"),
         grasp: bool = Query(True, description="extract grasp points"),
+        tta: bool | None = Query(None, description="test-time augmentation for this frame (default: the server's)"),
     ):
         ctype = request.headers.get("content-type", "")
         main, _ = _header_params(ctype)
@@ -281,7 +284,7 @@ def create_app(
         service.pending += 1
         try:
             out = await asyncio.get_running_loop().run_in_executor(
-                service.executor, service.process, image_bytes, depth_bytes, conf, iou, grasp, name
+                service.executor, service.process, image_bytes, depth_bytes, conf, iou, grasp, name, tta
             )
         except DepthMismatch as e:
             raise HTTPException(422, str(e)) from None

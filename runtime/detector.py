@@ -230,11 +230,13 @@ class Detector:
         iou: float | None = None,
         max_det: int | None = None,
         multi_label: bool | None = None,
+        tta: bool | None = None,
     ) -> tuple[list[Detections], Timing]:
         """Detect in several images: one N-batch run if the model has a dynamic batch, else a loop.
 
-        conf / iou / max_det / multi_label: this call's NMS settings (None: the detector's own).
+        conf / iou / max_det / multi_label / tta: this call's settings (None: the detector's own).
         """
+        tta = self.tta if tta is None else bool(tta)
         conf = self.conf if conf is None else conf
         iou = self.iou if iou is None else iou
         max_det = self.max_det if max_det is None else max_det
@@ -249,7 +251,7 @@ class Detector:
         t1 = time.perf_counter()
         timing.preprocess_ms = (t1 - t0) * 1e3
         inputs = [chw for chw, _ in prepared]
-        if self.tta:
+        if tta:
             inputs += [np.ascontiguousarray(chw[:, :, ::-1]) for chw in inputs]
         if self.info.dynamic_batch and len(inputs) > 1:
             preds = self._run(np.stack(inputs))
@@ -259,7 +261,7 @@ class Detector:
         timing.inference_ms = (t2 - t1) * 1e3
         n = len(prepared)
         results = [self._post(preds[i], t, conf, iou, max_det, multi_label,
-                              _unmirror(preds[n + i], inputs[i].shape[-1]) if self.tta else None)
+                              _unmirror(preds[n + i], inputs[i].shape[-1]) if tta else None)
                    for i, (_, t) in enumerate(prepared)]
         timing.nms_ms = (time.perf_counter() - t2) * 1e3
         return results, timing
@@ -278,6 +280,7 @@ class Detector:
         iou: float | None = None,
         max_det: int | None = None,
         multi_label: bool | None = None,
+        tta: bool | None = None,
     ) -> Detections:
         """Detections in original-image pixels (boxes clipped to the image); timings in `last_timing`.
 
@@ -285,7 +288,7 @@ class Detector:
         4-channel, uint16 and float images are accepted too (see `to_rgb`).
         """
         dets, self.last_timing = self.detect_with_timing(image, color, conf=conf, iou=iou, max_det=max_det,
-                                                         multi_label=multi_label)
+                                                         multi_label=multi_label, tta=tta)
         return dets
 
     __call__ = detect
@@ -298,9 +301,10 @@ class Detector:
         iou: float | None = None,
         max_det: int | None = None,
         multi_label: bool | None = None,
+        tta: bool | None = None,
     ) -> list[Detections]:
         dets, self.last_timing = self.detect_batch_with_timing(images, color, conf=conf, iou=iou, max_det=max_det,
-                                                               multi_label=multi_label)
+                                                               multi_label=multi_label, tta=tta)
         return dets
 
     def warmup(self, runs: int = 1) -> None:

@@ -167,12 +167,14 @@ class GraspPipeline:
         color_order: str = "bgr",
         conf: float | None = None,
         iou: float | None = None,
+        tta: bool | None = None,
         name: str | None = None,
     ) -> FrameResult:
-        """One frame: `color` is the camera image (BGR by default), `depth` an aligned HxW depth frame."""
+        """One frame: `color` is the camera image (BGR by default), `depth` an aligned HxW depth frame.
+        conf / iou / tta: this frame's detector settings (None: the detector's own)."""
         if depth is not None:
             depth = check_depth(depth, color.shape, what=f"depth of {name}" if name else "depth")
-        dets, timing = self.detector.detect_with_timing(color, color_order, conf=conf, iou=iou)
+        dets, timing = self.detector.detect_with_timing(color, color_order, conf=conf, iou=iou, tta=tta)
         return self._finish(color, depth, dets, timing, name)
 
     def run_batch(

@@ -72,6 +72,21 @@ def test_detect_multipart_and_raw(server, image):
     assert raw.status_code == 200 and len(raw.json()["objects"]) == 1 and "grasp" not in raw.json()["objects"][0]
 
 
+def test_detect_tta_per_request(server, image):
+    """?tta=true runs this frame with the mirrored second pass: the toy's centred plate is found by both
+    passes (0.9), its off-centre bowl once by each (two boxes at half its 0.72); the server's default stays off."""
+    assert server.get("/v1/model").json()["runtime"]["tta"] is False
+    scores = {}
+    for q in ("", "&tta=false", "&tta=true"):
+        r = server.post(f"/v1/detect?grasp=false{q}", content=png(image), headers={"content-type": "image/png"})
+        assert r.status_code == 200, r.text
+        scores[q] = sorted(round(o["confidence"], 3) for o in r.json()["objects"])
+    assert scores[""] == scores["&tta=false"] == [0.72, 0.9]
+    assert scores["&tta=true"] == [0.36, 0.36, 0.9]
+    bad = server.post("/v1/detect?tta=maybe", content=png(image), headers={"content-type": "image/png"})
+    assert bad.status_code == 422
+
+
 def test_detect_with_depth(server, image):
     depth = np.full(image.shape[:2], 700, np.uint16)
     r = server.post("/v1/detect", files={"image": ("f.png", png(image), "image/png"), "depth": ("d.png", png(depth), "image/png")})

@@ -164,6 +164,8 @@ def test_tta_fuses_a_left_right_mirrored_pass(make_model, rows_to_preds, dynamic
     assert np.allclose(d.xyxy[0], [22, 11, 42, 21], atol=1e-4)
     assert sorted(d.xyxy[1:, 0].round(3).tolist()) == [12, 44]  # 64 - 20 = 44
     assert len(det(img, conf=0.4)) == 1  # a box only one pass found falls below 0.4 at half its score
+    # per call: tta=False on this detector, tta=True on the plain one
+    assert np.allclose(det(img, tta=False).xyxy, plain.xyxy) and len(Detector(model, threads=1)(img, tta=True)) == 3
     batch = det.detect_batch([img, img[:, ::-1], np.zeros((64, 32), np.uint8)])
     assert [len(b) for b in batch] == [3, 3, 3]
     assert np.allclose(batch[0].xyxy, d.xyxy) and det.last_timing.frames == 3
