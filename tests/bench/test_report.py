@@ -236,4 +236,4 @@ def test_tta_rows_score_as_edgegrasp_eval_tta(make_toy, truth_preds, tiny_data, 
         assert (m["accuracy"]["map50_95"], m["accuracy"]["map50"]) == (ev["map50_95"], ev["map50"])
     # the toy's boxes do not move with the image: its mirrored pass adds each box's mirror image
     assert tta["eval_counts"]["detections_map"] > plain["eval_counts"]["detections_map"]
-    assert "ttarep fp32+tta" in (bench_dir / "ttarep-out" / "report.md").read_text()
+    assert "| ttarep | fp32+tta |" in (bench_dir / "ttarep-out" / "report.md").read_text()  # its row in the tables
