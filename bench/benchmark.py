@@ -137,9 +137,8 @@ class Unit:
     def run_inference(self, i: int) -> float:
         """One frame's session.run; with the detector's tta, its mirrored input's too (the two runs it makes)."""
         info = self.det.info
-        xs = [self.inputs[i % len(self.inputs)]]
-        if getattr(self.det, "tta", False):
-            xs.append(self.mirrored[i % len(self.inputs)])
+        j = i % len(self.inputs)
+        xs = [self.inputs[j]] + ([self.mirrored[j]] if self.mirrored else [])
         t = time.perf_counter()
         for x in xs:
             self.det.session.run([info.output_name], {info.input_name: x})
@@ -279,7 +278,7 @@ def run_benchmark(
             u.load_ms = (time.perf_counter() - t0) * 1e3
             u.pipeline = GraspPipeline(u.det, camera=frames[0].camera, grasps=pipeline)
             u.inputs = [input_tensor(u.det, f.bgr) for f in frames]
-            u.mirrored = [np.ascontiguousarray(x[..., ::-1]) for x in u.inputs] if getattr(u.det, "tta", False) else []
+            u.mirrored = [np.ascontiguousarray(x[..., ::-1]) for x in u.inputs] if u.det.tta else []
             units.append(u)
 
     if memory:

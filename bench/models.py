@@ -40,6 +40,10 @@ class ModelSpec:
     metadata: dict[str, str] = field(default_factory=dict)
     tta: bool = False  # the runtime Detector's test-time augmentation (a mirrored second pass)
 
+    def with_tta(self) -> "ModelSpec":
+        """The same model run with the Detector's test-time augmentation, labelled "<label> +tta"."""
+        return replace(self, label=f"{self.label} +tta", tta=True)
+
     @property
     def file_mb(self) -> float:
         return self.path.stat().st_size / 1e6
@@ -172,7 +176,7 @@ def resolve_models(args: Sequence[str], workdir: Path, imgsz: Any = None, log: C
             raise BenchError(f"{a}: expected an .onnx model, a .pt checkpoint or PATH.onnx:ADAPTER "
                              f"(adapters: yolov8, yolox, yolox-decoded)")
         if tta:
-            specs.append(replace(specs[-1], label=f"{specs[-1].label} +tta", tta=True))
+            specs.append(specs[-1].with_tta())
     return unique_labels(specs)
 
 

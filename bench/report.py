@@ -30,7 +30,7 @@ import io
 import json
 import math
 import os
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from pathlib import Path
 from types import MappingProxyType
 from typing import TYPE_CHECKING, Any, Callable, Sequence
@@ -227,8 +227,7 @@ def with_tta_rows(rows: list[Row]) -> list[Row]:
     for r in rows:
         out.append(r)
         if r.family == main.family and r.kind == "edgegrasp":
-            spec = replace(r.spec, label=f"{r.spec.label} +tta", tta=True)
-            out.append(Row(r.family, f"{r.precision}+tta", spec, r.kind, r.model))
+            out.append(Row(r.family, f"{r.precision}+tta", r.spec.with_tta(), r.kind, r.model))
     return out
 
 

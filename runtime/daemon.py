@@ -231,7 +231,7 @@ def create_app(
             "conf": det.conf,
             "iou": det.iou,
             "vote_iou": det.vote_iou,
-            "tta": bool(getattr(det, "tta", False)),
+            "tta": det.tta,
             "max_det": det.max_det,
             "min_grasp_quality": getattr(pipeline.grasp_params, "min_quality", 0.0),
             "camera": None if pipeline.camera is None else pipeline.camera.to_dict(),
