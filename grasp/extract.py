@@ -370,6 +370,24 @@ the thick end is 1-2 px wider at 416 px). Tried, not kept:
   the edge-chain hull at a score of 0.6 / 0.7: no faster (p95 unchanged,
   medians within 0.01 px).
 
+Sticks traced past the box (session 18, prototypes outside the package; the default's INT8 boxes on the
+94 whole chopsticks of seeds 5000 + 1000: 40 over 6 px with the detector's box, 8 with the truth box).
+The worst misses are sticks lying across a bowl, whose box snaps to the bowl (IoU 0.5-0.7, 15-29 px),
+and dark sticks on a dark table, whose box covers only the part over a pale dish. Each prototype found
+the pair in the box grown by 0.8 of its long side: straight lines at least 0.3 of the long side that
+cross the box for 0.3 of its diagonal, parallel within 4-5 deg and within 0.12-0.15 of the diagonal of
+the longest; the pair's extent became the box, and the fit ran again. Over 6 px, detector / truth box:
+- Canny lines and session 15's row profile walked outward (gaps up to 8 px): 40 -> 46 / 8 -> 35.
+- Canny lines, their own extent: 40 -> 34 (box IoU median 0.79 -> 0.885) / 8 -> 22. Check-cloth and
+  wood-grain lines join the group and carry the box 50-200 px away.
+- Lines on a thin-bar map instead (colour top-hat and black-hat, 9 px ellipse, over half the box's
+  97th percentile): 40 -> 30 / 8 -> 29. Wood grain is thin bars too, and a dark stick on a dark table
+  shows only where it crosses a dish, so the box shrinks to that part.
+None can replace a right box, and a test of when the box is wrong is what session 15's growth lacked
+too. The boxes are not INT8's: FP32 boxes give 38 over 6 px (IoU median 0.790 against 0.792), and the
+SiLU yolo-gs-synth's 40 of 90, 28 of them the same dishes (box IoU correlation 0.79 over the pairs),
+so fusing the two shipped models' boxes would not reach them either.
+
 Squares with detector boxes, judged on the paired interval (session 16). Pooled over the 2,400 scenes
 of seeds 5000, 1000, 3000, 9000, 11000, 20000, 22000 and 24000, `bench_grasp.py --shapes square
 --compare ...` gives the 95 % interval of B's p95 minus A's over resampled scenes. With the default's
