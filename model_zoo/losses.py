@@ -9,6 +9,7 @@ overlap. YOLOX adds it in its final epochs without mosaic, to sharpen boxes that
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Sequence
 
 import torch
 import torch.nn.functional as F
@@ -31,16 +32,29 @@ class LossItems:
 
 class DetectionLoss(nn.Module):
     """loss = box_weight * (1 - CIoU) + BCE(objectness) + BCE(classes, IoU-aware one-hot)
-    [+ l1_weight * L1(raw box, encoded box)], over foreground count.
+    [+ l1_weight * L1(raw box, encoded box)], over foreground count. `class_box_weights` (one per
+    class, default all 1) scales each foreground anchor's CIoU term by its truth class.
 
     `l1_weight` may be changed between steps (training turns the term on for its final epochs)."""
 
-    def __init__(self, num_classes: int, strides: tuple[int, ...], box_weight: float = 5.0, l1_weight: float = 0.0):
+    def __init__(
+        self,
+        num_classes: int,
+        strides: tuple[int, ...],
+        box_weight: float = 5.0,
+        l1_weight: float = 0.0,
+        class_box_weights: "Sequence[float] | None" = None,
+    ):
         super().__init__()
         self.num_classes = num_classes
         self.strides = tuple(strides)
         self.box_weight = box_weight
         self.l1_weight = l1_weight
+        if class_box_weights is not None and len(class_box_weights) != num_classes:
+            raise ValueError(f"class_box_weights has {len(class_box_weights)} entries for {num_classes} classes")
+        # Per class, a factor on each foreground anchor's box term: thin classes whose boxes the grasp
+        # stage needs tighter (sticks) can be given more of the network's box capacity.
+        self.class_box_weights = None if class_box_weights is None else torch.tensor([float(w) for w in class_box_weights])
 
     def forward(self, outputs: list[torch.Tensor], targets: list[tuple[torch.Tensor, torch.Tensor]]) -> LossItems:
         """outputs: the model's training-mode maps; targets: per image (boxes xyxy px [M, 4], classes [M])."""
@@ -56,7 +70,7 @@ class DetectionLoss(nn.Module):
 
         obj_targets = torch.zeros_like(obj_logit)
         fg_boxes, fg_targets, fg_cls_logits, fg_cls_targets = [], [], [], []
-        fg_raw, fg_encoded = [], []
+        fg_raw, fg_encoded, fg_gt_cls = [], [], []
         for i in range(n):
             gt_boxes, gt_cls = targets[i]
             if gt_boxes.numel() == 0:
@@ -69,6 +83,7 @@ class DetectionLoss(nn.Module):
             fg_targets.append(gt_boxes[a.gt_index])
             fg_cls_logits.append(cls_logit[i, a.fg_mask])
             fg_cls_targets.append(F.one_hot(gt_cls[a.gt_index].long(), self.num_classes).float() * a.iou[:, None])
+            fg_gt_cls.append(gt_cls[a.gt_index].long())
             if self.l1_weight > 0:
                 fg_raw.append(raw[i, a.fg_mask, :4])
                 fg_encoded.append(encode_boxes(gt_boxes[a.gt_index], grid[0, a.fg_mask], stride[0, a.fg_mask]))
@@ -77,7 +92,10 @@ class DetectionLoss(nn.Module):
         loss_obj = F.binary_cross_entropy_with_logits(obj_logit, obj_targets, reduction="sum") / num_fg
         if fg_boxes:
             _, c = ciou(torch.cat(fg_boxes), torch.cat(fg_targets))
-            loss_box = (1.0 - c).sum() / num_fg
+            per_anchor = 1.0 - c
+            if self.class_box_weights is not None:
+                per_anchor = per_anchor * self.class_box_weights.to(per_anchor)[torch.cat(fg_gt_cls)]
+            loss_box = per_anchor.sum() / num_fg
             loss_cls = F.binary_cross_entropy_with_logits(torch.cat(fg_cls_logits), torch.cat(fg_cls_targets), reduction="sum") / num_fg
         else:
             loss_box = raw.sum() * 0.0

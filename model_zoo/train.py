@@ -50,6 +50,8 @@ class TrainConfig:
     close_mosaic: int = 5  # final epochs trained without mosaic (and with milder augmentation)
     l1_epochs: int = 0  # final epochs with YOLOX's L1 box term added to the loss (losses.DetectionLoss)
     l1_weight: float = 1.0
+    # {class name: factor} on that class's CIoU box term (losses.DetectionLoss); the rest stay at 1
+    class_box_weights: dict[str, float] = field(default_factory=dict)
     workers: int = 1
     seed: int = 0
     out: str = "runs/train"
@@ -210,6 +212,17 @@ def closing_augment(aug: AugmentConfig) -> AugmentConfig:
                             "scale": (lo, hi) if lo <= hi else (1.0, 1.0)})
 
 
+def class_box_weight_list(weights: dict[str, float], names: list[str]) -> list[float] | None:
+    """{class name: factor} -> one factor per class id (1 where not named); None when empty.
+    Raises ValueError naming a class the dataset does not have."""
+    if not weights:
+        return None
+    unknown = sorted(set(weights) - set(names))
+    if unknown:
+        raise ValueError(f"class box weights name {', '.join(unknown)}, not classes of this dataset ({', '.join(names)})")
+    return [float(weights.get(n, 1.0)) for n in names]
+
+
 def train(cfg: TrainConfig | None, resume: str | None = None, verbose: bool = True,
           on_epoch: Callable[[int, dict], None] | None = None) -> dict:
     """Train; returns a summary dict (paths of best/last, final metrics, throughput).
@@ -279,7 +292,7 @@ def _train(cfg: TrainConfig | None, resume: str | None, verbose: bool,
         history = json.loads(state.extra.get("history", "[]"))
         torch.set_rng_state(state.extra["torch_rng"])
 
-    loss_fn = DetectionLoss(len(names), model.strides)
+    loss_fn = DetectionLoss(len(names), model.strides, class_box_weights=class_box_weight_list(cfg.class_box_weights, names))
     local_batch = max(1, cfg.batch // world)
     dataset = TrainDataset(train_data, cfg.imgsz, cfg.augment, seed=cfg.seed, cache=cfg.cache)
     if cfg.cache:

@@ -24,6 +24,9 @@ def train(
     close_mosaic: int = typer.Option(5, help="Final epochs without mosaic."),
     l1_epochs: int = typer.Option(0, min=0, help="Final epochs with YOLOX's L1 box term in the loss (0 = none)."),
     l1_weight: float = typer.Option(1.0, min=0.0, help="Weight of that L1 term."),
+    class_box_weight: list[str] = typer.Option(
+        [], "--class-box-weight", help="NAME=FACTOR: scale that class's box (CIoU) term, e.g. chopsticks=3 (repeatable)."
+    ),
     mosaic: float = typer.Option(1.0, min=0.0, max=1.0, help="Mosaic probability."),
     degrees: float = typer.Option(10.0, help="Random rotation range (+-deg)."),
     scale: str = typer.Option("0.5,1.5", help="Random zoom range LO,HI (a fixed overhead camera sees dishes near true size)."),
@@ -47,6 +50,16 @@ def train(
         raise fail(f"--scale {scale!r}: expected LO,HI such as 0.75,1.25")
     if not 0 < lo <= hi:
         raise fail(f"--scale {scale!r}: need 0 < LO <= HI")
+    box_weights: dict[str, float] = {}
+    for item in class_box_weight:
+        name, sep, value = item.rpartition("=")
+        try:
+            factor = float(value)
+        except ValueError:
+            factor = -1.0
+        if not sep or not name or not factor >= 0:
+            raise fail(f"--class-box-weight {item!r}: expected NAME=FACTOR with FACTOR >= 0, such as chopsticks=3")
+        box_weights[name] = factor
     if data is None and resume is None:
         raise fail("give a dataset (data.yaml) or --resume runs/.../last.pt")
     try:
@@ -59,7 +72,7 @@ def train(
     cfg = TrainConfig(
         data=data or "", model=model, epochs=epochs, batch=batch, imgsz=imgsz, val_imgsz=val_imgsz, lr0=lr0, lr_min=lr_min,
         warmup_epochs=warmup_epochs, close_mosaic=close_mosaic, l1_epochs=l1_epochs,
-        l1_weight=l1_weight, workers=workers, seed=seed, out=out, init=init,
+        l1_weight=l1_weight, class_box_weights=box_weights, workers=workers, seed=seed, out=out, init=init,
         ema=not no_ema, threads=threads, max_steps=max_steps, augment=AugmentConfig(mosaic=mosaic, degrees=degrees, scale=(lo, hi)),
     )
     try:

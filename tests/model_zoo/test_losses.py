@@ -7,7 +7,9 @@ import torch
 from edgegrasp.model_zoo.assign import simota_assign
 from edgegrasp.model_zoo.boxes import ciou, pairwise_iou
 from edgegrasp.model_zoo.losses import DetectionLoss, encode_boxes
-from edgegrasp.model_zoo.train import lr_at
+import pytest
+
+from edgegrasp.model_zoo.train import class_box_weight_list, lr_at
 
 
 def test_pairwise_iou_known_values():
@@ -121,6 +123,34 @@ def test_l1_term_is_the_mean_absolute_error_of_the_raw_box_outputs():
     assert abs(shifted.l1 - 0.1) < 1e-5 and off.l1 == 0.0
     assert abs(float(shifted.total) - float(off.total) - 0.1) < 1e-5
 
+
+
+def test_class_box_weights_scale_each_truth_class_box_term():
+    # Two truth boxes far apart, every anchor predicting a box shifted off both: the box term of each
+    # class's anchors is scaled by its factor, and objectness and classes do not change.
+    a, b = torch.tensor([4.0, 4, 28, 28]), torch.tensor([36.0, 36, 60, 60])
+    targets = [(torch.stack((a, b)), torch.tensor([0, 1]))]
+    outs = _outputs_predicting(torch.tensor([[14.0, 14, 38, 38]]))
+    plain = DetectionLoss(2, (8, 16, 32))(outs, targets)
+    same = DetectionLoss(2, (8, 16, 32), class_box_weights=[1.0, 1.0])(outs, targets)
+    assert abs(float(same.total) - float(plain.total)) < 1e-6
+    only_a = DetectionLoss(2, (8, 16, 32), class_box_weights=[1.0, 0.0])(outs, targets)
+    only_b = DetectionLoss(2, (8, 16, 32), class_box_weights=[0.0, 1.0])(outs, targets)
+    assert only_a.box > 0 and only_b.box > 0
+    assert abs(only_a.box + only_b.box - plain.box) < 1e-5
+    tripled = DetectionLoss(2, (8, 16, 32), class_box_weights=[3.0, 1.0])(outs, targets)
+    assert abs(tripled.box - (3 * only_a.box + only_b.box)) < 1e-5
+    assert tripled.obj == plain.obj and tripled.cls == plain.cls
+    with pytest.raises(ValueError, match="3 entries for 2 classes"):
+        DetectionLoss(2, (8, 16, 32), class_box_weights=[1.0, 1.0, 1.0])
+
+
+def test_class_box_weight_list_names_classes_by_name():
+    names = ["plate", "chopsticks", "spoon"]
+    assert class_box_weight_list({}, names) is None
+    assert class_box_weight_list({"chopsticks": 3, "spoon": 2}, names) == [1.0, 3.0, 2.0]
+    with pytest.raises(ValueError, match="chopstick,.*not classes of this dataset"):
+        class_box_weight_list({"chopstick": 3, "fork": 1}, names)
 
 def test_lr_schedule_warms_up_then_decays_to_min():
     assert abs(lr_at(0, 100, 10, 1e-3, 1e-5) - 1e-5) < 1e-12

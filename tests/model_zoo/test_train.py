@@ -154,11 +154,17 @@ def test_cli_scale_reaches_the_saved_config(tiny_data, tmp_path):
     out = tmp_path / "run"
     common = [str(tiny_data), "--epochs", "1", "--batch", "4", "--imgsz", "64", "--workers", "0", "--threads", "1",
               "--max-steps", "1", "--out", str(out)]
-    r = CliRunner().invoke(app, ["train", *common, "--scale", "0.9,1.1", "--l1-epochs", "3", "--l1-weight", "0.5"])
+    r = CliRunner().invoke(app, ["train", *common, "--scale", "0.9,1.1", "--l1-epochs", "3", "--l1-weight", "0.5",
+                                 "--class-box-weight", "disc=3", "--class-box-weight", "box=0.5"])
     assert r.exit_code == 0, r.output
     saved = TrainConfig.from_dict(load_checkpoint(out / "last.pt").extra["train_args"])
     assert saved.augment.scale == (0.9, 1.1)
     assert (saved.l1_epochs, saved.l1_weight) == (3, 0.5)
+    assert saved.class_box_weights == {"disc": 3.0, "box": 0.5}
+    for bad, why in (("disc", "NAME=FACTOR"), ("disc=x", "NAME=FACTOR"), ("disc=-1", "FACTOR >= 0"), ("=2", "NAME=FACTOR"),
+                     ("plate=2", "plate, not classes of this dataset")):
+        r = CliRunner().invoke(app, ["train", *common, "--class-box-weight", bad])
+        assert r.exit_code == 2 and why in r.output, (bad, r.output)
     for bad, why in (("1.1", "LO,HI"), ("a,b", "LO,HI"), ("1.2,0.8", "LO <= HI"), ("0,1", "0 < LO")):
         r = CliRunner().invoke(app, ["train", *common, "--scale", bad])
         assert r.exit_code == 2 and why in r.output, (bad, r.output)
