@@ -388,8 +388,8 @@ too. The boxes are not INT8's: FP32 boxes give 38 over 6 px (IoU median 0.790 ag
 SiLU yolo-gs-synth's 40 of 90, 28 of them the same dishes (box IoU correlation 0.79 over the pairs),
 so fusing the two shipped models' boxes would not reach them either. Nor is a right box among the
 candidates before NMS: on these 94 the best candidate of the class has IoU median 0.864 but the
-best-scored 0.786, and on the worst twelve (15-29 px) every candidate scored over 0.05 lies at IoU
-0.4-0.75 (or 0.94 at a score 0.38 under one of 0.54): no other choice among them would find it.
+best-scored 0.786. On ten of the worst twelve (14-29 px) the eight best-scored candidates lie at IoU
+0.40-0.75; the other two already have boxes at IoU 0.85-0.86 and miss in the fit.
 
 Squares with detector boxes, judged on the paired interval (session 16). Pooled over the 2,400 scenes
 of seeds 5000, 1000, 3000, 9000, 11000, 20000, 22000 and 24000, `bench_grasp.py --shapes square
