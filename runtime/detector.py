@@ -120,7 +120,7 @@ class Detector:
     over both passes, so a box only one pass found keeps half its score),
     then thresholded. The two passes' box errors are partly independent, so
     the fused boxes are tighter: yolo-gs-relu-synth INT8 on the synthetic
-    validation split, mAP@0.5:0.95 0.7752 -> 0.8016; it costs a second
+    validation split, mAP@0.5:0.95 0.7904 -> 0.8167; it costs a second
     inference per frame (README, "Test-time augmentation").
     """
 

@@ -34,7 +34,8 @@ MAP_MULTI_LABEL = True
 BOX_VOTE_IOU = 0.65
 """Box voting's IoU (0 = the kept boxes as NMS left them). The network's neighbouring anchors each
 regress the same object's box with their own error; their score-weighted mean is the better box.
-On the synthetic validation split (300 images), yolo-gs-relu-synth INT8, mAP@0.5:0.95 / @0.5 / @0.75:
+On the synthetic validation split (300 images), yolo-gs-relu-synth INT8 (run 3's file, the one shipped when
+the IoU was chosen; the current file: 0.7712 -> 0.7904), mAP@0.5:0.95 / @0.5 / @0.75:
 plain NMS 0.7549 / 0.9694 / 0.8460; voting at 0.65: 0.7752 / 0.9683 / 0.8556 (0.6 / 0.7 / 0.75 / 0.8:
 0.7749 / 0.7754 / 0.7749 / 0.7738: flat); yolo-gs-synth INT8 0.7503 -> 0.7682, yolo-gs-tableware INT8
 on the real photos 0.2779 -> 0.2882 (`edgegrasp eval --vote-iou 0` gives the plain figures). The grasp

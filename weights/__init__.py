@@ -1,9 +1,10 @@
 """The shipped weights: trained here, committed, described in weights/MODEL_CARD.md.
 
 `yolo-gs-relu-synth`: yolo-gs-relu (ReLU for SiLU) on the built-in synthetic dish
-scenes (20 classes), the embedded default of the demo and the tests: as accurate
-as yolo-gs-synth and about 1.3x faster in INT8 on a CPU, where a ReLU folds into
-the INT8 convolution and a SiLU costs two integer ops.
+scenes (20 classes), the embedded default of the demo and the tests: INT8
+mAP@0.5:0.95 0.790 on the synthetic validation split against yolo-gs-synth's
+0.768, and about 1.3x faster in INT8 on a CPU, where a ReLU folds into the INT8
+convolution and a SiLU costs two integer ops.
 `yolo-gs-synth`: the paper's yolo-gs (SiLU) on the same scenes.
 `yolo-gs-tableware`: yolo-gs on the tableware-real photos (8 classes).
 Each ships as a checkpoint (`.pt`, needs the training extra) and as exported
