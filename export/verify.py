@@ -8,7 +8,7 @@
   behind `edgegrasp eval`. The TensorRT QDQ file is scored as written, its
   quantization simulated in float (`Detector(simulate_qdq=True)`): through
   onnxruntime's int8 kernels it saturates on CPUs without VNNI, where
-  yolo-gs-relu-synth's scored 0.525 against 0.754 simulated.
+  yolo-gs-relu-synth's (run 3's file, on an AVX2 EPYC) scored 0.525 against 0.754 simulated.
 - `benchmark`: onnxruntime CPU latency with the runtime's session options
   (threads, no spinning between runs), warm-up, then precisions interleaved
   run by run so that load from other processes hits them all alike; the
