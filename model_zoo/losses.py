@@ -82,8 +82,10 @@ class DetectionLoss(nn.Module):
             fg_boxes.append(boxes[i, a.fg_mask])
             fg_targets.append(gt_boxes[a.gt_index])
             fg_cls_logits.append(cls_logit[i, a.fg_mask])
-            fg_cls_targets.append(F.one_hot(gt_cls[a.gt_index].long(), self.num_classes).float() * a.iou[:, None])
-            fg_gt_cls.append(gt_cls[a.gt_index].long())
+            fg_cls = gt_cls[a.gt_index].long()
+            fg_cls_targets.append(F.one_hot(fg_cls, self.num_classes).float() * a.iou[:, None])
+            if self.class_box_weights is not None:
+                fg_gt_cls.append(fg_cls)
             if self.l1_weight > 0:
                 fg_raw.append(raw[i, a.fg_mask, :4])
                 fg_encoded.append(encode_boxes(gt_boxes[a.gt_index], grid[0, a.fg_mask], stride[0, a.fg_mask]))
