@@ -29,19 +29,15 @@ in onnxruntime on one CPU thread; the session is opened on first use
 
 from __future__ import annotations
 
-import threading
 from pathlib import Path
 
 import numpy as np
 
-from edgegrasp.grasp import kernels
+from edgegrasp.grasp import crop_net, kernels
 
 INPUT_PX = 32
 MARGIN = 0.15
 SHIPPED_NAME = "grasp-centroid.onnx"
-
-_SESSIONS: dict[str, "CentroidNet"] = {}
-_LOCK = threading.Lock()
 
 
 def input_region(box: np.ndarray, hw: tuple[int, int]) -> tuple[int, int, int, int]:
@@ -83,43 +79,20 @@ def from_grid(q: np.ndarray, reg: tuple[int, int, int, int]) -> np.ndarray:
     return np.stack([(q[..., 0] + 1.0) * 0.5 * (x1 - x0) + x0 - 0.5, (q[..., 1] + 1.0) * 0.5 * (y1 - y0) + y0 - 0.5], -1)
 
 
-class CentroidModelError(RuntimeError):
-    """The centroid model is missing or unusable: a configuration error, so `extract_grasp` lets it
-    through instead of failing every irregular grasp with it."""
+CentroidModelError = crop_net.CropModelError  # a missing or unusable model (a configuration error)
 
 
-class CentroidNet:
+class CentroidNet(crop_net.CropNet):
     """An onnxruntime session of a centroid model: input "maps" (N, 3, S, S), output "xy" (N, 2)."""
 
-    def __init__(self, path: "str | Path") -> None:
-        import onnxruntime as ort  # only when a model is used: edgegrasp.grasp imports without it
-
-        path = Path(path)
-        if not path.is_file():
-            raise CentroidModelError(f"centroid model {path} not found (GraspParams.irregular_centroid_model)")
-        so = ort.SessionOptions()
-        so.intra_op_num_threads = 1
-        so.inter_op_num_threads = 1
-        so.log_severity_level = 3
-        try:
-            self.session = ort.InferenceSession(str(path), so, providers=["CPUExecutionProvider"])
-        except Exception as e:  # onnxruntime raises its own exception types for a bad file
-            raise CentroidModelError(f"centroid model {path} cannot be loaded: {str(e).strip()[:160]}") from e
-        shape = self.session.get_inputs()[0].shape
-        if len(shape) != 4 or shape[1:] != [3, INPUT_PX, INPUT_PX]:
-            raise CentroidModelError(f"centroid model {path} takes input {shape}, expected [N, 3, {INPUT_PX}, {INPUT_PX}]")
-        out = self.session.get_outputs()[0].shape
-        if len(out) != 2 or out[1] != 2:
-            raise CentroidModelError(f"centroid model {path} gives output {out}, expected [N, 2]")
-        self.input_name = self.session.get_inputs()[0].name
-        self.path = path
+    what = "centroid"
+    param = "GraspParams.irregular_centroid_model"
+    input_px = INPUT_PX
+    n_out = 2
 
     def grid_point(self, maps: np.ndarray) -> np.ndarray:
         """The centroid in grid coordinates for (3, S, S) maps."""
-        out = np.asarray(self.session.run(None, {self.input_name: maps[None]})[0], np.float64).reshape(-1)
-        if out.size != 2 or not np.isfinite(out).all():
-            raise ValueError(f"centroid model {self.path.name} gave {out[:4]} instead of a point")
-        return out
+        return self.run(maps)
 
     def point(self, pixels: np.ndarray, box: np.ndarray) -> np.ndarray:
         """The estimated centroid (centre coordinates of `pixels`) of the dish in `box`."""
@@ -136,10 +109,4 @@ def shipped_path() -> Path:
 def load(model: str) -> CentroidNet:
     """The network for `GraspParams.irregular_centroid_model` ("shipped" or a path), opened once per
     setting and process. A file replaced while the process runs is not reread."""
-    net = _SESSIONS.get(model)  # keyed by the setting as given: no path work per detection
-    if net is None:
-        with _LOCK:
-            net = _SESSIONS.get(model)
-            if net is None:
-                net = _SESSIONS[model] = CentroidNet(shipped_path() if model == "shipped" else Path(model))
-    return net
+    return crop_net.load(CentroidNet, model, SHIPPED_NAME)

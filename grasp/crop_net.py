@@ -1,0 +1,77 @@
+"""The onnxruntime sessions of the grasp side's small crop networks (`centroid_net`, `box_refiner`).
+
+Each takes "maps" (N, 3, S, S) made from a crop around a detection box and
+gives (N, K) numbers. Sessions run on one CPU thread and are opened on first
+use, once per setting and process (importing edgegrasp.grasp does not load
+onnxruntime). A file replaced while the process runs is not reread.
+"""
+
+from __future__ import annotations
+
+import threading
+from pathlib import Path
+
+import numpy as np
+
+
+class CropModelError(RuntimeError):
+    """A crop network's model is missing or unusable: a configuration error, so `extract_grasp` lets it
+    through instead of failing every grasp that needs it."""
+
+
+class CropNet:
+    """One session; subclasses set what the model is (`what`, `param`) and its shapes."""
+
+    what = "crop network"
+    param = "GraspParams"
+    input_px = 0
+    n_out = 0
+
+    def __init__(self, path: "str | Path") -> None:
+        import onnxruntime as ort
+
+        path = Path(path)
+        if not path.is_file():
+            raise CropModelError(f"{self.what} model {path} not found ({self.param})")
+        so = ort.SessionOptions()
+        so.intra_op_num_threads = 1
+        so.inter_op_num_threads = 1
+        so.log_severity_level = 3
+        try:
+            self.session = ort.InferenceSession(str(path), so, providers=["CPUExecutionProvider"])
+        except Exception as e:  # onnxruntime raises its own exception types for a bad file
+            raise CropModelError(f"{self.what} model {path} cannot be loaded: {str(e).strip()[:160]}") from e
+        S = self.input_px
+        shape = self.session.get_inputs()[0].shape
+        if len(shape) != 4 or shape[1:] != [3, S, S]:
+            raise CropModelError(f"{self.what} model {path} takes input {shape}, expected [N, 3, {S}, {S}]")
+        out = self.session.get_outputs()[0].shape
+        if len(out) != 2 or out[1] != self.n_out:
+            raise CropModelError(f"{self.what} model {path} gives output {out}, expected [N, {self.n_out}]")
+        self.input_name = self.session.get_inputs()[0].name
+        self.path = path
+
+    def run(self, maps: np.ndarray) -> np.ndarray:
+        """The model's numbers for one (3, S, S) input."""
+        out = np.asarray(self.session.run(None, {self.input_name: maps[None]})[0], np.float64).reshape(-1)
+        if out.size != self.n_out or not np.isfinite(out).all():
+            raise ValueError(f"{self.what} model {self.path.name} gave {out[:8]} instead of {self.n_out} numbers")
+        return out
+
+
+_SESSIONS: dict[tuple, CropNet] = {}
+_LOCK = threading.Lock()
+
+
+def load(cls: type, model: str, shipped_name: str) -> CropNet:
+    """The `cls` session for a setting ("shipped": weights/`shipped_name`, or a path)."""
+    key = (cls, model)  # keyed by the setting as given: no path work per detection
+    net = _SESSIONS.get(key)
+    if net is None:
+        with _LOCK:
+            net = _SESSIONS.get(key)
+            if net is None:
+                from edgegrasp.weights import WEIGHTS_DIR
+
+                net = _SESSIONS[key] = cls(WEIGHTS_DIR / shipped_name if model == "shipped" else Path(model))
+    return net
