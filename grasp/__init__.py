@@ -1,9 +1,10 @@
 """edgegrasp.grasp: per-shape grasp points, depth, camera and robot geometry, pick order.
 
 Geometry on arrays and boxes (numpy + OpenCV); never imports torch,
-model_zoo, export or runtime. One small ONNX network (the centroid of
-irregular dishes, `edgegrasp.grasp.centroid_net`) runs in onnxruntime,
-opened on first use.
+model_zoo, export or runtime. Two small ONNX networks run in onnxruntime,
+opened on first use (`edgegrasp.grasp.crop_net`): the centroid of irregular
+dishes (`centroid_net`) and the correction of their detector boxes
+(`box_refiner`).
 
 Public API
 ----------

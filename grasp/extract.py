@@ -471,7 +471,7 @@ from typing import Sequence
 import cv2
 import numpy as np
 
-from edgegrasp.grasp import centroid_net, kernels
+from edgegrasp.grasp import box_refiner, centroid_net, kernels
 from edgegrasp.grasp import shapes as _shapes
 from edgegrasp.grasp.camera import CameraIntrinsics, as_transform, camera_to_robot
 from edgegrasp.grasp.depth import depth_at, top_surface_depth
@@ -558,6 +558,10 @@ def extract_grasp_geometry(
         m = p.border_margin_px
         if p.reject_cut_off and (x1 <= m or y1 <= m or x2 >= W - 1 - m or y2 >= H - 1 - m):
             return Grasp.failed(shape, CUT_OFF_REASON), None
+        if p.use_fallbacks and p.box_refiner_model and shape.value in p.box_refiner_shapes:
+            x1, y1, x2, y2 = _refined_box(img, box, p)
+            if p.reject_cut_off and (x1 <= m or y1 <= m or x2 >= W - 1 - m or y2 >= H - 1 - m):
+                return Grasp.failed(shape, CUT_OFF_REASON), None
         bx1, by1, bx2, by2 = max(x1, 0.0), max(y1, 0.0), min(x2, W - 1.0), min(y2, H - 1.0)
         if min(bx2 - bx1, by2 - by1) < p.min_box_px:
             return Grasp.failed(shape, "box too small"), None
@@ -599,6 +603,16 @@ def extract_grasp_geometry(
         quality=quality,
     )  # fmt: skip
     return g, geom
+
+
+def _refined_box(img: np.ndarray, box: np.ndarray, p: GraspParams) -> list[float]:
+    """The box refiner's box in the caller's convention (the refiner works on pixel edges); the given
+    box when the refined one is too far from it (`box_refiner_min_iou`). The refiner's own centroid is
+    not used: the fit in the refined box was better (README, "Box refiner")."""
+    half = 0.0 if p.box_pixel_edges else 0.5
+    reg = box_refiner.input_region(box + half, img.shape[:2])
+    b, _ = box_refiner.load(p.box_refiner_model).refine(_to_u8(img[reg[1]:reg[3], reg[0]:reg[2]]), reg)
+    return box.tolist() if box_refiner.iou(b, box + half) < p.box_refiner_min_iou else (b - half).tolist()
 
 
 def _overshoot(fit: "_shapes.ShapeFit", cx0: float, cy0: float, W: int, H: int) -> float:
@@ -792,4 +806,6 @@ def warm_up(params: GraspParams | None = None) -> float:
         net = centroid_net.load(p.irregular_centroid_model)
         for pixels in (img, img[:, :, 0]):
             net.point(pixels, np.array([17.0, 17.0, 79.0, 79.0]))
+    if p.use_fallbacks and p.box_refiner_model:
+        box_refiner.load(p.box_refiner_model).refine_box(img, np.array([17.5, 17.5, 79.5, 79.5]))
     return time.perf_counter() - t0

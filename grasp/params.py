@@ -202,6 +202,17 @@ class GraspParams:
     """...and when the network's centroid lies farther than this (fraction of the box diagonal) from the
     fitted hull's: closer, the two agree and the hull's centroid stays (0: the network's always wins)."""
 
+    box_refiner_model: str = "shipped"
+    """A network that corrects the detector's box before the fit (`edgegrasp.grasp.box_refiner`):
+    "shipped" (weights/grasp-box-refiner.onnx), the path of another such ONNX model, or "" (the box as
+    given). Only for the shapes in box_refiner_shapes, and only with use_fallbacks."""
+    box_refiner_min_iou: float = 0.3
+    """A refined box that overlaps the given box by less IoU than this is not taken (the given box
+    stays): the refiner was trained on boxes at IoU 0.35 or more with the truth, so an answer that far
+    off is a crop it does not understand."""
+    box_refiner_shapes: tuple = ("irregular",)
+    """Shape types whose boxes the refiner corrects."""
+
     color_ratio: float = 3.0
     """Colour mask: a colour belongs to the dish when its share inside the box is this many times its
     share in the margin outside the box."""

@@ -62,7 +62,7 @@ import cv2
 import numpy as np
 
 from edgegrasp.grasp import CUT_OFF_REASON, CameraIntrinsics, GraspParams, extract_grasp
-from edgegrasp.grasp import kernels
+from edgegrasp.grasp import box_refiner, kernels
 from edgegrasp.results import ShapeType
 
 TARGETS = {"px_med": 2.0, "px_p95": 6.0, "mm_med": 4.0, "yaw_med": 3.0, "ms_med": 1.0}
@@ -93,14 +93,6 @@ def _render(seed: int, imgsz: int, cache: str | None = None):
     return sc
 
 
-def _iou(a: np.ndarray, b: np.ndarray) -> float:
-    w = max(0.0, min(a[2], b[2]) - max(a[0], b[0]))
-    h = max(0.0, min(a[3], b[3]) - max(a[1], b[1]))
-    inter = w * h
-    union = (a[2] - a[0]) * (a[3] - a[1]) + (b[2] - b[0]) * (b[3] - b[1]) - inter
-    return inter / union if union > 0 else 0.0
-
-
 class ModelBoxes:
     """Hook for detector boxes: --model MODEL.onnx runs edgegrasp.runtime's Detector (imported lazily)."""
 
@@ -121,7 +113,7 @@ class ModelBoxes:
             for k in range(len(dets)):
                 if k in used:
                     continue
-                v = _iou(tb, dets.xyxy[k])
+                v = box_refiner.iou(tb, dets.xyxy[k])
                 if v >= best:
                     best, bi = v, k
             if bi is None:

@@ -84,10 +84,11 @@ def test_network_beats_the_hull_centroid_on_heldout_scenes() -> None:
     """Why the network is on by default: on scenes no parameter or weight was chosen on, grasp points
     are closer to the truth with it than with the fitted hull's centroid alone, at the median and the tail."""
     errs: dict[str, list[float]] = {"default": [], "hull": [], "network": []}
+    given = GraspParams(box_refiner_model="")  # the truth box as given: this measures the centroid alone
     params = {
-        "default": GraspParams(),
-        "hull": GraspParams(irregular_centroid_model=""),
-        "network": GraspParams(irregular_centroid_below=float("inf"), irregular_centroid_agree=0.0),
+        "default": given,
+        "hull": given.replace(irregular_centroid_model=""),
+        "network": given.replace(irregular_centroid_below=float("inf"), irregular_centroid_agree=0.0),
     }
     for img, b, truth in _heldout_irregular(60):
         for k, prm in params.items():

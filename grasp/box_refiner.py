@@ -1,0 +1,96 @@
+"""A small network that corrects a detector's box of an irregular dish before the grasp fit.
+
+Why: with the detector's boxes, irregular dishes miss the 6 px grasp target
+although the fitter meets it with the truth boxes (README, "Grasp points"):
+the box of a chopstick pair is off by a tenth of its diagonal, or snaps to
+the bowl the sticks lie across, and the fitter builds its hull from the edges
+inside the box. Fixes on the grasp side that grew or traced boxes from edges
+(`edgegrasp.grasp.extract` notes, sessions 15 and 18) could not tell a wrong
+box from table grain. This network looks at the box with `MARGIN` of context
+on each side at `INPUT_PX`, finer than the detector's stride-8 features, and
+was trained on the shipped detector's own boxes of scenes neither saw
+(`scripts/train_box_refiner.py`).
+
+Input: the same three channel-order-free maps as the centroid network
+(`kernels.centroid_maps`) over the box plus `MARGIN` of its width and height
+on each side (clipped to the image), area-resized to `INPUT_PX` square.
+Output "box" (N, 6): the dish's box x0, y0, x1, y1 (pixel edges) and its
+grasp centroid x, y (pixel edges), in that grid, -1 .. 1 edge to edge.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from edgegrasp.grasp import crop_net, kernels
+
+INPUT_PX = 64
+MARGIN = 0.35
+SHIPPED_NAME = "grasp-box-refiner.onnx"
+
+
+def input_region(box: np.ndarray, hw: tuple[int, int]) -> tuple[int, int, int, int]:
+    """Integer pixel region x0, y0, x1, y1 (end exclusive) of a pixel-edge box plus `MARGIN` of its
+    width and height on each side, clipped to hw."""
+    w, h = box[2] - box[0], box[3] - box[1]
+    x0, x1 = int(math.floor(box[0] - MARGIN * w)), int(math.ceil(box[2] + MARGIN * w))
+    y0, y1 = int(math.floor(box[1] - MARGIN * h)), int(math.ceil(box[3] + MARGIN * h))
+    return max(x0, 0), max(y0, 0), min(x1, hw[1]), min(y1, hw[0])
+
+
+def network_input(region: np.ndarray, reg: tuple[int, int, int, int]) -> np.ndarray:
+    """(3, INPUT_PX, INPUT_PX) float32 maps of `region` (HxW or HxWx3 uint8: the image's pixels in
+    `reg`, from `input_region`)."""
+    if reg[2] - reg[0] < 2 or reg[3] - reg[1] < 2:
+        raise ValueError("box region too small for the box refiner")
+    c = kernels.resize_area(region, (INPUT_PX, INPUT_PX))
+    if c.ndim == 2:
+        c = c[:, :, None]
+    k = max(1, int(round(INPUT_PX * MARGIN / (1 + 2 * MARGIN))))
+    return kernels.centroid_maps(c, k)
+
+
+def from_grid(q: np.ndarray, reg: tuple[int, int, int, int]) -> np.ndarray:
+    """Grid coordinates (..., 2k) as x, y pairs -> image pixel edges."""
+    x0, y0, x1, y1 = reg
+    q = np.asarray(q, np.float64).reshape(-1, 2)
+    out = np.stack([(q[:, 0] + 1.0) * 0.5 * (x1 - x0) + x0, (q[:, 1] + 1.0) * 0.5 * (y1 - y0) + y0], -1)
+    return out.reshape(-1)
+
+
+def iou(a: np.ndarray, b: np.ndarray) -> float:
+    """Intersection over union of two x0, y0, x1, y1 boxes."""
+    w = max(0.0, min(a[2], b[2]) - max(a[0], b[0]))
+    h = max(0.0, min(a[3], b[3]) - max(a[1], b[1]))
+    union = (a[2] - a[0]) * (a[3] - a[1]) + (b[2] - b[0]) * (b[3] - b[1]) - w * h
+    return float(w * h / union) if union > 0 else 0.0
+
+
+class BoxRefiner(crop_net.CropNet):
+    """An onnxruntime session of a box refiner: input "maps" (N, 3, S, S), output (N, 6)."""
+
+    what = "box refiner"
+    param = "GraspParams.box_refiner_model"
+    input_px = INPUT_PX
+    n_out = 6
+
+    def refine(self, region: np.ndarray, reg: tuple[int, int, int, int]) -> tuple[np.ndarray, np.ndarray]:
+        """The corrected pixel-edge box x0, y0, x1, y1 and the grasp centroid (pixel centres) of the
+        dish whose box gave `reg` (`input_region`); `region`: the image's uint8 pixels there."""
+        out = from_grid(self.run(network_input(region, reg)), reg)
+        x0, x1 = sorted(out[[0, 2]])
+        y0, y1 = sorted(out[[1, 3]])
+        return np.array([x0, y0, x1, y1]), out[4:6] - 0.5
+
+    def refine_box(self, pixels: np.ndarray, box: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """`refine` for a pixel-edge box in a whole uint8 image."""
+        reg = input_region(np.asarray(box, np.float64), pixels.shape[:2])
+        return self.refine(pixels[reg[1]:reg[3], reg[0]:reg[2]], reg)
+
+
+def load(model: str) -> BoxRefiner:
+    """The refiner for `GraspParams.box_refiner_model` ("shipped" or a path), opened once per setting
+    and process."""
+    return crop_net.load(BoxRefiner, model, SHIPPED_NAME)
