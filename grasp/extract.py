@@ -20,7 +20,8 @@ quality") measures what refusing below 0.4 / 0.5 buys per shape.
 
 Steps: validate the box (pixel-edge convention, `box_pixel_edges`), refuse a
 box touching the image border ("cut off by the image border",
-`reject_cut_off`, `border_margin_px`), crop with a margin (a view, no copy, when possible), downscale big
+`reject_cut_off`, `border_margin_px`), for irregular dishes correct the box by the box refiner
+(`box_refiner_model`) and refuse it again if the corrected box touches the border, crop with a margin (a view, no copy, when possible), downscale big
 crops to `work_px`, fit the shape (`edgegrasp.grasp.shapes`), map back to
 full-image pixels, then depth (`params.depth_mode`: the top surface of the
 dish where the jaws close), camera XYZ (`CameraIntrinsics.deproject`) and
@@ -390,6 +391,16 @@ so fusing the two shipped models' boxes would not reach them either. Nor is a ri
 candidates before NMS: on these 94 the best candidate of the class has IoU median 0.864 but the
 best-scored 0.786. On ten of the worst twelve (14-29 px) the eight best-scored candidates lie at IoU
 0.40-0.75; the other two already have boxes at IoU 0.85-0.86 and miss in the fit.
+
+Box refiner (session 20, `edgegrasp.grasp.box_refiner`, `box_refiner_model`): what sessions 15 and 18
+could not do from edges, a network trained on the detector's own boxes does from the pixels around
+the box. Detector boxes, irregular p95 with the refined box, paired against the box as given: seeds
+5000 + 1000 10.9 -> 6.92 px, held out 11.5 -> 7.54, all eight ranges 11.2 -> 7.67 (-5.13 to -1.89);
+truth boxes get worse (eight ranges 4.80 -> 6.07, +0.51 to +1.83), since a right box is moved by a
+pixel or so. The fit in the refined box beat the refiner's own centroid (8.93) and a second pass
+(8.55); keeping the given box unless a side moved by 3 % / 6 % of the diagonal: 6.92 / 7.04 with
+worse medians. Irregular time 1.25 -> 2.06 ms median, all shapes 1.10x (seed 5000, `--repeat 3`).
+The README ("Box refiner") has the table.
 
 Squares with detector boxes, judged on the paired interval (session 16). Pooled over the 2,400 scenes
 of seeds 5000, 1000, 3000, 9000, 11000, 20000, 22000 and 24000, `bench_grasp.py --shapes square
