@@ -36,16 +36,15 @@ import math
 import os
 import sys
 import time
-import warnings
 from multiprocessing import Pool
 from pathlib import Path
 
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from train_grasp_centroid import d4, d4_point, d4_point_inverse  # noqa: E402
+from train_grasp_centroid import d4, d4_point, export, fit  # noqa: E402
 
-from edgegrasp.fileio import atomic_path, atomic_write_text  # noqa: E402
+from edgegrasp.fileio import atomic_write_text  # noqa: E402
 from edgegrasp.grasp import box_refiner as br  # noqa: E402
 
 S = br.INPUT_PX
@@ -201,25 +200,14 @@ def train(tr: dict, epochs: int, lr: float, batch: int, log) -> "object":
     torch.manual_seed(0)
     net = build_net()
     x, y, sc, dg = (torch.from_numpy(tr[k]) for k in ("x", "y", "scale", "diag"))
-    opt = torch.optim.AdamW(net.parameters(), lr, weight_decay=1e-3)
-    sched = torch.optim.lr_scheduler.OneCycleLR(opt, lr, total_steps=epochs * ((len(x) + batch - 1) // batch))
-    for ep in range(epochs):
-        net.train()
-        perm, tot, t0 = torch.randperm(len(x)), 0.0, time.time()
-        for i in range(0, len(x), batch):
-            idx = perm[i:i + batch]
-            g = int(torch.randint(8, ()))
-            s = sc[idx][:, [1, 0]] if g & 4 else sc[idx]
-            side, cen = errors_px(net(d4(x[idx], g)), d4_target(y[idx], g), s)
-            pct = torch.cat([side, cen[:, None]], 1) * (100.0 / dg[idx][:, None])
-            loss = torch.nn.functional.huber_loss(pct, torch.zeros_like(pct), delta=1.0)
-            opt.zero_grad()
-            loss.backward()
-            opt.step()
-            sched.step()
-            tot += loss.item() * len(idx)
-        log(f"epoch {ep + 1}/{epochs}  loss {tot / len(x):.3f}  {time.time() - t0:.0f} s")
-    return net.eval()
+
+    def batch_loss(idx, g: int):
+        s = sc[idx][:, [1, 0]] if g & 4 else sc[idx]
+        side, cen = errors_px(net(d4(x[idx], g)), d4_target(y[idx], g), s)
+        pct = torch.cat([side, cen[:, None]], 1) * (100.0 / dg[idx][:, None])
+        return torch.nn.functional.huber_loss(pct, torch.zeros_like(pct), delta=1.0)
+
+    return fit(net, len(x), batch_loss, epochs, lr, batch, log)
 
 
 def evaluate(net, va: dict) -> dict:
@@ -241,17 +229,6 @@ def evaluate(net, va: dict) -> dict:
 
 def _stats(px: np.ndarray) -> dict:
     return {"med": round(float(np.median(px)), 3), "p95": round(float(np.percentile(px, 95)), 3)}
-
-
-def export(net, path: Path) -> None:
-    import torch
-
-    with atomic_path(path) as tmp, warnings.catch_warnings():
-        warnings.simplefilter("ignore")  # tracer notes
-        torch.onnx.export(
-            net, (torch.zeros(1, 3, S, S),), str(tmp), dynamo=False, opset_version=17, do_constant_folding=True,
-            input_names=["maps"], output_names=["box"], dynamic_axes={"maps": {0: "n"}, "box": {0: "n"}},
-        )  # fmt: skip
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -285,7 +262,7 @@ def main(argv: list[str] | None = None) -> int:
     net = train(tr, a.epochs, a.lr, a.batch, log)
     val = evaluate(net, va)
     log("validation: " + json.dumps(val["all"]))
-    export(net, a.out)
+    export(net, a.out, S, "box")
     record = {
         "model": a.out.name, "input_px": S, "margin": br.MARGIN, "detector": Path(a.detector).name, "shapes": list(shapes),
         "train": {"seeds": [a.seed, a.seed + a.scenes - 1], "samples": int(len(tr["x"]))},

@@ -257,31 +257,41 @@ def point_error_px(pred, y, scale, diag):
     return px, 100.0 * px / diag
 
 
+def fit(net, n: int, batch_loss, epochs: int, lr: float, batch: int, log) -> "object":
+    """AdamW with a one-cycle lr over `epochs` of `n` samples in shuffled batches; `batch_loss(idx, g)`
+    is the loss of samples `idx` under the square's symmetry g (0..7, drawn per batch)."""
+    import torch
+
+    opt = torch.optim.AdamW(net.parameters(), lr, weight_decay=1e-3)
+    sched = torch.optim.lr_scheduler.OneCycleLR(opt, lr, total_steps=epochs * ((n + batch - 1) // batch))
+    for ep in range(epochs):
+        net.train()
+        perm, tot, t0 = torch.randperm(n), 0.0, time.time()
+        for i in range(0, n, batch):
+            idx = perm[i:i + batch]
+            loss = batch_loss(idx, int(torch.randint(8, ())))
+            opt.zero_grad()
+            loss.backward()
+            opt.step()
+            sched.step()
+            tot += loss.item() * len(idx)
+        log(f"epoch {ep + 1}/{epochs}  loss {tot / n:.3f}  {time.time() - t0:.0f} s")
+    return net.eval()
+
+
 def train(tr: dict, epochs: int, lr: float, batch: int, log, width: float = 1.0) -> "object":
     import torch
 
     torch.manual_seed(0)
     net = build_net(width)
     x, y, sc, dg = (torch.from_numpy(tr[k]) for k in ("x", "y", "scale", "diag"))
-    opt = torch.optim.AdamW(net.parameters(), lr, weight_decay=1e-3)
-    steps = epochs * ((len(x) + batch - 1) // batch)
-    sched = torch.optim.lr_scheduler.OneCycleLR(opt, lr, total_steps=steps)
-    for ep in range(epochs):
-        net.train()
-        perm, tot, t0 = torch.randperm(len(x)), 0.0, time.time()
-        for i in range(0, len(x), batch):
-            idx = perm[i:i + batch]
-            g = int(torch.randint(8, ()))
-            s = sc[idx][:, [1, 0]] if g & 4 else sc[idx]
-            _, pct = point_error_px(net(d4(x[idx], g)), d4_point(y[idx], g), s, dg[idx])
-            loss = torch.nn.functional.huber_loss(pct, torch.zeros_like(pct), delta=2.0)
-            opt.zero_grad()
-            loss.backward()
-            opt.step()
-            sched.step()
-            tot += loss.item() * len(idx)
-        log(f"epoch {ep + 1}/{epochs}  loss {tot / len(x):.3f}  {time.time() - t0:.0f} s")
-    return net.eval()
+
+    def batch_loss(idx, g: int):
+        s = sc[idx][:, [1, 0]] if g & 4 else sc[idx]
+        _, pct = point_error_px(net(d4(x[idx], g)), d4_point(y[idx], g), s, dg[idx])
+        return torch.nn.functional.huber_loss(pct, torch.zeros_like(pct), delta=2.0)
+
+    return fit(net, len(x), batch_loss, epochs, lr, batch, log)
 
 
 def evaluate(sym, va: dict) -> dict:
@@ -301,15 +311,16 @@ def _stats(px: np.ndarray) -> dict:
     return {"n": int(len(px)), "px_med": round(float(np.median(px)), 3), "px_p95": round(float(np.percentile(px, 95)), 3)}
 
 
-def export(sym, path: Path) -> None:
+def export(net, path: Path, size: int = S, output: str = "xy") -> None:
+    """The network as ONNX (input "maps" (N, 3, size, size), output `output`), written atomically."""
     import torch
 
-    x = torch.zeros(1, 3, S, S)
+    x = torch.zeros(1, 3, size, size)
     with atomic_path(path) as tmp, warnings.catch_warnings():
         warnings.simplefilter("ignore")  # tracer notes on the constant sign vectors of the symmetries
         torch.onnx.export(
-            sym, (x,), str(tmp), dynamo=False, opset_version=17, do_constant_folding=True,
-            input_names=["maps"], output_names=["xy"], dynamic_axes={"maps": {0: "n"}, "xy": {0: "n"}},
+            net, (x,), str(tmp), dynamo=False, opset_version=17, do_constant_folding=True,
+            input_names=["maps"], output_names=[output], dynamic_axes={"maps": {0: "n"}, output: {0: "n"}},
         )  # fmt: skip
 
 
