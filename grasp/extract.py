@@ -569,13 +569,16 @@ def extract_grasp_geometry(
         m = p.border_margin_px
         if p.reject_cut_off and (x1 <= m or y1 <= m or x2 >= W - 1 - m or y2 >= H - 1 - m):
             return Grasp.failed(shape, CUT_OFF_REASON), None
+        bx1, by1, bx2, by2 = max(x1, 0.0), max(y1, 0.0), min(x2, W - 1.0), min(y2, H - 1.0)
+        if min(bx2 - bx1, by2 - by1) < p.min_box_px:
+            return Grasp.failed(shape, "box too small"), None
         if p.use_fallbacks and p.box_refiner_model and shape.value in p.box_refiner_shapes:
             x1, y1, x2, y2 = _refined_box(img, box, p)
             if p.reject_cut_off and (x1 <= m or y1 <= m or x2 >= W - 1 - m or y2 >= H - 1 - m):
                 return Grasp.failed(shape, CUT_OFF_REASON), None
-        bx1, by1, bx2, by2 = max(x1, 0.0), max(y1, 0.0), min(x2, W - 1.0), min(y2, H - 1.0)
-        if min(bx2 - bx1, by2 - by1) < p.min_box_px:
-            return Grasp.failed(shape, "box too small"), None
+            bx1, by1, bx2, by2 = max(x1, 0.0), max(y1, 0.0), min(x2, W - 1.0), min(y2, H - 1.0)
+            if min(bx2 - bx1, by2 - by1) < p.min_box_px:
+                return Grasp.failed(shape, "box too small (after the box refiner)"), None
         crop, (cx0, cy0), (sx, sy) = _work_crop(img, (bx1, by1, bx2, by2), camera, p)
         fit = _shapes.FITTERS[shape.value](crop)
         if sx != 1.0 or sy != 1.0:

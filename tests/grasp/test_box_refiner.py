@@ -132,6 +132,8 @@ def test_missing_or_wrong_model_is_a_clear_error(tmp_path: Path) -> None:
 
     with pytest.raises(crop_net.CropModelError, match="centroid.onnx takes input .*expected \\[N, 3, 64, 64\\]"):
         br.BoxRefiner(centroid_net.shipped_path())
-    # shapes the refiner is not for never open the model
+    # a box too small to fit is refused before the refiner is asked; shapes it is not for never open it
+    tiny = extract_grasp(img, (20, 20, 21, 60), "irregular", params=GraspParams(box_refiner_model=str(missing)))
+    assert not tiny.ok and tiny.reason == "box too small"
     cv2.circle(img, (50, 50), 25, (220, 220, 220), -1)
     assert extract_grasp(img, (24, 24, 77, 77), "circle", params=GraspParams(box_refiner_model=str(missing))).ok
