@@ -20,11 +20,9 @@ grasp centroid x, y (pixel edges), in that grid, -1 .. 1 edge to edge.
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
-from edgegrasp.grasp import crop_net, kernels
+from edgegrasp.grasp import crop_net
 
 INPUT_PX = 64
 MARGIN = 0.35
@@ -34,10 +32,7 @@ SHIPPED_NAME = "grasp-box-refiner.onnx"
 def input_region(box: np.ndarray, hw: tuple[int, int]) -> tuple[int, int, int, int]:
     """Integer pixel region x0, y0, x1, y1 (end exclusive) of a pixel-edge box plus `MARGIN` of its
     width and height on each side, clipped to hw."""
-    w, h = box[2] - box[0], box[3] - box[1]
-    x0, x1 = int(math.floor(box[0] - MARGIN * w)), int(math.ceil(box[2] + MARGIN * w))
-    y0, y1 = int(math.floor(box[1] - MARGIN * h)), int(math.ceil(box[3] + MARGIN * h))
-    return max(x0, 0), max(y0, 0), min(x1, hw[1]), min(y1, hw[0])
+    return crop_net.region(box, hw, MARGIN)
 
 
 def network_input(region: np.ndarray, reg: tuple[int, int, int, int]) -> np.ndarray:
@@ -45,11 +40,7 @@ def network_input(region: np.ndarray, reg: tuple[int, int, int, int]) -> np.ndar
     `reg`, from `input_region`)."""
     if reg[2] - reg[0] < 2 or reg[3] - reg[1] < 2:
         raise ValueError("box region too small for the box refiner")
-    c = kernels.resize_area(region, (INPUT_PX, INPUT_PX))
-    if c.ndim == 2:
-        c = c[:, :, None]
-    k = max(1, int(round(INPUT_PX * MARGIN / (1 + 2 * MARGIN))))
-    return kernels.centroid_maps(c, k)
+    return crop_net.maps(region, INPUT_PX, MARGIN)
 
 
 def from_grid(q: np.ndarray, reg: tuple[int, int, int, int]) -> np.ndarray:
@@ -58,14 +49,6 @@ def from_grid(q: np.ndarray, reg: tuple[int, int, int, int]) -> np.ndarray:
     q = np.asarray(q, np.float64).reshape(-1, 2)
     out = np.stack([(q[:, 0] + 1.0) * 0.5 * (x1 - x0) + x0, (q[:, 1] + 1.0) * 0.5 * (y1 - y0) + y0], -1)
     return out.reshape(-1)
-
-
-def iou(a: np.ndarray, b: np.ndarray) -> float:
-    """Intersection over union of two x0, y0, x1, y1 boxes."""
-    w = max(0.0, min(a[2], b[2]) - max(a[0], b[0]))
-    h = max(0.0, min(a[3], b[3]) - max(a[1], b[1]))
-    union = (a[2] - a[0]) * (a[3] - a[1]) + (b[2] - b[0]) * (b[3] - b[1]) - w * h
-    return float(w * h / union) if union > 0 else 0.0
 
 
 class BoxRefiner(crop_net.CropNet):

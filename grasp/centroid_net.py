@@ -33,7 +33,7 @@ from pathlib import Path
 
 import numpy as np
 
-from edgegrasp.grasp import crop_net, kernels
+from edgegrasp.grasp import crop_net
 
 INPUT_PX = 32
 MARGIN = 0.15
@@ -43,12 +43,7 @@ SHIPPED_NAME = "grasp-centroid.onnx"
 def input_region(box: np.ndarray, hw: tuple[int, int]) -> tuple[int, int, int, int]:
     """Integer pixel region x0, y0, x1, y1 (end exclusive) of a centre-coordinate box plus `MARGIN`
     of its width and height on each side (pixel i covers i - 0.5 .. i + 0.5), clipped to hw."""
-    w, h = box[2] - box[0], box[3] - box[1]
-    x0 = int(np.floor(box[0] + 0.5 - MARGIN * w))
-    x1 = int(np.ceil(box[2] + 0.5 + MARGIN * w))
-    y0 = int(np.floor(box[1] + 0.5 - MARGIN * h))
-    y1 = int(np.ceil(box[3] + 0.5 + MARGIN * h))
-    return max(x0, 0), max(y0, 0), min(x1, hw[1]), min(y1, hw[0])
+    return crop_net.region(np.asarray(box, np.float64) + 0.5, hw, MARGIN)
 
 
 def network_input(pixels: np.ndarray, box: np.ndarray) -> tuple[np.ndarray, tuple[int, int, int, int]]:
@@ -58,11 +53,7 @@ def network_input(pixels: np.ndarray, box: np.ndarray) -> tuple[np.ndarray, tupl
     x0, y0, x1, y1 = reg
     if x1 - x0 < 2 or y1 - y0 < 2:
         raise ValueError("box region too small for the centroid network")
-    c = kernels.resize_area(pixels[y0:y1, x0:x1], (INPUT_PX, INPUT_PX))
-    if c.ndim == 2:
-        c = c[:, :, None]
-    k = max(1, int(round(INPUT_PX * MARGIN / (1 + 2 * MARGIN))))
-    return kernels.centroid_maps(c, k), reg
+    return crop_net.maps(pixels[y0:y1, x0:x1], INPUT_PX, MARGIN), reg
 
 
 def to_grid(pt: np.ndarray, reg: tuple[int, int, int, int]) -> np.ndarray:

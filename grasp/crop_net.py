@@ -8,10 +8,32 @@ onnxruntime). A file replaced while the process runs is not reread.
 
 from __future__ import annotations
 
+import math
 import threading
 from pathlib import Path
 
 import numpy as np
+
+from edgegrasp.grasp import kernels
+
+
+def region(box: np.ndarray, hw: tuple[int, int], margin: float) -> tuple[int, int, int, int]:
+    """Integer pixel region x0, y0, x1, y1 (end exclusive) of a pixel-edge box plus `margin` of its
+    width and height on each side, clipped to hw."""
+    w, h = box[2] - box[0], box[3] - box[1]
+    x0, x1 = int(math.floor(box[0] - margin * w)), int(math.ceil(box[2] + margin * w))
+    y0, y1 = int(math.floor(box[1] - margin * h)), int(math.ceil(box[3] + margin * h))
+    return max(x0, 0), max(y0, 0), min(x1, hw[1]), min(y1, hw[0])
+
+
+def maps(pixels: np.ndarray, size: int, margin: float) -> np.ndarray:
+    """(3, size, size) float32 input maps (`kernels.centroid_maps`) of a region's uint8 pixels (HxW or
+    HxWx3) that hold a box plus `margin` on each side: the ring whose median colour is the background
+    is that margin's width in the resized grid."""
+    c = kernels.resize_area(pixels, (size, size))
+    if c.ndim == 2:
+        c = c[:, :, None]
+    return kernels.centroid_maps(c, max(1, int(round(size * margin / (1 + 2 * margin)))))
 
 
 class CropModelError(RuntimeError):

@@ -482,6 +482,7 @@ from typing import Sequence
 import cv2
 import numpy as np
 
+from edgegrasp.datasets.dataset import box_iou
 from edgegrasp.grasp import box_refiner, centroid_net, kernels
 from edgegrasp.grasp import shapes as _shapes
 from edgegrasp.grasp.camera import CameraIntrinsics, as_transform, camera_to_robot
@@ -626,7 +627,7 @@ def _refined_box(img: np.ndarray, box: np.ndarray, p: GraspParams) -> list[float
     half = 0.0 if p.box_pixel_edges else 0.5
     reg = box_refiner.input_region(box + half, img.shape[:2])
     b, _ = box_refiner.load(p.box_refiner_model).refine(_to_u8(img[reg[1]:reg[3], reg[0]:reg[2]]), reg)
-    return box.tolist() if box_refiner.iou(b, box + half) < p.box_refiner_min_iou else (b - half).tolist()
+    return box.tolist() if box_iou(b, box + half)[0, 0] < p.box_refiner_min_iou else (b - half).tolist()
 
 
 def _overshoot(fit: "_shapes.ShapeFit", cx0: float, cy0: float, W: int, H: int) -> float:

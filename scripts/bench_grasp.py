@@ -62,7 +62,8 @@ import cv2
 import numpy as np
 
 from edgegrasp.grasp import CUT_OFF_REASON, CameraIntrinsics, GraspParams, extract_grasp
-from edgegrasp.grasp import box_refiner, kernels
+from edgegrasp.datasets.dataset import box_iou
+from edgegrasp.grasp import kernels
 from edgegrasp.results import ShapeType
 
 TARGETS = {"px_med": 2.0, "px_p95": 6.0, "mm_med": 4.0, "yaw_med": 3.0, "ms_med": 1.0}
@@ -113,7 +114,7 @@ class ModelBoxes:
             for k in range(len(dets)):
                 if k in used:
                     continue
-                v = box_refiner.iou(tb, dets.xyxy[k])
+                v = float(box_iou(tb, dets.xyxy[k])[0, 0])
                 if v >= best:
                     best, bi = v, k
             if bi is None:

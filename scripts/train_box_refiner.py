@@ -44,6 +44,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from train_grasp_centroid import d4, d4_point, export, fit  # noqa: E402
 
+from edgegrasp.datasets.dataset import box_iou  # noqa: E402
 from edgegrasp.fileio import atomic_write_text  # noqa: E402
 from edgegrasp.grasp import box_refiner as br  # noqa: E402
 
@@ -103,7 +104,7 @@ def scene_samples(args: tuple) -> list[tuple]:
             continue
         best, bi = 0.35, None
         for k in range(len(dets)):
-            v = br.iou(tb, dets.xyxy[k]) if k not in used else 0.0
+            v = float(box_iou(tb, dets.xyxy[k])[0, 0]) if k not in used else 0.0
             if v >= best:
                 best, bi = v, k
         if bi is None:

@@ -9,6 +9,7 @@ import cv2
 import numpy as np
 import pytest
 
+from edgegrasp.datasets.dataset import box_iou
 from edgegrasp.grasp import CUT_OFF_REASON, GraspParams, extract_grasp
 from edgegrasp.grasp import box_refiner as br
 from edgegrasp.grasp import crop_net
@@ -56,7 +57,7 @@ def test_input_region_is_the_box_plus_margin_clipped() -> None:
     assert br.input_region(box, (33, 70)) == (6, 3, 70, 33)
     reg = (6, 3, 74, 37)
     np.testing.assert_allclose(br.from_grid([-1, -1, 1, 1, 0, 0], reg), [6, 3, 74, 37, 40, 20])
-    assert br.iou(np.array([0, 0, 2, 2]), np.array([1, 0, 3, 2])) == pytest.approx(1 / 3)
+    assert box_iou(np.array([0, 0, 2, 2]), np.array([1, 0, 3, 2]))[0, 0] == pytest.approx(1 / 3)  # the refined box's test
 
 
 def test_shipped_model_shortens_the_error_of_wrong_boxes(dishes) -> None:
