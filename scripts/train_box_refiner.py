@@ -1,5 +1,5 @@
 #!/usr/bin/env python
-"""Train the box refiner (edgegrasp.grasp.box_refiner) on the shipped detector's boxes of synthetic scenes.
+"""Train a box refiner (edgegrasp.grasp.box_refiner) on the shipped detector's boxes of synthetic scenes.
 
 Scenes come from `render_scene(seed)` for seeds that neither the detector nor the
 grasp benchmark uses (default 300000 onwards; validation 400000 onwards). Odd
@@ -15,7 +15,7 @@ only. Inputs are made by the package's own `box_refiner.network_input`.
 The network (`HeatNet`): a small conv stack at 1/2 and 1/8 of the input, whose
 features are reduced along y for the x coordinates and along x for the y
 coordinates; a 1-D conv head per axis gives a distribution over positions for
-the box's two sides and the centroid, whose expectation is the answer (a
+the box's two sides and the centroid (an irregular dish's grasp point, a square's centre), whose expectation is the answer (a
 localisation head, not a regression from pooled features: the first version,
 a conv stack with a dense layer, fitted its training boxes no better than its
 validation boxes, max-side p95 22 px against the detector's 21). Loss: Huber on each side's
@@ -24,7 +24,8 @@ mirrors and rotates the crops (the 8 symmetries of the square). The ONNX file is
 written atomically with a JSON record beside it (seeds, counts, validation
 errors per dish name of the detector's boxes and of the refined ones).
 
-    .venv/bin/python scripts/train_box_refiner.py             # ~35 min on 2 cores
+    .venv/bin/python scripts/train_box_refiner.py                   # irregular (the default), ~47 min on 2 cores
+    .venv/bin/python scripts/train_box_refiner.py --shapes square   # weights/grasp-box-refiner-square.onnx
     .venv/bin/python scripts/train_box_refiner.py --scenes 40 --val-scenes 10 --epochs 1 --out /tmp/r.onnx
 """
 
@@ -80,6 +81,13 @@ def _sample(image: np.ndarray, box: np.ndarray, truth: np.ndarray, centroid: np.
     return maps, y.astype(np.float32), np.array([sx, sy], np.float32)
 
 
+def centroid_target(o) -> np.ndarray:
+    """The centroid output's truth (pixel centres) for a scene object: an irregular dish's grasp point
+    (its hull centroid); for other shapes the dish's centre (a square's grasp candidates are its edge
+    midpoints, which a crop cannot tell apart)."""
+    return np.asarray(o.grasp_candidates_uv if o.shape == "irregular" else o.center_uv, np.float64).reshape(-1, 2)[0]
+
+
 def scene_samples(args: tuple) -> list[tuple]:
     """The samples of one scene: (maps, target, scale, truth diagonal, dish name, kind, the detector
     box's largest side error px); kind 0 is the detector's box, 1 a moved copy of it, 2 the truth box
@@ -111,7 +119,7 @@ def scene_samples(args: tuple) -> list[tuple]:
             continue
         used.add(bi)
         db = dets.xyxy[bi].astype(np.float64)
-        cen = np.asarray(o.grasp_candidates_uv, np.float64).reshape(-1, 2)[0]
+        cen = centroid_target(o)
         boxes = [(0, db)]
         if train:
             side = np.array([db[2] - db[0], db[3] - db[1]] * 2)
@@ -247,11 +255,15 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--batch", type=int, default=128)
     ap.add_argument("--imgsz", type=int, default=416)
     ap.add_argument("--workers", type=int, default=max(1, min(2, os.cpu_count() or 1)))
-    ap.add_argument("--out", type=Path, default=WEIGHTS_DIR / br.SHIPPED_NAME)
+    ap.add_argument("--out", type=Path, help="default: the shipped file of the one shape type in --shapes")
     a = ap.parse_args(argv)
     if not (a.seed + a.scenes <= a.val_seed or a.val_seed + a.val_scenes <= a.seed):
         sys.exit("--seed and --val-seed ranges overlap")
     shapes = tuple(s.strip() for s in a.shapes.split(",") if s.strip())
+    if a.out is None:
+        if len(shapes) != 1 or shapes[0] not in br.SHIPPED:
+            sys.exit(f"--out is needed: no shipped refiner file for --shapes {a.shapes}")
+        a.out = WEIGHTS_DIR / br.SHIPPED[shapes[0]]
     log = lambda s: print(s, flush=True)  # noqa: E731
     t0 = time.time()
     tr = make_set(a.seed, a.scenes, a.detector, shapes, a.imgsz, a.workers, True)

@@ -24,6 +24,18 @@ def test_sample_target_maps_back_to_the_truth(load_script) -> None:
     assert t._sample(img, np.array([50.0, 60.0, 54.0, 110.0]), truth, cen) is None  # under 6 px wide
 
 
+def test_centroid_target_is_the_grasp_of_irregular_dishes_and_the_centre_of_squares(load_script) -> None:
+    from edgegrasp.synth import render_scene
+
+    t = load_script("train_box_refiner")
+    sc = render_scene(300001, objects=["towel-dish", "spoon"])
+    sq, irr = (next(o for o in sc.objects if o.shape == s) for s in ("square", "irregular"))
+    np.testing.assert_allclose(t.centroid_target(irr), np.asarray(irr.grasp_candidates_uv).reshape(-1, 2)[0])
+    np.testing.assert_allclose(t.centroid_target(sq), sq.center_uv)
+    edge_mid = np.asarray(sq.grasp_candidates_uv).reshape(-1, 2)
+    assert len(edge_mid) >= 2 and np.allclose(edge_mid.mean(0), sq.center_uv, atol=0.5)  # the centre of its grasps
+
+
 def test_target_symmetries_move_the_box_with_the_maps(load_script) -> None:
     torch = pytest.importorskip("torch")
     t = load_script("train_box_refiner")
