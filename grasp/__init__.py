@@ -3,8 +3,8 @@
 Geometry on arrays and boxes (numpy + OpenCV); never imports torch,
 model_zoo, export or runtime. Two small ONNX networks run in onnxruntime,
 opened on first use (`edgegrasp.grasp.crop_net`): the centroid of irregular
-dishes (`centroid_net`) and the correction of their detector boxes
-(`box_refiner`).
+dishes (`centroid_net`) and the correction of irregular and square dishes'
+detector boxes (`box_refiner`).
 
 Public API
 ----------

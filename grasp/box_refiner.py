@@ -1,4 +1,4 @@
-"""A small network that corrects a detector's box of an irregular dish before the grasp fit.
+"""Small networks that correct a detector's box of an irregular or a square dish before the grasp fit.
 
 Why: with the detector's boxes, irregular dishes miss the 6 px grasp target
 although the fitter meets it with the truth boxes (README, "Grasp points"):
@@ -9,7 +9,12 @@ inside the box. Fixes on the grasp side that grew or traced boxes from edges
 box from table grain. This network looks at the box with `MARGIN` of context
 on each side at `INPUT_PX`, finer than the detector's stride-8 features, and
 was trained on the shipped detector's own boxes of scenes neither saw
-(`scripts/train_box_refiner.py`).
+(`scripts/train_box_refiner.py`). Squares have the same trouble in a smaller
+share (a towel dish's box 10-45 px off on one side, and the fit snaps to the
+box), so they have a model of their own, trained the same way on square
+dishes only (`SHIPPED`): one model for both would have to guess from the
+crop alone whether a box over a towel dish with sticks across it means the
+dish or the sticks.
 
 Input: the same three channel-order-free maps as the centroid network
 (`kernels.centroid_maps`) over the box plus `MARGIN` of its width and height
@@ -26,7 +31,8 @@ from edgegrasp.grasp import crop_net
 
 INPUT_PX = 64
 MARGIN = 0.35
-SHIPPED_NAME = "grasp-box-refiner.onnx"
+SHIPPED = {"irregular": "grasp-box-refiner.onnx", "square": "grasp-box-refiner-square.onnx"}
+"""The shipped model of each shape type that has one; its setting is GraspParams.<shape>_box_refiner_model."""
 
 
 def input_region(box: np.ndarray, hw: tuple[int, int]) -> tuple[int, int, int, int]:
@@ -55,7 +61,7 @@ class BoxRefiner(crop_net.CropNet):
     """An onnxruntime session of a box refiner: input "maps" (N, 3, S, S), output (N, 6)."""
 
     what = "box refiner"
-    param = "GraspParams.box_refiner_model"
+    param = "GraspParams.irregular_box_refiner_model"
     input_px = INPUT_PX
     n_out = 6
 
@@ -73,7 +79,15 @@ class BoxRefiner(crop_net.CropNet):
         return self.refine(pixels[reg[1]:reg[3], reg[0]:reg[2]], reg)
 
 
-def load(model: str) -> BoxRefiner:
-    """The refiner for `GraspParams.box_refiner_model` ("shipped" or a path), opened once per setting
-    and process."""
-    return crop_net.load(BoxRefiner, model, SHIPPED_NAME)
+def setting(params, shape: str) -> str:
+    """The refiner setting of `shape` in `params` (a GraspParams): "shipped", a path, or "" (none:
+    also for shape types without a refiner, and without use_fallbacks)."""
+    if shape not in SHIPPED or not params.use_fallbacks:
+        return ""
+    return getattr(params, f"{shape}_box_refiner_model")
+
+
+def load(model: str, shape: str = "irregular") -> BoxRefiner:
+    """The refiner of `shape` for its setting ("shipped" or a path), opened once per setting and
+    process."""
+    return crop_net.load(BoxRefiner, model, SHIPPED[shape], f"GraspParams.{shape}_box_refiner_model")

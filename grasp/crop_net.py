@@ -49,9 +49,11 @@ class CropNet:
     input_px = 0
     n_out = 0
 
-    def __init__(self, path: "str | Path") -> None:
+    def __init__(self, path: "str | Path", param: str | None = None) -> None:
         import onnxruntime as ort
 
+        if param:
+            self.param = param  # the setting that names this file, for the error messages
         path = Path(path)
         if not path.is_file():
             raise CropModelError(f"{self.what} model {path} not found ({self.param})")
@@ -85,9 +87,10 @@ _SESSIONS: dict[tuple, CropNet] = {}
 _LOCK = threading.Lock()
 
 
-def load(cls: type, model: str, shipped_name: str) -> CropNet:
-    """The `cls` session for a setting ("shipped": weights/`shipped_name`, or a path)."""
-    key = (cls, model)  # keyed by the setting as given: no path work per detection
+def load(cls: type, model: str, shipped_name: str, param: str | None = None) -> CropNet:
+    """The `cls` session for a setting ("shipped": weights/`shipped_name`, or a path); `param` names
+    the setting in error messages (default: `cls.param`)."""
+    key = (cls, model, shipped_name)  # keyed by the setting as given: no path work per detection
     net = _SESSIONS.get(key)
     if net is None:
         with _LOCK:
@@ -95,5 +98,6 @@ def load(cls: type, model: str, shipped_name: str) -> CropNet:
             if net is None:
                 from edgegrasp.weights import WEIGHTS_DIR
 
-                net = _SESSIONS[key] = cls(WEIGHTS_DIR / shipped_name if model == "shipped" else Path(model))
+                path = WEIGHTS_DIR / shipped_name if model == "shipped" else Path(model)
+                net = _SESSIONS[key] = cls(path, param)
     return net

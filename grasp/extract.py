@@ -20,8 +20,9 @@ quality") measures what refusing below 0.4 / 0.5 buys per shape.
 
 Steps: validate the box (pixel-edge convention, `box_pixel_edges`), refuse a
 box touching the image border ("cut off by the image border",
-`reject_cut_off`, `border_margin_px`), for irregular dishes correct the box by the box refiner
-(`box_refiner_model`) and refuse it again if the corrected box touches the border, crop with a margin (a view, no copy, when possible), downscale big
+`reject_cut_off`, `border_margin_px`), for irregular and square dishes correct the box by that
+shape's box refiner (`irregular_box_refiner_model`, `square_box_refiner_model`) and refuse it again
+if the corrected box touches the border, crop with a margin (a view, no copy, when possible), downscale big
 crops to `work_px`, fit the shape (`edgegrasp.grasp.shapes`), map back to
 full-image pixels, then depth (`params.depth_mode`: the top surface of the
 dish where the jaws close), camera XYZ (`CameraIntrinsics.deproject`) and
@@ -392,7 +393,7 @@ candidates before NMS: on these 94 the best candidate of the class has IoU media
 best-scored 0.786. On ten of the worst twelve (14-29 px) the eight best-scored candidates lie at IoU
 0.40-0.75; the other two already have boxes at IoU 0.85-0.86 and miss in the fit.
 
-Box refiner (session 20, `edgegrasp.grasp.box_refiner`, `box_refiner_model`): what sessions 15 and 18
+Box refiner (session 20, `edgegrasp.grasp.box_refiner`, `irregular_box_refiner_model`): what sessions 15 and 18
 could not do from edges, a network trained on the detector's own boxes does from the pixels around
 the box. Detector boxes, irregular p95 with the refined box, paired against the box as given: seeds
 5000 + 1000 10.9 -> 6.92 px, held out 11.5 -> 7.54, all eight ranges 11.2 -> 7.67 (-5.13 to -1.89);
@@ -573,8 +574,9 @@ def extract_grasp_geometry(
         bx1, by1, bx2, by2 = max(x1, 0.0), max(y1, 0.0), min(x2, W - 1.0), min(y2, H - 1.0)
         if min(bx2 - bx1, by2 - by1) < p.min_box_px:
             return Grasp.failed(shape, "box too small"), None
-        if p.use_fallbacks and p.box_refiner_model and shape.value in p.box_refiner_shapes:
-            x1, y1, x2, y2 = _refined_box(img, box, p)
+        refiner = box_refiner.setting(p, shape.value)
+        if refiner:
+            x1, y1, x2, y2 = _refined_box(img, box, refiner, shape.value, p)
             if p.reject_cut_off and (x1 <= m or y1 <= m or x2 >= W - 1 - m or y2 >= H - 1 - m):
                 return Grasp.failed(shape, CUT_OFF_REASON), None
             bx1, by1, bx2, by2 = max(x1, 0.0), max(y1, 0.0), min(x2, W - 1.0), min(y2, H - 1.0)
@@ -620,14 +622,25 @@ def extract_grasp_geometry(
     return g, geom
 
 
-def _refined_box(img: np.ndarray, box: np.ndarray, p: GraspParams) -> list[float]:
+def _refined_box(img: np.ndarray, box: np.ndarray, model: str, shape: str, p: GraspParams) -> list[float]:
     """The box refiner's box in the caller's convention (the refiner works on pixel edges); the given
     box when the refined one is too far from it (`box_refiner_min_iou`). The refiner's own centroid is
     not used: the fit in the refined box was better (README, "Box refiner")."""
     half = 0.0 if p.box_pixel_edges else 0.5
-    reg = box_refiner.input_region(box + half, img.shape[:2])
-    b, _ = box_refiner.load(p.box_refiner_model).refine(_to_u8(img[reg[1]:reg[3], reg[0]:reg[2]]), reg)
-    return box.tolist() if box_iou(b, box + half)[0, 0] < p.box_refiner_min_iou else (b - half).tolist()
+    given = box + half
+    H, W = img.shape[:2]
+    reg = box_refiner.input_region(given, (H, W))
+    b, _ = box_refiner.load(model, shape).refine(_to_u8(img[reg[1]:reg[3], reg[0]:reg[2]]), reg)
+    if box_iou(b, given)[0, 0] < p.box_refiner_min_iou:
+        return box.tolist()
+    if min(given[0], given[1], W - given[2], H - given[3]) <= p.box_refiner_border_px:
+        # The refiners never saw a dish cut by the border: on such a crop they answer a smaller, whole
+        # dish, which would pass the border check (and the square overshoot check). Near the border the
+        # refined box only decides whether the dish is cut off (it reaches the border); else the given box.
+        m = p.border_margin_px
+        if not (b[0] - half <= m or b[1] - half <= m or b[2] - half >= W - 1 - m or b[3] - half >= H - 1 - m):
+            return box.tolist()
+    return (b - half).tolist()
 
 
 def _overshoot(fit: "_shapes.ShapeFit", cx0: float, cy0: float, W: int, H: int) -> float:
@@ -821,6 +834,7 @@ def warm_up(params: GraspParams | None = None) -> float:
         net = centroid_net.load(p.irregular_centroid_model)
         for pixels in (img, img[:, :, 0]):
             net.point(pixels, np.array([17.0, 17.0, 79.0, 79.0]))
-    if p.use_fallbacks and p.box_refiner_model:
-        box_refiner.load(p.box_refiner_model).refine_box(img, np.array([17.5, 17.5, 79.5, 79.5]))
+    for shape in box_refiner.SHIPPED:
+        if box_refiner.setting(p, shape):
+            box_refiner.load(box_refiner.setting(p, shape), shape).refine_box(img, np.array([17.5, 17.5, 79.5, 79.5]))
     return time.perf_counter() - t0

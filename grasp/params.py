@@ -202,16 +202,22 @@ class GraspParams:
     """...and when the network's centroid lies farther than this (fraction of the box diagonal) from the
     fitted hull's: closer, the two agree and the hull's centroid stays (0: the network's always wins)."""
 
-    box_refiner_model: str = "shipped"
-    """A network that corrects the detector's box before the fit (`edgegrasp.grasp.box_refiner`):
-    "shipped" (weights/grasp-box-refiner.onnx), the path of another such ONNX model, or "" (the box as
-    given). Only for the shapes in box_refiner_shapes, and only with use_fallbacks."""
+    irregular_box_refiner_model: str = "shipped"
+    """A network that corrects the detector's box of an irregular dish before the fit
+    (`edgegrasp.grasp.box_refiner`): "shipped" (weights/grasp-box-refiner.onnx), the path of another
+    such ONNX model, or "" (the box as given). Only with use_fallbacks."""
+    square_box_refiner_model: str = "shipped"
+    """The same for square dishes ("shipped": weights/grasp-box-refiner-square.onnx)."""
+    box_refiner_border_px: float = 8.0
+    """A box with a side within this many pixels of the image border is fitted as given, unless the
+    refined box reaches the border (then the dish is refused as cut off). The refiners were trained on
+    whole dishes only; on a dish cut by the border they answer a smaller, whole one, which would pass the
+    border checks (pooled over the eight benchmark ranges, 9 more cut squares were taken without this
+    rule). -1: no such rule."""
     box_refiner_min_iou: float = 0.3
     """A refined box that overlaps the given box by less IoU than this is not taken (the given box
-    stays): the refiner was trained on boxes at IoU 0.35 or more with the truth, so an answer that far
-    off is a crop it does not understand."""
-    box_refiner_shapes: tuple = ("irregular",)
-    """Shape types whose boxes the refiner corrects."""
+    stays): the refiners were trained on boxes at IoU 0.35 or more with the truth, so an answer that far
+    off is a crop they do not understand."""
 
     color_ratio: float = 3.0
     """Colour mask: a colour belongs to the dish when its share inside the box is this many times its

@@ -84,7 +84,7 @@ def test_network_beats_the_hull_centroid_on_heldout_scenes() -> None:
     """Why the network is on by default: on scenes no parameter or weight was chosen on, grasp points
     are closer to the truth with it than with the fitted hull's centroid alone, at the median and the tail."""
     errs: dict[str, list[float]] = {"default": [], "hull": [], "network": []}
-    given = GraspParams(box_refiner_model="")  # the truth box as given: this measures the centroid alone
+    given = GraspParams(irregular_box_refiner_model="")  # the truth box as given: this measures the centroid alone
     params = {
         "default": given,
         "hull": given.replace(irregular_centroid_model=""),

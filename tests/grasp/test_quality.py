@@ -47,10 +47,12 @@ def test_a_clean_outline_has_high_quality(shape: str, kind: str) -> None:
 
 @pytest.mark.parametrize("shape", ["circle", "square"])
 def test_quality_falls_with_the_share_of_the_outline_without_edges(shape: str) -> None:
+    # the box as given: the square's box refiner would shrink the box to the lit part of the dish
+    given = GraspParams(square_box_refiner_model="")
     img, box = drawn(shape, "flat")
-    full = extract_grasp(img, box, shape)
+    full = extract_grasp(img, box, shape, params=given)
     img2, _ = drawn(shape, "flat", shadow_from=0.7)  # about a third of the outline shows no edge
-    part = extract_grasp(img2, box, shape)
+    part = extract_grasp(img2, box, shape, params=given)
     assert full.ok and part.ok
     assert full.quality > 0.95
     assert 0.4 < part.quality < 0.8

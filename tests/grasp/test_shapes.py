@@ -140,11 +140,12 @@ def test_rectangle_whose_end_merges_into_a_shadow_is_closed_at_the_box(deg: int,
            dark)  # a wide shadow beyond the upper end, whose midpoint is the grasp (the topmost edge midpoint)
     img = D.noise(img, rng, 3.0)
     mids = (corners + np.roll(corners, -1, 0)) / 2
-    g = extract_grasp(img, D.bbox(corners), "square")
+    given = GraspParams(square_box_refiner_model="")  # the fit in this box, which the refiner would move
+    g = extract_grasp(img, D.bbox(corners), "square", params=given)
     assert g.ok, g.reason
     assert nearest(g, mids) < PX_TOL
     assert yaw_err(g.yaw_deg, deg, 90.0) < YAW_TOL
-    off = extract_grasp(img, D.bbox(corners), "square", params=GraspParams(square_box_side=False))
+    off = extract_grasp(img, D.bbox(corners), "square", params=given.replace(square_box_side=False))
     assert not off.ok or nearest(off, mids) > 2 * PX_TOL
 
 
