@@ -401,7 +401,16 @@ truth boxes get worse (eight ranges 4.80 -> 6.07, +0.51 to +1.83), since a right
 pixel or so. The fit in the refined box beat the refiner's own centroid (8.93) and a second pass
 (8.55); keeping the given box unless a side moved by 3 % / 6 % of the diagonal: 6.92 / 7.04 with
 worse medians. Irregular time 1.25 -> 2.06 ms median, all shapes 1.10x (seed 5000, `--repeat 3`).
-The README ("Box refiner") has the table.
+The README ("Box refiners") has the tables.
+
+Square box refiner (session 21, `square_box_refiner_model`): the same network trained on squares.
+Detector boxes, square median / p95: held out 0.90 / 6.16 -> 0.80 / 5.70, all eight ranges 0.87 /
+6.24 -> 0.80 / 5.90 (p95 change -1.68 to +0.34); truth boxes worse (eight ranges 4.22 -> 4.91).
+Per dish it fixes squares with a side 10-25 px off and breaks about as many whose box it hardly moves
+(the fit flips between a bowl's lip and its outer edge). Squares 1.67x the time, all shapes 1.06-1.13x.
+Near the border (`box_refiner_border_px` 8) the given box is fitted unless the refined box reaches the
+border: the refiners never saw a cut dish, and on one they answer a smaller whole dish, which let 9
+more cut squares (large plates) past the border and overshoot checks over the eight ranges.
 
 Squares with detector boxes, judged on the paired interval (session 16). Pooled over the 2,400 scenes
 of seeds 5000, 1000, 3000, 9000, 11000, 20000, 22000 and 24000, `bench_grasp.py --shapes square
