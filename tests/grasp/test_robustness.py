@@ -103,7 +103,9 @@ def test_square_whose_fit_runs_past_the_border_is_refused_behind_a_short_box(see
     box[2] = 154.0
     g = extract_grasp(img, box, "square")
     assert not g.ok and g.reason == CUT_OFF_REASON
-    assert extract_grasp(img, box, "square", params=GraspParams(square_cut_overshoot_px=0)).ok  # the test off
+    # the test off (and the box refiner, whose box may reach the border and refuse it too)
+    alone = GraspParams(square_cut_overshoot_px=0, square_box_refiner_model="")
+    assert extract_grasp(img, box, "square", params=alone).ok
     # the same square whole, 5 px clear of the border, keeps its grasp
     img2 = D.background(120, 160, rng)
     pts2 = D.regular_polygon_pts(120, 60, 34, 4, 20)
