@@ -633,8 +633,9 @@ def extract_grasp_geometry(
 
 def _refined_box(img: np.ndarray, box: np.ndarray, model: str, shape: str, p: GraspParams) -> list[float]:
     """The box refiner's box in the caller's convention (the refiner works on pixel edges); the given
-    box when the refined one is too far from it (`box_refiner_min_iou`). The refiner's own centroid is
-    not used: the fit in the refined box was better (README, "Box refiner")."""
+    box when the refined one is too far from it (`box_refiner_min_iou`), or when the given box is near
+    the image border and the refined one does not reach it (`box_refiner_border_px`). The refiner's own
+    centroid is not used: the fit in the refined box was better (README, "Box refiners")."""
     half = 0.0 if p.box_pixel_edges else 0.5
     given = box + half
     H, W = img.shape[:2]
@@ -820,7 +821,8 @@ def extract_grasps(
 def warm_up(params: GraspParams | None = None) -> float:
     """Run one extraction of every shape type on a drawn dish (with depth), so that the first real
     frame does not pay for compiling (or loading from the disk cache) the numba kernels or for opening
-    the centroid network's session (a missing or broken model raises `CentroidModelError` here);
+    the sessions of the crop networks (the centroid network and the box refiners: a missing or broken
+    model raises `CropModelError` here);
     seconds taken. Without numba it only touches OpenCV's lazy initialisation, in a few milliseconds."""
     import time
 
@@ -844,6 +846,7 @@ def warm_up(params: GraspParams | None = None) -> float:
         for pixels in (img, img[:, :, 0]):
             net.point(pixels, np.array([17.0, 17.0, 79.0, 79.0]))
     for shape in box_refiner.SHIPPED:
-        if box_refiner.setting(p, shape):
-            box_refiner.load(box_refiner.setting(p, shape), shape).refine_box(img, np.array([17.5, 17.5, 79.5, 79.5]))
+        model = box_refiner.setting(p, shape)
+        if model:
+            box_refiner.load(model, shape).refine_box(img, np.array([17.5, 17.5, 79.5, 79.5]))
     return time.perf_counter() - t0

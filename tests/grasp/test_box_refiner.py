@@ -195,6 +195,10 @@ def test_missing_or_wrong_model_is_a_clear_error(tmp_path: Path) -> None:
     assert extract_grasp(img, (24, 24, 77, 77), "circle", params=GraspParams(irregular_box_refiner_model=str(missing))).ok
     with pytest.raises(crop_net.CropModelError, match="nothing.onnx.*square_box_refiner_model"):
         extract_grasp(img, (24, 24, 77, 77), "square", params=GraspParams(square_box_refiner_model=str(missing)))
+    from edgegrasp.grasp import warm_up
+
+    with pytest.raises(crop_net.CropModelError, match="nothing.onnx.*square_box_refiner_model"):
+        warm_up(GraspParams(square_box_refiner_model=str(missing)))  # at start-up, not on the first square
     # each shape opens its own setting's file only; without use_fallbacks no refiner runs
     assert br.setting(GraspParams(square_box_refiner_model=str(missing)), "irregular") == "shipped"
     assert br.setting(GraspParams(use_fallbacks=False), "square") == ""
