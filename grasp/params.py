@@ -6,7 +6,7 @@ Defaults were tuned on the synthetic scenes of `edgegrasp.synth` with
 scripts/bench_grasp.py (the tuning record is in the docstring of
 `edgegrasp.grasp.extract`) and checked on the drawn images of tests/grasp/.
 Override with `GraspParams(...)`, `.replace(**changes)` or
-`GraspParams.from_dict(json)` (the bench's --params).
+`GraspParams.from_dict(json)` (the bench's --params, `predict` / `serve --grasp-params`).
 """
 
 from __future__ import annotations
@@ -294,8 +294,21 @@ class GraspParams:
 
     @classmethod
     def from_dict(cls, d: dict) -> "GraspParams":
+        """From JSON-like values: lists become tuples, integers may stand for floats; an unknown field or
+        a value of the wrong type is a ValueError that names the field (a bad value would otherwise
+        fail later, on some dish)."""
         names = {f.name for f in fields(cls)}
         unknown = sorted(set(d) - names)
         if unknown:
             raise ValueError(f"unknown GraspParams field(s): {', '.join(unknown)}")
-        return cls(**d)
+        out = {}
+        for k, v in d.items():
+            want = type(getattr(cls, k))
+            if want is tuple and isinstance(v, list):
+                v = tuple(v)
+            elif want is float and isinstance(v, int) and not isinstance(v, bool):
+                v = float(v)
+            if not isinstance(v, want) or (isinstance(v, bool) and want is not bool):
+                raise ValueError(f"GraspParams.{k}: expected {want.__name__}, got {type(v).__name__} {v!r}")
+            out[k] = v
+        return cls(**out)

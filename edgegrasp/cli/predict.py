@@ -8,7 +8,7 @@ from typing import Optional
 
 import typer
 
-from edgegrasp.cli.app import app, fail
+from edgegrasp.cli.app import GRASP_PARAMS_HELP, app, fail, grasp_params
 
 
 def _fmt(v, nd=1) -> str:
@@ -72,6 +72,7 @@ def predict(
     streams: int = typer.Option(1, "--streams", min=1, help="Run N pipelines side by side on successive frames (folders, videos): more frames per second, each frame about a one-thread pipeline's latency; output stays in order."),
     no_grasp: bool = typer.Option(False, "--no-grasp", help="Detection only, skip grasp extraction."),
     min_grasp_quality: float = typer.Option(0.0, "--min-grasp-quality", min=0.0, max=1.0, help="Refuse grasps whose fitted outline's quality (0..1) is below this: reason 'doubtful fit', left out of the pick order (default 0: off)."),
+    grasp_params_spec: Optional[str] = typer.Option(None, "--grasp-params", help=GRASP_PARAMS_HELP),
     missing_depth: str = typer.Option("error", "--missing-depth", help="A frame without depth: error, or warn and go on without."),
     skip_bad: bool = typer.Option(False, "--skip-bad", help="Warn about and skip unreadable images instead of stopping."),
     max_frames: Optional[int] = typer.Option(None, "--max-frames", min=1, help="Stop after this many frames (videos, cameras)."),
@@ -90,10 +91,9 @@ def predict(
     nms = {"conf": th.conf if conf is None else conf, "iou": th.iou if iou is None else iou, "max_det": max_det,
            **({} if vote_iou is None else {"vote_iou": vote_iou}), **({"tta": True} if tta else {})}
     options = {"camera": camera, "cam_to_robot": cam_to_robot, "grasps": not no_grasp}
-    if min_grasp_quality > 0:
-        from edgegrasp.grasp.params import GraspParams
-
-        options["grasp_params"] = GraspParams(min_quality=min_grasp_quality)
+    gp = grasp_params(grasp_params_spec, min_grasp_quality)
+    if gp is not None:
+        options["grasp_params"] = gp
     try:
         if streams > 1:
             from edgegrasp.runtime.streams import StreamPipeline

@@ -7,7 +7,7 @@ from typing import Optional
 
 import typer
 
-from edgegrasp.cli.app import app, fail
+from edgegrasp.cli.app import GRASP_PARAMS_HELP, app, fail, grasp_params
 
 
 @app.command()
@@ -23,11 +23,11 @@ def serve(
     tta: bool = typer.Option(False, "--tta", help="Test-time augmentation: each frame also mirrored, the two passes' boxes fused (twice the inference)."),
     threads: Optional[int] = typer.Option(None, "--threads", min=1, help="onnxruntime intra-op threads."),
     min_grasp_quality: float = typer.Option(0.0, "--min-grasp-quality", min=0.0, max=1.0, help="Refuse grasps whose fitted outline's quality (0..1) is below this (default 0: off)."),
+    grasp_params_spec: Optional[str] = typer.Option(None, "--grasp-params", help=GRASP_PARAMS_HELP),
     max_upload_mb: float = typer.Option(32.0, "--max-upload-mb", min=0.01, help="Largest accepted request body (MiB)."),
     log_level: str = typer.Option("info", "--log-level", help="uvicorn log level."),
 ) -> None:
     """Serve POST /v1/detect, GET /v1/health and GET /v1/model."""
-    from edgegrasp.grasp.params import GraspParams
     from edgegrasp.runtime.daemon import create_app
     from edgegrasp.runtime.daemon import serve as run_server
     from edgegrasp.runtime.model_info import ModelError
@@ -42,7 +42,7 @@ def serve(
             iou=iou,
             vote_iou=vote_iou,
             tta=tta,
-            grasp_params=GraspParams(min_quality=min_grasp_quality) if min_grasp_quality > 0 else None,
+            grasp_params=grasp_params(grasp_params_spec, min_grasp_quality),
             max_upload_bytes=int(max_upload_mb * 1024 * 1024),
         )
     except (ModelError, OSError, ValueError, TypeError) as e:

@@ -186,6 +186,19 @@ def test_square_and_ellipse_mask_outlines(outlines: tuple) -> None:
     assert g.ok, g.reason
 
 
+def test_from_dict_checks_types_and_names_the_field() -> None:
+    p = GraspParams.from_dict({"min_box_px": 5, "use_fallbacks": False, "square_box_refiner_model": ""})
+    assert p.min_box_px == 5.0 and isinstance(p.min_box_px, float) and p.use_fallbacks is False
+    for d, msg in (({"min_box_px": "5"}, "GraspParams.min_box_px: expected float, got str"),
+                   ({"use_fallbacks": 1}, "GraspParams.use_fallbacks: expected bool, got int"),
+                   ({"crop_margin_min_px": True}, "GraspParams.crop_margin_min_px: expected int, got bool"),
+                   ({"crop_margin_min_px": 4.5}, "expected int, got float"),
+                   ({"square_box_refiner_model": 0}, "GraspParams.square_box_refiner_model: expected str"),
+                   ({"irregular_stick_widths": 0.1}, "expected tuple, got float")):
+        with pytest.raises(ValueError, match=msg):
+            GraspParams.from_dict(d)
+
+
 def test_tuple_parameters_from_json_lists() -> None:
     p = GraspParams.from_dict({"square_mask_outlines": ["Otsu"], "irregular_stick_widths": [0.1], "early_accept_score": 2.0})
     img, rng = _scene(22)

@@ -124,6 +124,39 @@ def test_predict_min_grasp_quality(make_model, rows_to_preds, tmp_path):
     assert r.exit_code == 2 and "min-grasp-quality" in r.output
 
 
+def test_predict_grasp_params(make_model, rows_to_preds, tmp_path):
+    """--grasp-params (JSON or a .json file) reaches the grasps; --min-grasp-quality wins over its
+    min_quality; a bad value or file is a one-line error naming the field or file."""
+    model = make_model(rows_to_preds([(32, 32, 34, 34, 0.9, 0, 1.0)], anchors=8))  # a plate (circle)
+    img = np.full((80, 80, 3), 40, np.uint8)
+    cv2.circle(img, (40, 40), 21, (210, 210, 210), -1)
+    img[:, 54:] = 40  # the dish's right third in shadow: quality about 0.6
+    path = tmp_path / "frame.png"
+    cv2.imwrite(str(path), img)
+
+    def run(*extra):
+        return CliRunner().invoke(app, ["predict", str(model), str(path), "--json", "--threads", "1", *extra])
+
+    def grasp(*extra):
+        r = run(*extra)
+        assert r.exit_code == 0, r.output
+        return json.loads(r.stdout)["objects"][0]["grasp"]
+
+    assert grasp()["ok"]
+    assert not grasp("--grasp-params", '{"min_quality": 0.9}')["ok"]
+    f = tmp_path / "grasp.json"
+    f.write_text('{"min_quality": 0.9, "circle_hough_px": 48}')
+    assert not grasp("--grasp-params", str(f))["ok"]
+    assert grasp("--grasp-params", str(f), "--min-grasp-quality", "0.1")["ok"]  # the flag wins
+    for spec, msg in (('{"min_quality": "high"}', "GraspParams.min_quality: expected float, got str"),
+                      ('{"no_such": 1}', "unknown GraspParams field(s): no_such"),
+                      ("[1, 2]", "expected a JSON object"),
+                      ('{"min_quality": 0.5', "not JSON"),
+                      (str(tmp_path / "missing.json"), "missing.json: cannot read it")):
+        r = run("--grasp-params", spec)
+        assert r.exit_code == 2 and msg in r.output, (spec, r.output)
+
+
 def test_predict_tta(make_model, rows_to_preds, folder):
     """--tta reaches the detector: the toy's off-centre box comes back twice (it and its mirror image), each
     at half its score, as `Detector(tta=True)` fuses a pass that found it with one that did not."""

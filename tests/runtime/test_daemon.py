@@ -186,6 +186,13 @@ def test_serve_passes_min_grasp_quality_to_the_pipeline(module_model, monkeypatc
     r = CliRunner().invoke(cli, ["serve", str(module_model), "--threads", "1", "--port", "8123", "--min-grasp-quality", "0.4"])
     assert r.exit_code == 0, r.output
     assert seen["app"].state.service.pipeline.grasp_params.min_quality == 0.4 and seen["port"] == 8123
+    r = CliRunner().invoke(cli, ["serve", str(module_model), "--threads", "1", "--grasp-params",
+                                 '{"square_box_refiner_model": "", "min_quality": 0.2}'])
+    assert r.exit_code == 0, r.output
+    gp = seen["app"].state.service.pipeline.grasp_params
+    assert gp.square_box_refiner_model == "" and gp.min_quality == 0.2
+    r = CliRunner().invoke(cli, ["serve", str(module_model), "--grasp-params", '{"min_quality": "high"}'])
+    assert r.exit_code == 2 and "GraspParams.min_quality: expected float" in r.output
 
 
 def test_create_app_passes_tta_to_its_detector(module_model):
