@@ -578,7 +578,7 @@ def extract_grasp_geometry(
         if x2 <= 0 or y2 <= 0 or x1 >= W - 1 or y1 >= H - 1:
             return Grasp.failed(shape, "box outside the image"), None
         m = p.border_margin_px
-        if p.reject_cut_off and (x1 <= m or y1 <= m or x2 >= W - 1 - m or y2 >= H - 1 - m):
+        if p.reject_cut_off and touches_border((x1, y1, x2, y2), (H, W), m):
             return Grasp.failed(shape, CUT_OFF_REASON), None
         bx1, by1, bx2, by2 = max(x1, 0.0), max(y1, 0.0), min(x2, W - 1.0), min(y2, H - 1.0)
         if min(bx2 - bx1, by2 - by1) < p.min_box_px:
@@ -586,7 +586,7 @@ def extract_grasp_geometry(
         refiner = box_refiner.setting(p, shape.value)
         if refiner:
             x1, y1, x2, y2 = _refined_box(img, box, refiner, shape.value, p)
-            if p.reject_cut_off and (x1 <= m or y1 <= m or x2 >= W - 1 - m or y2 >= H - 1 - m):
+            if p.reject_cut_off and touches_border((x1, y1, x2, y2), (H, W), m):
                 return Grasp.failed(shape, CUT_OFF_REASON), None
             bx1, by1, bx2, by2 = max(x1, 0.0), max(y1, 0.0), min(x2, W - 1.0), min(y2, H - 1.0)
             if min(bx2 - bx1, by2 - by1) < p.min_box_px:
@@ -631,6 +631,13 @@ def extract_grasp_geometry(
     return g, geom
 
 
+def touches_border(box: Sequence[float], hw: tuple[int, int], margin: float) -> bool:
+    """Whether a box (the caller's convention) comes within `margin` px of the image's outermost pixel
+    centres: the cut-off test (`GraspParams.border_margin_px`)."""
+    H, W = hw
+    return bool(box[0] <= margin or box[1] <= margin or box[2] >= W - 1 - margin or box[3] >= H - 1 - margin)
+
+
 def _refined_box(img: np.ndarray, box: np.ndarray, model: str, shape: str, p: GraspParams) -> list[float]:
     """The box refiner's box in the caller's convention (the refiner works on pixel edges); the given
     box when the refined one is too far from it (`box_refiner_min_iou`), or when the given box is near
@@ -647,8 +654,7 @@ def _refined_box(img: np.ndarray, box: np.ndarray, model: str, shape: str, p: Gr
         # The refiners never saw a dish cut by the border: on such a crop they answer a smaller, whole
         # dish, which would pass the border check (and the square overshoot check). Near the border the
         # refined box only decides whether the dish is cut off (it reaches the border); else the given box.
-        m = p.border_margin_px
-        if not (b[0] - half <= m or b[1] - half <= m or b[2] - half >= W - 1 - m or b[3] - half >= H - 1 - m):
+        if not touches_border(b - half, (H, W), p.border_margin_px):
             return box.tolist()
     return (b - half).tolist()
 

@@ -64,6 +64,7 @@ import numpy as np
 from edgegrasp.grasp import CUT_OFF_REASON, CameraIntrinsics, GraspParams, extract_grasp
 from edgegrasp.datasets.dataset import box_iou
 from edgegrasp.grasp import kernels
+from edgegrasp.grasp.extract import touches_border
 from edgegrasp.results import ShapeType
 
 TARGETS = {"px_med": 2.0, "px_p95": 6.0, "mm_med": 4.0, "yaw_med": 3.0, "ms_med": 1.0}
@@ -137,9 +138,7 @@ def _seed_starts(spec: "str | int") -> list[int]:
 
 
 def _touches_border(box, shape, params: GraspParams) -> bool:
-    H, W = shape[:2]
-    m = params.border_margin_px
-    return bool(box[0] <= m or box[1] <= m or box[2] >= W - 1 - m or box[3] >= H - 1 - m)
+    return touches_border(box, shape[:2], params.border_margin_px)
 
 
 def _px_error(obj, g) -> float:
