@@ -8,9 +8,12 @@ detector boxes (`box_refiner`).
 
 Public API
 ----------
-extract_grasp(image, box_xyxy, shape, depth=None, camera=None, cam_to_robot=None, params=None) -> Grasp
+extract_grasp(image, box_xyxy, shape, depth=None, camera=None, cam_to_robot=None, params=None,
+              class_name=None) -> Grasp
 extract_grasps(image, detections, shapes, depth=None, camera=None, cam_to_robot=None, params=None) -> list[Grasp]
     The paper's Algorithm 1 per shape type (see `edgegrasp.grasp.shapes`).
+    class_name (extract_grasps: each detection's) is the detector's class,
+    which a box refiner with a class input uses.
     Never raise on bad data: a failed grasp is `Grasp.failed(shape, reason)`;
     a box touching the image border fails with "cut off by the image border"
     (`GraspParams.reject_cut_off`, `border_margin_px`). `ok` is about the 2-D

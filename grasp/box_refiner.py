@@ -19,11 +19,18 @@ dish or the sticks.
 Input: the same three channel-order-free maps as the centroid network
 (`kernels.centroid_maps`) over the box plus `MARGIN` of its width and height
 on each side (clipped to the image), area-resized to `INPUT_PX` square.
+A model may also take "class" (N, K): the detector's class as a one-hot
+vector over the K class names listed in its metadata (`CLASSES_KEY`, a JSON
+list), zeros for a class it does not know. Why: a crop of chopsticks across
+a fish dish is the same crop for both detections; the class says which of
+the two dishes the box is meant to be (README, "Box refiners").
 Output "box" (N, 6): the dish's box x0, y0, x1, y1 (pixel edges) and its
 grasp centroid x, y (pixel edges), in that grid, -1 .. 1 edge to edge.
 """
 
 from __future__ import annotations
+
+import json
 
 import numpy as np
 
@@ -31,6 +38,9 @@ from edgegrasp.grasp import crop_net
 
 INPUT_PX = 64
 MARGIN = 0.35
+GRID_CELLS = INPUT_PX // 2
+"""The positions per axis over which the network's heads place each side (at 1/2 of the input)."""
+CLASSES_KEY = "classes"
 SHIPPED = {"irregular": "grasp-box-refiner.onnx", "square": "grasp-box-refiner-square.onnx"}
 """The shipped model of each shape type that has one; its setting is GraspParams.<shape>_box_refiner_model."""
 
@@ -58,25 +68,60 @@ def from_grid(q: np.ndarray, reg: tuple[int, int, int, int]) -> np.ndarray:
 
 
 class BoxRefiner(crop_net.CropNet):
-    """An onnxruntime session of a box refiner: input "maps" (N, 3, S, S), output (N, 6)."""
+    """An onnxruntime session of a box refiner: input "maps" (N, 3, S, S), optionally "class" (N, K),
+    output (N, 6)."""
 
     what = "box refiner"
     param = "GraspParams.irregular_box_refiner_model"
     input_px = INPUT_PX
     n_out = 6
 
-    def refine(self, region: np.ndarray, reg: tuple[int, int, int, int]) -> tuple[np.ndarray, np.ndarray]:
+    def __init__(self, path, param: str | None = None) -> None:
+        super().__init__(path, param)
+        self.classes: tuple[str, ...] = ()
+        inputs = self.session.get_inputs()
+        if len(inputs) == 1:
+            return
+        meta = self.session.get_modelmeta().custom_metadata_map.get(CLASSES_KEY)
+        try:
+            classes = json.loads(meta) if meta else None
+        except ValueError:
+            classes = None
+        if not (isinstance(classes, list) and classes and all(isinstance(c, str) for c in classes)):
+            raise crop_net.CropModelError(f"{self.what} model {self.path} takes a class input but its metadata "
+                                          f"has no {CLASSES_KEY!r} list of class names ({self.param})")
+        shape = inputs[1].shape
+        if len(inputs) != 2 or inputs[1].name != "class" or len(shape) != 2 or shape[1] != len(classes):
+            raise crop_net.CropModelError(f"{self.what} model {self.path} has inputs "
+                                          f"{[(i.name, i.shape) for i in inputs]}, expected maps and "
+                                          f"class [N, {len(classes)}] ({self.param})")
+        self.classes = tuple(classes)
+        self._index = {c: i for i, c in enumerate(self.classes)}
+
+    def class_input(self, class_name: str | None) -> np.ndarray:
+        """(1, K) one-hot of a class name; zeros for None or a name the model was not trained on."""
+        v = np.zeros((1, len(self.classes)), np.float32)
+        i = self._index.get(class_name) if class_name is not None else None
+        if i is not None:
+            v[0, i] = 1.0
+        return v
+
+    def refine(self, region: np.ndarray, reg: tuple[int, int, int, int], class_name: str | None = None
+               ) -> tuple[np.ndarray, np.ndarray]:
         """The corrected pixel-edge box x0, y0, x1, y1 and the grasp centroid (pixel centres) of the
-        dish whose box gave `reg` (`input_region`); `region`: the image's uint8 pixels there."""
-        out = from_grid(self.run(network_input(region, reg)), reg)
+        dish whose box gave `reg` (`input_region`); `region`: the image's uint8 pixels there;
+        `class_name`: the detector's class of the box (used by models with a class input)."""
+        extra = {"class": self.class_input(class_name)} if self.classes else None
+        out = from_grid(self.run(network_input(region, reg), extra), reg)
         x0, x1 = sorted(out[[0, 2]])
         y0, y1 = sorted(out[[1, 3]])
         return np.array([x0, y0, x1, y1]), out[4:6] - 0.5
 
-    def refine_box(self, pixels: np.ndarray, box: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def refine_box(self, pixels: np.ndarray, box: np.ndarray, class_name: str | None = None
+                   ) -> tuple[np.ndarray, np.ndarray]:
         """`refine` for a pixel-edge box in a whole uint8 image."""
         reg = input_region(np.asarray(box, np.float64), pixels.shape[:2])
-        return self.refine(pixels[reg[1]:reg[3], reg[0]:reg[2]], reg)
+        return self.refine(pixels[reg[1]:reg[3], reg[0]:reg[2]], reg, class_name)
 
 
 def setting(params, shape: str) -> str:

@@ -75,9 +75,13 @@ class CropNet:
         self.input_name = self.session.get_inputs()[0].name
         self.path = path
 
-    def run(self, maps: np.ndarray) -> np.ndarray:
-        """The model's numbers for one (3, S, S) input."""
-        out = np.asarray(self.session.run(None, {self.input_name: maps[None]})[0], np.float64).reshape(-1)
+    def run(self, maps: np.ndarray, extra: dict[str, np.ndarray] | None = None) -> np.ndarray:
+        """The model's numbers for one (3, S, S) input (and the model's other inputs, batch of one, in
+        `extra`)."""
+        feed = {self.input_name: maps[None]}
+        if extra:
+            feed.update(extra)
+        out = np.asarray(self.session.run(None, feed)[0], np.float64).reshape(-1)
         if out.size != self.n_out or not np.isfinite(out).all():
             raise ValueError(f"{self.what} model {self.path.name} gave {out[:8]} instead of {self.n_out} numbers")
         return out

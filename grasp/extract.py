@@ -403,6 +403,17 @@ pixel or so. The fit in the refined box beat the refiner's own centroid (8.93) a
 worse medians. Irregular time 1.25 -> 2.06 ms median, all shapes 1.10x (seed 5000, `--repeat 3`).
 The README ("Box refiners") has the tables.
 
+Class input, second pass, refiner's point (session 22): the irregular refiner now takes the detector's
+class (`class_name`, `box_refiner_class`): a box over chopsticks across a fish dish is one crop for two
+detections. Alone it moved nothing in the grasp code (pooled detector-box p95 7.72 -> 8.07). With it,
+its centroid became the better grasp point where the fit doubts (`irregular_refiner_point_below` 0.8:
+a fit that scores 0.8 or more keeps its point, since on drawn leaves unlike the generator's the
+centroid was 4-5 px off and the fit 0.2), and a second pass from its own answer when the first moved a
+side by more than 2 grid cells helps (`irregular_second_pass_cells`: a chopstick pair's truth box can
+reach past the first input region). Irregular p95 with detector boxes: held out 7.70 -> 6.88, pooled
+7.72 -> 6.60 (-2.37 to -0.32); truth boxes 5.93 -> 6.05. With session 21's refiner both rules made it
+worse. README ("Box refiners") has the alternatives.
+
 Square box refiner (session 21, `square_box_refiner_model`): the same network trained on squares.
 Detector boxes, square median / p95: held out 0.90 / 6.16 -> 0.80 / 5.70, all eight ranges 0.87 /
 6.24 -> 0.80 / 5.90 (p95 change -1.68 to +0.34); truth boxes worse (eight ranges 4.22 -> 4.91).
@@ -555,6 +566,7 @@ def extract_grasp_geometry(
     camera: CameraIntrinsics | None = None,
     cam_to_robot: np.ndarray | None = None,
     params: GraspParams | None = None,
+    class_name: str | None = None,
 ) -> tuple[Grasp, GraspGeometry | None]:
     """As `extract_grasp`, also returning the fitted dish geometry (None when the grasp failed)."""
     shape = ShapeType.parse(shape)
@@ -584,8 +596,9 @@ def extract_grasp_geometry(
         if min(bx2 - bx1, by2 - by1) < p.min_box_px:
             return Grasp.failed(shape, "box too small"), None
         refiner = box_refiner.setting(p, shape.value)
+        refined_point = None
         if refiner:
-            x1, y1, x2, y2 = _refined_box(img, box, refiner, shape.value, p)
+            (x1, y1, x2, y2), refined_point = _refined_box(img, box, refiner, shape.value, p, class_name)
             if p.reject_cut_off and touches_border((x1, y1, x2, y2), (H, W), m):
                 return Grasp.failed(shape, CUT_OFF_REASON), None
             bx1, by1, bx2, by2 = max(x1, 0.0), max(y1, 0.0), min(x2, W - 1.0), min(y2, H - 1.0)
@@ -607,12 +620,15 @@ def extract_grasp_geometry(
         return Grasp.failed(shape, f"grasp extraction error: {type(e).__name__}: {str(e).strip()[:120]}"), None
 
     u, v = float(fit.point[0]) + cx0, float(fit.point[1]) + cy0
+    quality = min(max(float(fit.score), 0.0), 1.0) if not math.isnan(fit.score) else None
+    if refined_point is not None and shape is ShapeType.IRREGULAR and (quality or 0.0) < p.irregular_refiner_point_below:
+        u, v = float(refined_point[0]), float(refined_point[1])
+        fit.note = "box refiner's centroid" + (f" (yaw from the {fit.note})" if fit.note else "")
     if p.reject_cut_off and p.square_cut_overshoot_px > 0 and shape is ShapeType.SQUARE:
         if _overshoot(fit, cx0, cy0, W, H) > p.square_cut_overshoot_px:
             return Grasp.failed(shape, CUT_OFF_REASON), None
     if not (math.isfinite(u) and math.isfinite(v) and math.isfinite(fit.yaw_deg)) or not (-1 <= u <= W and -1 <= v <= H):
         return Grasp.failed(shape, "grasp point outside the image"), None
-    quality = min(max(float(fit.score), 0.0), 1.0) if not math.isnan(fit.score) else None
     if p.min_quality > 0 and (quality or 0.0) < p.min_quality:
         reason = f"doubtful fit: quality {quality or 0.0:.2f} < min_quality {p.min_quality:g}"
         return Grasp(shape=shape, ok=False, reason=reason, quality=quality), None
@@ -638,25 +654,39 @@ def touches_border(box: Sequence[float], hw: tuple[int, int], margin: float) -> 
     return bool(box[0] <= margin or box[1] <= margin or box[2] >= W - 1 - margin or box[3] >= H - 1 - margin)
 
 
-def _refined_box(img: np.ndarray, box: np.ndarray, model: str, shape: str, p: GraspParams) -> list[float]:
-    """The box refiner's box in the caller's convention (the refiner works on pixel edges); the given
-    box when the refined one is too far from it (`box_refiner_min_iou`), or when the given box is near
-    the image border and the refined one does not reach it (`box_refiner_border_px`). The refiner's own
-    centroid is not used: the fit in the refined box was better (README, "Box refiners")."""
+def _refined_box(img: np.ndarray, box: np.ndarray, model: str, shape: str, p: GraspParams,
+                 class_name: str | None) -> tuple[list[float], np.ndarray | None]:
+    """The box refiner's box in the caller's convention (the refiner works on pixel edges) and its
+    centroid (pixel centres); the given box and None when the refined one is too far from it
+    (`box_refiner_min_iou`), or when the given box is near the image border and the refined one does
+    not reach it (`box_refiner_border_px`). An irregular box that the first pass moved far is refined
+    again from the answer (`irregular_second_pass_cells`)."""
     half = 0.0 if p.box_pixel_edges else 0.5
     given = box + half
     H, W = img.shape[:2]
     reg = box_refiner.input_region(given, (H, W))
-    b, _ = box_refiner.load(model, shape).refine(_to_u8(img[reg[1]:reg[3], reg[0]:reg[2]]), reg)
+    name = class_name if p.box_refiner_class else None
+    net = box_refiner.load(model, shape)
+    b, centroid = net.refine(_to_u8(img[reg[1]:reg[3], reg[0]:reg[2]]), reg, name)
+    cells = p.irregular_second_pass_cells
+    if shape == "irregular" and cells >= 0:
+        cell = np.array([reg[2] - reg[0], reg[3] - reg[1]] * 2) / box_refiner.GRID_CELLS
+        if (np.abs(b - given) / cell).max() > cells:
+            # A box that far off may have left part of the dish outside the first input region (a
+            # chopstick pair's box that snapped to the bowl under it); the region around the answer holds it.
+            reg = box_refiner.input_region(b, (H, W))
+            b2, c2 = net.refine(_to_u8(img[reg[1]:reg[3], reg[0]:reg[2]]), reg, name)
+            if box_iou(b2, given)[0, 0] >= p.box_refiner_min_iou:  # else the first answer stands
+                b, centroid = b2, c2
     if box_iou(b, given)[0, 0] < p.box_refiner_min_iou:
-        return box.tolist()
+        return box.tolist(), None
     if min(given[0], given[1], W - given[2], H - given[3]) <= p.box_refiner_border_px:
         # The refiners never saw a dish cut by the border: on such a crop they answer a smaller, whole
         # dish, which would pass the border check (and the square overshoot check). Near the border the
         # refined box only decides whether the dish is cut off (it reaches the border); else the given box.
         if not touches_border(b - half, (H, W), p.border_margin_px):
-            return box.tolist()
-    return (b - half).tolist()
+            return box.tolist(), None
+    return (b - half).tolist(), centroid
 
 
 def _overshoot(fit: "_shapes.ShapeFit", cx0: float, cy0: float, W: int, H: int) -> float:
@@ -768,6 +798,7 @@ def extract_grasp(
     camera: CameraIntrinsics | None = None,
     cam_to_robot: np.ndarray | None = None,
     params: GraspParams | None = None,
+    class_name: str | None = None,
 ) -> Grasp:
     """The grasp for one detection box.
 
@@ -777,9 +808,12 @@ def extract_grasp(
     (uint16 in camera.depth_scale units, default millimetres, 0 = hole; or
     float metres). camera: intrinsics for camera-frame XYZ. cam_to_robot:
     4x4 camera-to-robot transform for robot-frame XYZ. params: tuning
-    (`GraspParams`). Never raises on bad data: see the module docstring.
+    (`GraspParams`). class_name: the detector's class of the box, which the
+    shipped irregular box refiner uses to tell which dish the box is meant to
+    be where dishes overlap (optional: without it the refiner guesses from
+    the crop). Never raises on bad data: see the module docstring.
     """
-    return extract_grasp_geometry(image, box_xyxy, shape, depth, camera, cam_to_robot, params)[0]
+    return extract_grasp_geometry(image, box_xyxy, shape, depth, camera, cam_to_robot, params, class_name)[0]
 
 
 def _shape_for(shapes: "Sequence[ShapeType | str] | dict", cid: int) -> ShapeType:
@@ -802,8 +836,10 @@ def extract_grasps_geometry(
     """As `extract_grasps`, also returning each detection's `GraspGeometry` (for `plan_picks`)."""
     grasps, geoms = [], []
     for i in range(len(detections)):
+        cid = int(detections.class_id[i])
+        name = detections.names[cid] if 0 <= cid < len(detections.names) else None
         g, geo = extract_grasp_geometry(
-            image, detections.xyxy[i], _shape_for(shapes, int(detections.class_id[i])), depth, camera, cam_to_robot, params
+            image, detections.xyxy[i], _shape_for(shapes, cid), depth, camera, cam_to_robot, params, name
         )
         grasps.append(g)
         geoms.append(geo)

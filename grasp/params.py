@@ -208,6 +208,22 @@ class GraspParams:
     such ONNX model, or "" (the box as given). Only with use_fallbacks."""
     square_box_refiner_model: str = "shipped"
     """The same for square dishes ("shipped": weights/grasp-box-refiner-square.onnx)."""
+    box_refiner_class: bool = True
+    """Give a refiner that takes the detector's class (`box_refiner`, "class" input) the detection's
+    class name; False: none (zeros, as for a class the model does not know)."""
+    irregular_second_pass_cells: float = 2.0
+    """The irregular refiner runs a second time, on its own box, when its first answer moved a side of
+    the given box by more than this many of its 32 grid cells (a box that was far off: the dish may
+    reach past the first input region); a negative value: never. Pooled over the eight benchmark
+    ranges about a quarter of the irregular boxes get the second pass (README, "Box refiners")."""
+    irregular_refiner_point_below: float = 0.8
+    """An irregular dish's grasp point is the box refiner's centroid output (of its last pass) when the
+    fit in the refined box scores below this, and the refined box was taken; a fit that scores this or
+    more keeps its own point (a clean outline is right on any dish; the refiner learned synthetic
+    ones, and on drawn leaves unlike them its centroid was 4 px off). The fit still gives the yaw,
+    the extents and the outline. With the detector's class the refiner's centroid is the closer one
+    (pooled over the eight benchmark ranges, p95 6.70 px against 7.41 for the fit in the same boxes;
+    README, "Box refiners"). 0: never; above 1: always."""
     box_refiner_border_px: float = 8.0
     """A box with a side within this many pixels of the image border is fitted as given, unless the
     refined box reaches the border (then the dish is refused as cut off). The refiners were trained on

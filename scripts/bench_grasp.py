@@ -42,7 +42,9 @@ never used to choose a value.
 Boxes come from the scene's ground-truth visible boxes, optionally jittered by
 up to --jitter px per coordinate to mimic a detector, or from a detector with
 --model MODEL.onnx (detections matched to the truth by IoU >= 0.5; unmatched
-truth counts as a miss of the detector, not of grasp extraction, and is left out).
+truth counts as a miss of the detector, not of grasp extraction, and is left out). Each box goes
+with its class name (`extract_grasp(..., class_name=)`, for a box refiner with a class input): the
+truth's with truth boxes, the detector's with --model.
 
     .venv/bin/python scripts/bench_grasp.py --scenes 300 --jitter 2
     .venv/bin/python scripts/bench_grasp.py --scenes 300 --json results.json
@@ -90,8 +92,9 @@ def _render(seed: int, imgsz: int, cache: str | None = None):
     if path:
         import pickle
 
-        with open(path, "wb") as fh:
-            pickle.dump(sc, fh)
+        from edgegrasp.fileio import atomic_write_bytes
+
+        atomic_write_bytes(path, pickle.dumps(sc))  # two runs may share a cache: no half-written pickles
     return sc
 
 
@@ -105,11 +108,13 @@ class ModelBoxes:
             sys.exit(f"--model needs edgegrasp.runtime.detector: {e}")
         self.det = Detector(path, tta=tta, **({} if vote_iou is None else {"vote_iou": vote_iou}))
 
-    def boxes_for(self, image_rgb: np.ndarray, truth_boxes: list[np.ndarray]) -> list[np.ndarray | None]:
-        """One detector box per truth box (greedy IoU >= 0.5 matching), None where missed."""
+    def boxes_for(self, image_rgb: np.ndarray, truth_boxes: list[np.ndarray]) -> tuple[list, list]:
+        """One detector box per truth box (greedy IoU >= 0.5 matching), None where missed; and the
+        detector's class name of each."""
         dets = self.det.detect(image_rgb, color="rgb")
         used: set[int] = set()
         out: list[np.ndarray | None] = []
+        names: list[str | None] = []
         for tb in truth_boxes:
             best, bi = 0.5, None
             for k in range(len(dets)):
@@ -120,10 +125,12 @@ class ModelBoxes:
                     best, bi = v, k
             if bi is None:
                 out.append(None)
+                names.append(None)
             else:
                 used.add(bi)
                 out.append(dets.xyxy[bi].astype(np.float64))
-        return out
+                names.append(dets.class_name(bi))
+        return out, names
 
 
 def _seed_starts(spec: "str | int") -> list[int]:
@@ -176,11 +183,11 @@ def _variant_b(args: argparse.Namespace, params: GraspParams):
     return None
 
 
-def _run_b(variant, sc, box, shape, cam):
+def _run_b(variant, sc, box, shape, cam, cname):
     """Setting B's grasp for one detection and its time (ms)."""
     with variant[1]():
         t0 = time.perf_counter()
-        g = extract_grasp(sc.image, box, shape, depth=sc.depth_mm, camera=cam, params=variant[0])
+        g = extract_grasp(sc.image, box, shape, depth=sc.depth_mm, camera=cam, params=variant[0], class_name=cname)
         return g, (time.perf_counter() - t0) * 1000.0
 
 
@@ -207,8 +214,8 @@ def run(args: argparse.Namespace) -> dict:
         cam = CameraIntrinsics.from_dict(sc.camera.to_dict())
         objs = sc.objects
         tboxes = [np.asarray(o.bbox, np.float64) for o in objs]
-        boxes = model.boxes_for(sc.image, tboxes) if model else [b.copy() for b in tboxes]
-        for oi, (o, box) in enumerate(zip(objs, boxes)):
+        boxes, names = model.boxes_for(sc.image, tboxes) if model else ([b.copy() for b in tboxes], [o.name for o in objs])
+        for oi, (o, box, cname) in enumerate(zip(objs, boxes, names)):
             if box is None:
                 continue
             if model is None and args.jitter > 0:
@@ -217,14 +224,14 @@ def run(args: argparse.Namespace) -> dict:
                 continue
             if not o.fully_visible:
                 cut["n"] += 1
-                g = extract_grasp(sc.image, box, o.shape, depth=sc.depth_mm, camera=cam, params=params)
+                g = extract_grasp(sc.image, box, o.shape, depth=sc.depth_mm, camera=cam, params=params, class_name=cname)
                 cut["rejected"] += int((not g.ok) and g.reason == CUT_OFF_REASON)
                 continue
             if o.occluded_fraction > args.max_occluded:
                 continue
             if _touches_border(box, sc.image.shape, params):
                 # inside the image but touching its border: refused by design (GraspParams.reject_cut_off)
-                g = extract_grasp(sc.image, box, o.shape, params=params)
+                g = extract_grasp(sc.image, box, o.shape, params=params, class_name=cname)
                 cut["touching"] += 1
                 cut["touching_rejected"] += int((not g.ok) and g.reason == CUT_OFF_REASON)
                 continue
@@ -238,17 +245,17 @@ def run(args: argparse.Namespace) -> dict:
             timed += 1
             for _ in range(max(1, args.repeat)):  # the fastest of --repeat runs: less sensitive to other load
                 if b_first:
-                    gb, ms_b = _run_b(variant, sc, box, o.shape, cam)
+                    gb, ms_b = _run_b(variant, sc, box, o.shape, cam, cname)
                     db = min(db, ms_b)
                 t0, c0 = time.perf_counter(), time.process_time()
-                g = extract_grasp(sc.image, box, o.shape, depth=sc.depth_mm, camera=cam, params=params)
+                g = extract_grasp(sc.image, box, o.shape, depth=sc.depth_mm, camera=cam, params=params, class_name=cname)
                 ms = (time.perf_counter() - t0) * 1000.0
                 dc = min(dc, (time.process_time() - c0) * 1000.0)
                 dt = min(dt, ms)
                 if first is None and not b_first:  # with B first, A's first run would find everything warm
                     first = ms
                 if variant is not None and not b_first:
-                    gb, ms_b = _run_b(variant, sc, box, o.shape, cam)
+                    gb, ms_b = _run_b(variant, sc, box, o.shape, cam, cname)
                     db = min(db, ms_b)
             st = stats[o.shape]
             st["ms"].append(dt)
@@ -308,7 +315,7 @@ def run(args: argparse.Namespace) -> dict:
             "scenes": args.scenes, "seed": seeds[0] if len(seeds) == 1 else seeds, "imgsz": args.imgsz, "jitter": args.jitter,
             "model": args.model, "vote_iou": args.vote_iou, "tta": args.tta, "max_occluded": args.max_occluded, "cv_threads": cv2.getNumThreads(),
             "repeat": args.repeat, "ci_resamples": args.ci, "kernels": "numba" if kernels.COMPILED else "numpy",
-            "compare": args.compare or ("numpy kernels" if args.compare_numpy else None),
+            "params": args.params, "compare": args.compare or ("numpy kernels" if args.compare_numpy else None),
         },
         "targets": TARGETS,
         "rows": rows,

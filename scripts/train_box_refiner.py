@@ -46,7 +46,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from train_grasp_centroid import d4, d4_point, export, fit  # noqa: E402
 
 from edgegrasp.datasets.dataset import box_iou  # noqa: E402
-from edgegrasp.fileio import atomic_write_text  # noqa: E402
+from edgegrasp.fileio import atomic_path, atomic_write_text  # noqa: E402
 from edgegrasp.grasp import box_refiner as br  # noqa: E402
 
 S = br.INPUT_PX
@@ -90,8 +90,8 @@ def centroid_target(o) -> np.ndarray:
 
 def scene_samples(args: tuple) -> list[tuple]:
     """The samples of one scene: (maps, target, scale, truth diagonal, dish name, kind, the detector
-    box's largest side error px); kind 0 is the detector's box, 1 a moved copy of it, 2 the truth box
-    moved by up to 1.5 px."""
+    box's largest side error px, the detector's class name); kind 0 is the detector's box, 1 a moved
+    copy of it, 2 the truth box moved by up to 1.5 px."""
     global _DETECTOR
     seed, detector, shapes, imgsz, train = args
     if _DETECTOR is None:
@@ -119,6 +119,7 @@ def scene_samples(args: tuple) -> list[tuple]:
             continue
         used.add(bi)
         db = dets.xyxy[bi].astype(np.float64)
+        det_class = dets.names[int(dets.class_id[bi])]
         cen = centroid_target(o)
         boxes = [(0, db)]
         if train:
@@ -127,11 +128,13 @@ def scene_samples(args: tuple) -> list[tuple]:
         for kind, b in boxes:
             s = _sample(sc.image, b, tb, cen)
             if s is not None:
-                out.append((*s, float(math.hypot(tb[2] - tb[0], tb[3] - tb[1])), o.name, kind, float(np.abs(db - tb).max())))
+                out.append((*s, float(math.hypot(tb[2] - tb[0], tb[3] - tb[1])), o.name, kind, float(np.abs(db - tb).max()), det_class))
     return out
 
 
 def make_set(seed0: int, n: int, detector: str, shapes: tuple, imgsz: int, workers: int, train: bool) -> dict:
+    """The samples of scenes seed0 .. seed0 + n - 1 as arrays; the maps as float16 (standardised
+    values of a few units: half the memory of 80 k samples, 2 GB, at no cost to the fit)."""
     jobs = [(s, detector, shapes, imgsz, train) for s in range(seed0, seed0 + n)]
     if workers > 1:
         with Pool(workers) as pool:
@@ -141,13 +144,33 @@ def make_set(seed0: int, n: int, detector: str, shapes: tuple, imgsz: int, worke
     if not rows:
         sys.exit(f"no {'/'.join(shapes)} dishes found in scenes {seed0}..{seed0 + n - 1}")
     return {
-        "x": np.stack([r[0] for r in rows]), "y": np.stack([r[1] for r in rows]), "scale": np.stack([r[2] for r in rows]),
+        "x": np.stack([r[0] for r in rows]).astype(np.float16), "y": np.stack([r[1] for r in rows]), "scale": np.stack([r[2] for r in rows]),
         "diag": np.array([r[3] for r in rows], np.float32), "name": np.array([r[4] for r in rows]),
         "kind": np.array([r[5] for r in rows]), "det_err": np.array([r[6] for r in rows], np.float32),
+        "det_class": np.array([r[7] for r in rows]),
     }  # fmt: skip
 
 
-def build_net():
+def cached_set(cache: Path | None, seed0: int, n: int, detector: str, shapes: tuple, imgsz: int, workers: int,
+               train: bool) -> dict:
+    """`make_set`, kept in `cache` (maps as float16) and reused when the same set is asked for again."""
+    if cache is None:
+        return make_set(seed0, n, detector, shapes, imgsz, workers, train)
+    path = cache / f"{'-'.join(shapes)}_{Path(detector).stem}_{imgsz}_{seed0}_{n}_{int(train)}.npz"
+    if path.is_file():
+        with np.load(path) as z:
+            return {k: z[k] for k in z.files}
+    d = make_set(seed0, n, detector, shapes, imgsz, workers, train)
+    with atomic_path(path) as tmp:
+        with open(tmp, "wb") as fh:
+            np.savez(fh, **d)
+    return d
+
+
+def build_net(n_classes: int = 0):
+    """HeatNet; with `n_classes`, also conditioned on the detector's class (a one-hot vector, zeros
+    for a class it was not trained on): the class scales and shifts the 2-D features' channels (FiLM)
+    and joins the 1-D heads' input."""
     import torch
     import torch.nn as nn
     import torch.nn.functional as F
@@ -170,21 +193,43 @@ def build_net():
             return (F.softmax(self.net(f), -1) * self.pos).sum(-1)
 
     class HeatNet(nn.Module):
-        def __init__(self, c=(16, 24, 32, 48)) -> None:
+        def __init__(self, c=(16, 24, 32, 48), k: int = 0) -> None:
             super().__init__()
+            self.k = k
             self.stem, self.a = cbr(3, c[0], 2), cbr(c[0], c[1])
             self.b, self.d = cbr(c[1], c[2]), cbr(c[2], c[3])
-            self.hx, self.hy = Head1D(2 * c[1] + c[3], S // 2), Head1D(2 * c[1] + c[3], S // 2)
+            cin = 2 * c[1] + c[3] + k
+            self.hx, self.hy = Head1D(cin, S // 2), Head1D(cin, S // 2)
+            if k:
+                self.film_a, self.film_d = nn.Linear(k, 2 * c[1]), nn.Linear(k, 2 * c[3])
 
-        def forward(self, x):
+        @staticmethod
+        def _film(f, film, cls):
+            g, b = film(cls).chunk(2, 1)
+            return f * (1 + g[:, :, None, None]) + b[:, :, None, None]
+
+        def forward(self, x, cls=None):
             A = self.a(self.stem(x))  # 1/2 of the input: where the sides are found
             D = self.d(F.max_pool2d(self.b(F.max_pool2d(A, 2)), 2))  # 1/8: which dish, its context
-            fx = torch.cat([A.amax(2), A.mean(2), F.interpolate(D.mean(2), scale_factor=4, mode="nearest")], 1)
-            fy = torch.cat([A.amax(3), A.mean(3), F.interpolate(D.mean(3), scale_factor=4, mode="nearest")], 1)
-            px, py = self.hx(fx), self.hy(fy)
+            if self.k:
+                A, D = self._film(A, self.film_a, cls), self._film(D, self.film_d, cls)
+            fx = [A.amax(2), A.mean(2), F.interpolate(D.mean(2), scale_factor=4, mode="nearest")]
+            fy = [A.amax(3), A.mean(3), F.interpolate(D.mean(3), scale_factor=4, mode="nearest")]
+            if self.k:
+                c = cls[:, :, None].expand(-1, -1, S // 2)
+                fx, fy = fx + [c], fy + [c]
+            px, py = self.hx(torch.cat(fx, 1)), self.hy(torch.cat(fy, 1))
             return torch.stack([px[:, 0], py[:, 0], px[:, 1], py[:, 1], px[:, 2], py[:, 2]], 1)
 
-    return HeatNet()
+    return HeatNet(k=n_classes)
+
+
+def one_hot(det_class: np.ndarray, classes: list[str]) -> np.ndarray:
+    """(N, len(classes)) float32 one-hot rows of the detector's class names; zeros for other names."""
+    out = np.zeros((len(det_class), len(classes)), np.float32)
+    for j, name in enumerate(classes):
+        out[det_class == name, j] = 1.0
+    return out
 
 
 def d4_target(y, g: int):
@@ -203,29 +248,45 @@ def errors_px(out, y, scale):
     return side, torch.sqrt((((out[:, 4:] - y[:, 4:]) * scale) ** 2).sum(1) + 1e-9)
 
 
-def train(tr: dict, epochs: int, lr: float, batch: int, log) -> "object":
+def train(tr: dict, epochs: int, lr: float, batch: int, log, classes: list[str] | None = None,
+          class_dropout: float = 0.15) -> "object":
+    """The trained net; with `classes`, conditioned on the detector's class, which is hidden (zeros)
+    from a `class_dropout` share of each batch so that the net also answers without one."""
     import torch
 
     torch.manual_seed(0)
-    net = build_net()
+    net = build_net(len(classes or ()))
     x, y, sc, dg = (torch.from_numpy(tr[k]) for k in ("x", "y", "scale", "diag"))
+    cls = torch.from_numpy(one_hot(tr["det_class"], classes)) if classes else None
 
     def batch_loss(idx, g: int):
         s = sc[idx][:, [1, 0]] if g & 4 else sc[idx]
-        side, cen = errors_px(net(d4(x[idx], g)), d4_target(y[idx], g), s)
+        xb = d4(x[idx].float(), g)
+        if cls is None:
+            out = net(xb)
+        else:
+            keep = (torch.rand(len(idx)) >= class_dropout).float()[:, None]
+            out = net(xb, cls[idx] * keep)
+        side, cen = errors_px(out, d4_target(y[idx], g), s)
         pct = torch.cat([side, cen[:, None]], 1) * (100.0 / dg[idx][:, None])
         return torch.nn.functional.huber_loss(pct, torch.zeros_like(pct), delta=1.0)
 
     return fit(net, len(x), batch_loss, epochs, lr, batch, log)
 
 
-def evaluate(net, va: dict) -> dict:
+def evaluate(net, va: dict, classes: list[str] | None = None, with_class: bool = True) -> dict:
     """Per dish name: the largest side error (px) of the detector's boxes and of the refined ones, and
-    the refined centroid's px error (median, p95)."""
+    the refined centroid's px error (median, p95); a class-conditioned net is given the detector's
+    class (`with_class`) or none."""
     import torch
 
+    x = torch.from_numpy(va["x"]).float()
     with torch.no_grad():
-        out = net(torch.from_numpy(va["x"]))
+        if classes:
+            c = torch.from_numpy(one_hot(va["det_class"], classes))
+            out = net(x, c if with_class else torch.zeros_like(c))
+        else:
+            out = net(x)
     side, cen = errors_px(out, torch.from_numpy(va["y"]), torch.from_numpy(va["scale"]))
     ref, cen = side.max(1).values.numpy(), cen.numpy()
     out_stats = {}
@@ -234,6 +295,29 @@ def evaluate(net, va: dict) -> dict:
         out_stats[name] = {"n": int(m.sum()), "detector_side_px": _stats(va["det_err"][m]),
                            "refined_side_px": _stats(ref[m]), "centroid_px": _stats(cen[m])}  # fmt: skip
     return out_stats
+
+
+def export_refiner(net, path: Path, classes: list[str] | None) -> None:
+    """The refiner as ONNX, written atomically: input "maps" (N, 3, S, S), and with `classes` also
+    "class" (N, len(classes)) one-hot with the class names in the metadata ("classes", JSON)."""
+    if not classes:
+        export(net, path, S, "box")
+        return
+    import warnings
+
+    import onnx
+    import torch
+
+    with atomic_path(path) as tmp, warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        torch.onnx.export(
+            net, (torch.zeros(1, 3, S, S), torch.zeros(1, len(classes))), str(tmp), dynamo=False, opset_version=17,
+            do_constant_folding=True, input_names=["maps", "class"], output_names=["box"],
+            dynamic_axes={"maps": {0: "n"}, "class": {0: "n"}, "box": {0: "n"}},
+        )  # fmt: skip
+        m = onnx.load(str(tmp))
+        onnx.helper.set_model_props(m, {br.CLASSES_KEY: json.dumps(list(classes))})
+        onnx.save(m, str(tmp))
 
 
 def _stats(px: np.ndarray) -> dict:
@@ -256,6 +340,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--imgsz", type=int, default=416)
     ap.add_argument("--workers", type=int, default=max(1, min(2, os.cpu_count() or 1)))
     ap.add_argument("--out", type=Path, help="default: the shipped file of the one shape type in --shapes")
+    ap.add_argument("--no-class", dest="class_input", action="store_false",
+                    help="no class input (the detector's class, one-hot over the classes of --shapes)")
+    ap.add_argument("--class-dropout", type=float, default=0.15, help="share of samples shown without their class")
+    ap.add_argument("--cache", type=Path, help="folder to keep the collected sample sets in (reused when there)")
     a = ap.parse_args(argv)
     if not (a.seed + a.scenes <= a.val_seed or a.val_seed + a.val_scenes <= a.seed):
         sys.exit("--seed and --val-seed ranges overlap")
@@ -266,21 +354,28 @@ def main(argv: list[str] | None = None) -> int:
         a.out = WEIGHTS_DIR / br.SHIPPED[shapes[0]]
     log = lambda s: print(s, flush=True)  # noqa: E731
     t0 = time.time()
-    tr = make_set(a.seed, a.scenes, a.detector, shapes, a.imgsz, a.workers, True)
-    va = make_set(a.val_seed, a.val_scenes, a.detector, shapes, a.imgsz, a.workers, False)
+    tr = cached_set(a.cache, a.seed, a.scenes, a.detector, shapes, a.imgsz, a.workers, True)
+    va = cached_set(a.cache, a.val_seed, a.val_scenes, a.detector, shapes, a.imgsz, a.workers, False)
     log(f"{len(tr['x'])} training samples, {len(va['x'])} validation dishes ({time.time() - t0:.0f} s)")
     import torch
 
+    from edgegrasp.synth.render import BY_NAME, NAMES
+
+    classes = [n for n in NAMES if BY_NAME[n].shape.value in shapes] if a.class_input else None
     torch.set_num_threads(max(1, a.workers))
-    net = train(tr, a.epochs, a.lr, a.batch, log)
-    val = evaluate(net, va)
+    net = train(tr, a.epochs, a.lr, a.batch, log, classes, a.class_dropout)
+    val = evaluate(net, va, classes)
     log("validation: " + json.dumps(val["all"]))
-    export(net, a.out, S, "box")
+    record_val = {"seeds": [a.val_seed, a.val_seed + a.val_scenes - 1], "detector_boxes": val}
+    if classes:
+        record_val["detector_boxes_no_class"] = evaluate(net, va, classes, with_class=False)
+        log("validation without the class: " + json.dumps(record_val["detector_boxes_no_class"]["all"]))
+    export_refiner(net, a.out, classes)
     record = {
         "model": a.out.name, "input_px": S, "margin": br.MARGIN, "detector": Path(a.detector).name, "shapes": list(shapes),
+        "classes": classes, "class_dropout": a.class_dropout if classes else None,
         "train": {"seeds": [a.seed, a.seed + a.scenes - 1], "samples": int(len(tr["x"]))},
-        "epochs": a.epochs, "lr": a.lr, "batch": a.batch,
-        "val": {"seeds": [a.val_seed, a.val_seed + a.val_scenes - 1], "detector_boxes": val},
+        "epochs": a.epochs, "lr": a.lr, "batch": a.batch, "val": record_val,
         "seconds": round(time.time() - t0),
     }  # fmt: skip
     atomic_write_text(a.out.with_suffix(".json"), json.dumps(record, indent=1) + "\n")

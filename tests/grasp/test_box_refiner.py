@@ -4,6 +4,8 @@ which shapes), and bad model files."""
 
 from __future__ import annotations
 
+import json
+import sys
 from pathlib import Path
 
 import cv2
@@ -144,7 +146,9 @@ def test_refined_box_at_the_border_is_cut_off_and_inside_it_is_fitted(tmp_path: 
     inner = _constant_model(tmp_path / "inner.onnx", [-0.82, -0.94, 0.92, 1.0, 0.2, -0.2])
     refined = br.from_grid([-0.82, -0.94, 0.92, 1.0], br.input_region(box, img.shape))
     assert refined[0] < 50 and refined[2] > 110 and refined[1] < 40 and refined[3] > 70  # it holds the dish
-    a = extract_grasp(img, box, "irregular", params=GraspParams(irregular_box_refiner_model=str(inner)))
+    as_box = GraspParams(irregular_box_refiner_model=str(inner), irregular_second_pass_cells=-1,
+                         irregular_refiner_point_below=0.0)  # the fit's own point, in the box of one pass
+    a = extract_grasp(img, box, "irregular", params=as_box)
     b = extract_grasp(img, refined, "irregular", params=GraspParams(irregular_box_refiner_model=""))
     c = extract_grasp(img, box, "irregular", params=GraspParams(irregular_box_refiner_model=""))
     assert a.ok and (a.u, a.v, a.yaw_deg) == pytest.approx((b.u, b.v, b.yaw_deg))
@@ -203,3 +207,142 @@ def test_missing_or_wrong_model_is_a_clear_error(tmp_path: Path) -> None:
     assert br.setting(GraspParams(square_box_refiner_model=str(missing)), "irregular") == "shipped"
     assert br.setting(GraspParams(use_fallbacks=False), "square") == ""
     assert br.setting(GraspParams(), "circle") == ""
+
+
+def _class_model(path: Path, classes: list[str] | None, base: list[float], per_class: list[list[float]],
+                 n_class: int | None = None) -> Path:
+    """A refiner model with a class input: it answers `base` plus the row of `per_class` of the one-hot
+    class, for every crop; `classes` go into its metadata (None: no metadata)."""
+    from onnx import TensorProto, helper, numpy_helper, save
+
+    S, K = br.INPUT_PX, n_class or len(per_class)
+    x = helper.make_tensor_value_info("maps", TensorProto.FLOAT, ["n", 3, S, S])
+    c = helper.make_tensor_value_info("class", TensorProto.FLOAT, ["n", K])
+    y = helper.make_tensor_value_info("box", TensorProto.FLOAT, ["n", 6])
+    inits = [numpy_helper.from_array(np.zeros((3 * S * S, 6), np.float32), "w"),
+             numpy_helper.from_array(np.asarray(base, np.float32), "b"),
+             numpy_helper.from_array(np.asarray(per_class, np.float32).reshape(K, 6), "wc")]
+    nodes = [helper.make_node("Flatten", ["maps"], ["f"]), helper.make_node("Gemm", ["f", "w", "b"], ["m"]),
+             helper.make_node("MatMul", ["class", "wc"], ["k"]), helper.make_node("Add", ["m", "k"], ["box"])]
+    model = helper.make_model(helper.make_graph(nodes, "by-class", [x, c], [y], initializer=inits),
+                              opset_imports=[helper.make_opsetid("", 17)])
+    if classes is not None:
+        helper.set_model_props(model, {br.CLASSES_KEY: json.dumps(classes)})
+    save(model, str(path))
+    return path
+
+
+def test_a_class_input_gets_the_one_hot_class_and_zeros_without_one(tmp_path: Path) -> None:
+    # two classes whose answers are two different boxes inside the input region
+    base = [0, 0, 0, 0, 0, 0]
+    per_class = [[-0.6, -0.6, 0.6, 0.6, 0.1, 0.1], [-0.3, -0.3, 0.3, 0.3, -0.1, -0.1]]
+    net = br.BoxRefiner(_class_model(tmp_path / "c.onnx", ["fish-dish", "chopsticks"], base, per_class))
+    assert net.classes == ("fish-dish", "chopsticks")
+    np.testing.assert_array_equal(net.class_input("chopsticks"), [[0, 1]])
+    np.testing.assert_array_equal(net.class_input("round-plate"), [[0, 0]])
+    np.testing.assert_array_equal(net.class_input(None), [[0, 0]])
+    img = np.full((200, 200, 3), 90, np.uint8)
+    box = np.array([60.0, 60.0, 140.0, 140.0])
+    reg = br.input_region(box, img.shape[:2])
+    for name, row in (("fish-dish", 0), ("chopsticks", 1)):
+        got, _ = net.refine_box(img, box, name)
+        np.testing.assert_allclose(got, br.from_grid(per_class[row][:4], reg), atol=1e-4)
+    got, _ = net.refine_box(img, box, "spoon")  # a class it was not trained on: zeros, the base answer
+    np.testing.assert_allclose(got, br.from_grid([0, 0, 0, 0], reg), atol=1e-4)
+
+
+def test_extract_grasp_passes_the_class_name_unless_told_not_to(tmp_path: Path) -> None:
+    # the dish is the bright block; only the "fish-dish" row of the model gives its box
+    img = np.full((200, 200, 3), 70, np.uint8)
+    img[70:130, 60:140] = 210
+    box = np.array([64.0, 74.0, 120.0, 110.0])  # too short
+    reg = br.input_region(box, img.shape[:2])
+    right = [(60 - reg[0]) / (reg[2] - reg[0]) * 2 - 1, (70 - reg[1]) / (reg[3] - reg[1]) * 2 - 1,
+             (140 - reg[0]) / (reg[2] - reg[0]) * 2 - 1, (130 - reg[1]) / (reg[3] - reg[1]) * 2 - 1]
+    given = [(box[0] - reg[0]) / (reg[2] - reg[0]) * 2 - 1, (box[1] - reg[1]) / (reg[3] - reg[1]) * 2 - 1,
+             (box[2] - reg[0]) / (reg[2] - reg[0]) * 2 - 1, (box[3] - reg[1]) / (reg[3] - reg[1]) * 2 - 1]
+    delta = [r - g for r, g in zip(right, given)] + [0, 0]
+    model = _class_model(tmp_path / "c.onnx", ["fish-dish", "chopsticks"], given + [0, 0], [delta, [0] * 6])
+    p = GraspParams(irregular_box_refiner_model=str(model), irregular_second_pass_cells=-1,
+                    irregular_refiner_point_below=0.0)  # the fit in the box the class gave
+    fish = extract_grasp(img, box, "irregular", params=p, class_name="fish-dish")
+    assert fish.ok and (fish.u, fish.v) == pytest.approx((99.5, 99.5), abs=1.5)  # the block's centre
+    truth_box = extract_grasp(img, (60, 70, 140, 130), "irregular", params=GraspParams(irregular_box_refiner_model=""))
+    assert (fish.u, fish.v) == pytest.approx((truth_box.u, truth_box.v), abs=0.6)
+    as_given = extract_grasp(img, box, "irregular", params=GraspParams(irregular_box_refiner_model=""))
+    assert not as_given.ok  # inside the block the given box holds no outline
+    for g in (extract_grasp(img, box, "irregular", params=p),  # no class: the given box (the base answer)
+              extract_grasp(img, box, "irregular", params=p, class_name="chopsticks"),
+              extract_grasp(img, box, "irregular", params=p.replace(box_refiner_class=False), class_name="fish-dish")):
+        assert (g.ok, g.reason) == (as_given.ok, as_given.reason)
+    # extract_grasps gives each detection its class name from the detector's names
+    from edgegrasp.grasp import extract_grasps
+    from edgegrasp.results import Detections
+
+    dets = Detections([box, box], [0.9, 0.9], [0, 1], ["fish-dish", "chopsticks"])
+    a, b = extract_grasps(img, dets, ["irregular", "irregular"], params=p)
+    assert (a.u, a.v) == (fish.u, fish.v) and (b.ok, b.reason) == (as_given.ok, as_given.reason)
+
+
+def test_a_class_input_without_its_class_list_is_a_clear_error(tmp_path: Path) -> None:
+    rows = [[0] * 6, [0] * 6]
+    with pytest.raises(crop_net.CropModelError, match="n.onnx takes a class input but its metadata has no 'classes'"):
+        br.BoxRefiner(_class_model(tmp_path / "n.onnx", None, [0] * 6, rows))
+    with pytest.raises(crop_net.CropModelError, match="w.onnx has inputs .*expected maps and class \\[N, 3\\]"):
+        br.BoxRefiner(_class_model(tmp_path / "w.onnx", ["a", "b", "c"], [0] * 6, rows))
+
+
+def test_a_far_moved_irregular_box_is_refined_again_and_the_grasp_is_its_centroid(tmp_path: Path) -> None:
+    img = np.full((240, 240, 3), 70, np.uint8)
+    cv2.ellipse(img, (120, 120), (40, 25), 30, 0, 360, (215, 205, 190), -1)
+    box = np.array([95.0, 100.0, 145.0, 140.0])  # too short on every side
+    out = [-0.75, -0.75, 0.75, 0.75, 0.1, -0.2]  # grows the box: each side moves ~2.6 of the 32 cells
+    model = _constant_model(tmp_path / "grow.onnx", out)
+    reg1 = br.input_region(box, img.shape[:2])
+    b1 = br.from_grid(out[:4], reg1)
+    cell = np.array([reg1[2] - reg1[0], reg1[3] - reg1[1]] * 2) / br.GRID_CELLS
+    assert 2 < (np.abs(b1 - box) / cell).max() < 3
+    reg2 = br.input_region(b1, img.shape[:2])
+    b2, c2, c1 = br.from_grid(out[:4], reg2), br.from_grid(out[4:], reg2) - 0.5, br.from_grid(out[4:], reg1) - 0.5
+    p = GraspParams(irregular_box_refiner_model=str(model), irregular_refiner_point_below=1.01)  # whatever the fit
+    two = extract_grasp(img, box, "irregular", params=p)
+    assert two.ok and (two.u, two.v) == pytest.approx(tuple(c2))  # the second pass's centroid
+    one = extract_grasp(img, box, "irregular", params=p.replace(irregular_second_pass_cells=3.0))
+    assert one.ok and (one.u, one.v) == pytest.approx(tuple(c1))
+    # with irregular_refiner_point_below 0 the grasp is the fit in the refined box, as if it had been given
+    fit = extract_grasp(img, box, "irregular", params=p.replace(irregular_refiner_point_below=0.0))
+    given = extract_grasp(img, b2, "irregular", params=GraspParams(irregular_box_refiner_model=""))
+    assert fit.ok and (fit.u, fit.v, fit.yaw_deg) == pytest.approx((given.u, given.v, given.yaw_deg))
+    assert two.yaw_deg == pytest.approx(given.yaw_deg)  # the yaw still comes from the fit
+    noted = extract_grasp(img, box, "irregular", params=p.replace(note_method=True))
+    assert noted.reason.startswith("box refiner's centroid")
+    # a refined box that is refused (here: too far from the given one) leaves the fitted point
+    far = _constant_model(tmp_path / "far.onnx", [-1, -1, 1, 1, 0.1, -0.2])
+    kept = extract_grasp(img, box, "irregular", params=p.replace(irregular_box_refiner_model=str(far), box_refiner_min_iou=0.9))
+    plain = extract_grasp(img, box, "irregular", params=GraspParams(irregular_box_refiner_model=""))
+    assert (kept.u, kept.v) == (plain.u, plain.v)
+
+
+def test_a_clean_outline_keeps_its_own_point_and_a_doubtful_one_takes_the_refiners() -> None:
+    # drawn leaves unlike the synthetic dishes: the refiner's centroid is 4-5 px off their hull
+    # centroid (its grid is 7 px a cell on a dish this large), the fit in its box within 0.2 px
+    sys.path.insert(0, str(Path(__file__).parent))
+    import drawing as D
+
+    rng = np.random.default_rng(502)
+    img = D.background(200, 240, rng, "texture")
+    pts = D.leaf_pts(120, 100, 130, 55, 65, seed=2)  # as in test_shapes.py
+    D.dish(img, pts, rng, rim_frac=0.85)
+    img = D.noise(img, rng)
+    cen, _ = D.hull_centroid(pts)
+    box = D.bbox(pts)
+    fit = extract_grasp(img, box, "irregular", params=GraspParams(irregular_refiner_point_below=0.0), class_name="leaf-dish")
+    net = extract_grasp(img, box, "irregular", params=GraspParams(irregular_refiner_point_below=1.01), class_name="leaf-dish")
+    assert fit.ok and np.hypot(fit.u - cen[0], fit.v - cen[1]) < 1.0
+    assert fit.quality >= 0.8 and np.hypot(net.u - cen[0], net.v - cen[1]) > 2.0
+    g = extract_grasp(img, box, "irregular", class_name="leaf-dish")  # the default: 0.8
+    assert (g.u, g.v) == (fit.u, fit.v)
+    # a doubtful fit (below the level) takes the refiner's centroid
+    low = extract_grasp(img, box, "irregular", params=GraspParams(irregular_refiner_point_below=fit.quality + 1e-6),
+                        class_name="leaf-dish")
+    assert (low.u, low.v) == (net.u, net.v)

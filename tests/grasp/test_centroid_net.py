@@ -108,14 +108,16 @@ def test_a_fitting_outline_keeps_its_own_centroid() -> None:
     img, box = _crop(2)
     pts = D.leaf_pts(55, 45, 60, 26, 35, seed=2)
     cen, _ = D.hull_centroid(pts)
-    g = extract_grasp(img, box + 0.5, "irregular", params=GraspParams(note_method=True))
+    # the box as given: with the box refiner the grasp is the refiner's centroid (test_box_refiner.py)
+    g = extract_grasp(img, box + 0.5, "irregular", params=GraspParams(note_method=True, irregular_box_refiner_model=""))
     assert g.ok and "centroid network" not in (g.reason or "")
     assert np.hypot(g.u - cen[0], g.v - cen[1]) < 1.0
 
 
 def test_band_fallback_takes_the_network_point_and_keeps_the_band_yaw() -> None:
     img, stick, box, d = D.stick_scene(700)
-    p = GraspParams(irregular_stick_score=10.0, note_method=True, irregular_centroid_agree=0.0)
+    p = GraspParams(irregular_stick_score=10.0, note_method=True, irregular_centroid_agree=0.0,
+                    irregular_box_refiner_model="")  # the band in the box as given
     g = extract_grasp(img, box, "irregular", params=p)
     assert g.ok and "centroid network (yaw from the band along the box diagonal" in (g.reason or "")
     cen = stick.mean(0)  # a straight stick: its centroid is its middle

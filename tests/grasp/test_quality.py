@@ -75,7 +75,8 @@ def test_min_quality_refuses_doubtful_fits_and_keeps_their_quality() -> None:
 
 def test_a_band_has_no_outline_and_quality_zero() -> None:
     img, _, box, _ = D.stick_scene(700)
-    p = GraspParams(irregular_stick_score=10.0, note_method=True, irregular_centroid_model="")
+    p = GraspParams(irregular_stick_score=10.0, note_method=True, irregular_centroid_model="",
+                    irregular_box_refiner_model="")  # the band in the box as given
     g = extract_grasp(img, box, "irregular", params=p)
     assert g.ok and g.reason.startswith("band along the box diagonal")
     assert g.quality == 0.0

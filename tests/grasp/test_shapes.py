@@ -222,7 +222,8 @@ def test_leaf_hull_centroid_and_minor_axis(seed: int, deg: float) -> None:
     pts = D.leaf_pts(120, 100, 130, 55, deg, seed=seed)
     D.dish(img, pts, rng, rim_frac=0.85)
     img = D.noise(img, rng)
-    g = extract_grasp(img, D.bbox(pts), ShapeType.IRREGULAR)
+    # the fit in the box as given (the irregular refiner's own point is tested in test_box_refiner.py)
+    g = extract_grasp(img, D.bbox(pts), ShapeType.IRREGULAR, params=GraspParams(irregular_box_refiner_model=""))
     assert g.ok, g.reason
     cen, hull = D.hull_centroid(pts)
     assert np.hypot(g.u - cen[0], g.v - cen[1]) < PX_TOL

@@ -231,7 +231,8 @@ def test_irregular_hull_sources(source: str, precheck: float) -> None:
 def test_irregular_falls_back_to_the_box_diagonal_when_nothing_fits() -> None:
     """A thin stick on a textured table: forced onto the band path it grasps the box centre across the stick."""
     img, _, box, d = D.stick_scene(700)
-    p = GraspParams(irregular_stick_score=10.0, note_method=True, irregular_centroid_model="")
+    p = GraspParams(irregular_stick_score=10.0, note_method=True, irregular_centroid_model="",
+                    irregular_box_refiner_model="")  # the band in the box as given
     g = extract_grasp(img, box, "irregular", params=p)
     assert g.ok and "band along the box diagonal" in (g.reason or "")
     assert np.hypot(g.u - (box[0] + box[2]) / 2 + 0.5, g.v - (box[1] + box[3]) / 2 + 0.5) < 0.5

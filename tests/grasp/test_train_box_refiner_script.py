@@ -59,8 +59,27 @@ def test_tiny_training_run_writes_a_model_the_grasp_code_loads(load_script, tmp_
     assert rec["train"]["seeds"] == [300000, 300011] and rec["train"]["samples"] > 12
     assert rec["val"]["detector_boxes"]["all"]["n"] > 0 and set(rec["val"]["detector_boxes"]["all"]) >= {
         "detector_side_px", "refined_side_px", "centroid_px"}
+    irregular = ["leaf-dish", "fish-dish", "chopsticks", "chopstick-rest", "spoon"]
+    assert rec["classes"] == irregular and "detector_boxes_no_class" in rec["val"]
     net = br.BoxRefiner(out)
+    assert net.classes == tuple(irregular)  # the class input and its names in the model's metadata
     img = np.random.default_rng(1).integers(0, 255, (120, 160, 3)).astype(np.uint8)
     box, cen = net.refine_box(img, np.array([40.0, 30.0, 100.0, 80.0]))
     assert box.shape == (4,) and cen.shape == (2,) and np.isfinite(box).all()
     assert sorted(p.name for p in tmp_path.iterdir()) == ["refiner.json", "refiner.onnx"]  # no temporary files left
+
+
+def test_no_class_run_and_the_sample_cache(load_script, tmp_path: Path) -> None:
+    pytest.importorskip("torch")
+    t = load_script("train_box_refiner")
+    out, cache = tmp_path / "plain.onnx", tmp_path / "cache"
+    args = ["--scenes", "6", "--val-scenes", "4", "--epochs", "1", "--workers", "1", "--out", str(out), "--cache", str(cache)]
+    assert t.main(args + ["--no-class"]) == 0
+    assert br.BoxRefiner(out).classes == () and json.loads(out.with_suffix(".json").read_text())["classes"] is None
+    files = sorted(p.name for p in cache.iterdir())
+    assert len(files) == 2 and all(f.endswith(".npz") for f in files)
+    kept = {f: (cache / f).stat().st_mtime_ns for f in files}
+    assert t.main(args) == 0  # the same sets again: read from the cache, not collected again
+    assert {f: (cache / f).stat().st_mtime_ns for f in sorted(p.name for p in cache.iterdir())} == kept
+    with np.load(cache / files[0]) as z:
+        assert z["x"].dtype == np.float16 and len(z["det_class"]) == len(z["x"]) > 0
