@@ -79,6 +79,7 @@ class BoxRefiner(crop_net.CropNet):
     def __init__(self, path, param: str | None = None) -> None:
         super().__init__(path, param)
         self.classes: tuple[str, ...] = ()
+        self._index: dict[str, int] = {}
         inputs = self.session.get_inputs()
         if len(inputs) == 1:
             return

@@ -836,10 +836,9 @@ def extract_grasps_geometry(
     """As `extract_grasps`, also returning each detection's `GraspGeometry` (for `plan_picks`)."""
     grasps, geoms = [], []
     for i in range(len(detections)):
-        cid = int(detections.class_id[i])
-        name = detections.names[cid] if 0 <= cid < len(detections.names) else None
         g, geo = extract_grasp_geometry(
-            image, detections.xyxy[i], _shape_for(shapes, cid), depth, camera, cam_to_robot, params, name
+            image, detections.xyxy[i], _shape_for(shapes, int(detections.class_id[i])), depth, camera, cam_to_robot,
+            params, detections.class_name(i),
         )
         grasps.append(g)
         geoms.append(geo)
