@@ -99,15 +99,31 @@ def test_shipped_model_shortens_the_error_of_wrong_boxes(shape: str, dishes, squ
 
 def test_extract_grasp_with_the_refiner_finds_the_centroid_of_badly_boxed_dishes(dishes) -> None:
     rng = np.random.default_rng(1)
-    on, off = [], []
-    for img, tb, cen, _ in dishes:
+    on, no_class, off = [], [], []
+    for img, tb, cen, name in dishes:
         side = np.array([tb[2] - tb[0], tb[3] - tb[1]] * 2)
         wrong = tb + np.array([1, 1, -1, -1]) * rng.choice([0.0, 0.25], 4) * side  # some sides cut short
-        for params, errs in ((GraspParams(), on), (GraspParams(irregular_box_refiner_model=""), off)):
-            g = extract_grasp(img, wrong, "irregular", params=params)
+        for params, errs, cls in ((GraspParams(), on, name), (GraspParams(), no_class, None),
+                                  (GraspParams(irregular_box_refiner_model=""), off, name)):
+            g = extract_grasp(img, wrong, "irregular", params=params, class_name=cls)
             errs.append(np.hypot(g.u - cen[0, 0], g.v - cen[0, 1]) if g.ok else 99.0)
-    assert np.median(on) < np.median(off)
-    assert np.mean(np.array(on) > 6) < np.mean(np.array(off) > 6)
+    on, no_class, off = np.array(on), np.array(no_class), np.array(off)
+    # a quarter of a side cut off is a hard box: with the class about 40 % of these grasps are still
+    # over 6 px (medians about 2.9, 6.1 and 9.3 px)
+    assert np.median(on) < np.median(no_class) < np.median(off)
+    assert np.mean(on > 6) < np.mean(no_class > 6) < np.mean(off > 6)
+
+
+def test_the_shipped_irregular_refiner_reads_the_class(dishes) -> None:
+    net = br.load("shipped", "irregular")
+    assert net.classes == ("leaf-dish", "fish-dish", "chopsticks", "chopstick-rest", "spoon")
+    rng = np.random.default_rng(0)
+    given, hidden = [], []
+    for img, tb, _, name in dishes:
+        wrong = _one_side_wrong(tb, rng)
+        given.append(np.abs(net.refine_box(img, wrong, name)[0] - tb).max())
+        hidden.append(np.abs(net.refine_box(img, wrong)[0] - tb).max())
+    assert np.mean(given) < 0.85 * np.mean(hidden)  # about 4.3 against 5.5 px
 
 
 def test_extract_grasp_with_the_square_refiner_finds_the_edge_midpoints_of_badly_boxed_squares(squares) -> None:
