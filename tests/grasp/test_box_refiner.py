@@ -114,16 +114,19 @@ def test_extract_grasp_with_the_refiner_finds_the_centroid_of_badly_boxed_dishes
     assert np.mean(on > 6) < np.mean(no_class > 6) < np.mean(off > 6)
 
 
-def test_the_shipped_irregular_refiner_reads_the_class(dishes) -> None:
-    net = br.load("shipped", "irregular")
-    assert net.classes == ("leaf-dish", "fish-dish", "chopsticks", "chopstick-rest", "spoon")
+@pytest.mark.parametrize("shape", ["irregular", "square"])
+def test_the_shipped_refiners_read_the_class(shape: str, dishes, squares) -> None:
+    net = br.load("shipped", shape)
+    assert net.classes == {"irregular": ("leaf-dish", "fish-dish", "chopsticks", "chopstick-rest", "spoon"),
+                           "square": ("square-plate", "square-bowl", "towel-dish")}[shape]
     rng = np.random.default_rng(0)
     given, hidden = [], []
-    for img, tb, _, name in dishes:
+    for img, tb, _, name in dishes if shape == "irregular" else squares:
         wrong = _one_side_wrong(tb, rng)
         given.append(np.abs(net.refine_box(img, wrong, name)[0] - tb).max())
         hidden.append(np.abs(net.refine_box(img, wrong)[0] - tb).max())
-    assert np.mean(given) < 0.85 * np.mean(hidden)  # about 4.3 against 5.5 px
+    # irregular about 4.3 against 5.5 px, squares 3.3 against 3.7 (validation: p95 13.6 / 16.2, 5.71 / 6.71)
+    assert np.mean(given) < {"irregular": 0.85, "square": 0.95}[shape] * np.mean(hidden)
 
 
 def test_extract_grasp_with_the_square_refiner_finds_the_edge_midpoints_of_badly_boxed_squares(squares) -> None:
