@@ -18,14 +18,22 @@ coordinates; a 1-D conv head per axis gives a distribution over positions for
 the box's two sides and the centroid (an irregular dish's grasp point, a square's centre), whose expectation is the answer (a
 localisation head, not a regression from pooled features: the first version,
 a conv stack with a dense layer, fitted its training boxes no better than its
-validation boxes, max-side p95 22 px against the detector's 21). Loss: Huber on each side's
+validation boxes, max-side p95 22 px against the detector's 21). The network
+also takes the detector's class of the box (one-hot over the classes of
+--shapes; `--no-class`: without), which scales and shifts its feature channels
+and joins the heads' input; a `--class-dropout` share of each batch sees zeros,
+so that it also answers without a class. Why: a crop of chopsticks across a
+fish dish is one crop for two detections (without the class, session 21's
+network fitted its own training boxes no better than unseen ones). Loss: Huber on each side's
 and the centroid's error in per cent of the truth box diagonal; training
 mirrors and rotates the crops (the 8 symmetries of the square). The ONNX file is
-written atomically with a JSON record beside it (seeds, counts, validation
-errors per dish name of the detector's boxes and of the refined ones).
+written atomically, with the class names in its metadata, and a JSON record beside it (seeds,
+counts, validation errors per dish name of the detector's boxes and of the refined ones, with the
+class and with it hidden). `--cache DIR` keeps the collected sample sets (about 2 GB for the
+irregular training set) and reads them back on the next run with the same settings.
 
-    .venv/bin/python scripts/train_box_refiner.py                   # irregular (the default), ~47 min on 2 cores
-    .venv/bin/python scripts/train_box_refiner.py --shapes square   # weights/grasp-box-refiner-square.onnx
+    .venv/bin/python scripts/train_box_refiner.py                   # irregular (the default), ~37 min on 2 cores
+    .venv/bin/python scripts/train_box_refiner.py --shapes square   # weights/grasp-box-refiner-square.onnx, ~34 min
     .venv/bin/python scripts/train_box_refiner.py --scenes 40 --val-scenes 10 --epochs 1 --out /tmp/r.onnx
 """
 
