@@ -127,7 +127,7 @@ def scene_samples(args: tuple) -> list[tuple]:
             continue
         used.add(bi)
         db = dets.xyxy[bi].astype(np.float64)
-        det_class = dets.names[int(dets.class_id[bi])]
+        det_class = dets.class_name(bi)
         cen = centroid_target(o)
         boxes = [(0, db)]
         if train:
@@ -161,7 +161,7 @@ def make_set(seed0: int, n: int, detector: str, shapes: tuple, imgsz: int, worke
 
 def cached_set(cache: Path | None, seed0: int, n: int, detector: str, shapes: tuple, imgsz: int, workers: int,
                train: bool) -> dict:
-    """`make_set`, kept in `cache` (maps as float16) and reused when the same set is asked for again."""
+    """`make_set`, kept in `cache` as npz and reused when the same set is asked for again."""
     if cache is None:
         return make_set(seed0, n, detector, shapes, imgsz, workers, train)
     path = cache / f"{'-'.join(shapes)}_{Path(detector).stem}_{imgsz}_{seed0}_{n}_{int(train)}.npz"
@@ -207,7 +207,7 @@ def build_net(n_classes: int = 0):
             self.stem, self.a = cbr(3, c[0], 2), cbr(c[0], c[1])
             self.b, self.d = cbr(c[1], c[2]), cbr(c[2], c[3])
             cin = 2 * c[1] + c[3] + k
-            self.hx, self.hy = Head1D(cin, S // 2), Head1D(cin, S // 2)
+            self.hx, self.hy = Head1D(cin, br.GRID_CELLS), Head1D(cin, br.GRID_CELLS)
             if k:
                 self.film_a, self.film_d = nn.Linear(k, 2 * c[1]), nn.Linear(k, 2 * c[3])
 
@@ -224,7 +224,7 @@ def build_net(n_classes: int = 0):
             fx = [A.amax(2), A.mean(2), F.interpolate(D.mean(2), scale_factor=4, mode="nearest")]
             fy = [A.amax(3), A.mean(3), F.interpolate(D.mean(3), scale_factor=4, mode="nearest")]
             if self.k:
-                c = cls[:, :, None].expand(-1, -1, S // 2)
+                c = cls[:, :, None].expand(-1, -1, br.GRID_CELLS)
                 fx, fy = fx + [c], fy + [c]
             px, py = self.hx(torch.cat(fx, 1)), self.hy(torch.cat(fy, 1))
             return torch.stack([px[:, 0], py[:, 0], px[:, 1], py[:, 1], px[:, 2], py[:, 2]], 1)
@@ -307,25 +307,14 @@ def evaluate(net, va: dict, classes: list[str] | None = None, with_class: bool =
 
 def export_refiner(net, path: Path, classes: list[str] | None) -> None:
     """The refiner as ONNX, written atomically: input "maps" (N, 3, S, S), and with `classes` also
-    "class" (N, len(classes)) one-hot with the class names in the metadata ("classes", JSON)."""
+    "class" (N, len(classes)) one-hot with the class names in the metadata (`br.CLASSES_KEY`, JSON)."""
     if not classes:
         export(net, path, S, "box")
         return
-    import warnings
-
-    import onnx
     import torch
 
-    with atomic_path(path) as tmp, warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        torch.onnx.export(
-            net, (torch.zeros(1, 3, S, S), torch.zeros(1, len(classes))), str(tmp), dynamo=False, opset_version=17,
-            do_constant_folding=True, input_names=["maps", "class"], output_names=["box"],
-            dynamic_axes={"maps": {0: "n"}, "class": {0: "n"}, "box": {0: "n"}},
-        )  # fmt: skip
-        m = onnx.load(str(tmp))
-        onnx.helper.set_model_props(m, {br.CLASSES_KEY: json.dumps(list(classes))})
-        onnx.save(m, str(tmp))
+    export(net, path, S, "box", extra={"class": torch.zeros(1, len(classes))},
+           metadata={br.CLASSES_KEY: json.dumps(list(classes))})
 
 
 def _stats(px: np.ndarray) -> dict:

@@ -311,17 +311,27 @@ def _stats(px: np.ndarray) -> dict:
     return {"n": int(len(px)), "px_med": round(float(np.median(px)), 3), "px_p95": round(float(np.percentile(px, 95)), 3)}
 
 
-def export(net, path: Path, size: int = S, output: str = "xy") -> None:
-    """The network as ONNX (input "maps" (N, 3, size, size), output `output`), written atomically."""
+def export(net, path: Path, size: int = S, output: str = "xy", extra: dict | None = None,
+           metadata: dict[str, str] | None = None) -> None:
+    """The network as ONNX (input "maps" (N, 3, size, size), then the inputs of `extra`, name -> an
+    example tensor of batch one; output `output`; `metadata` as the model's properties), written
+    atomically."""
     import torch
 
-    x = torch.zeros(1, 3, size, size)
+    inputs = {"maps": torch.zeros(1, 3, size, size), **(extra or {})}
     with atomic_path(path) as tmp, warnings.catch_warnings():
         warnings.simplefilter("ignore")  # tracer notes on the constant sign vectors of the symmetries
         torch.onnx.export(
-            net, (x,), str(tmp), dynamo=False, opset_version=17, do_constant_folding=True,
-            input_names=["maps"], output_names=[output], dynamic_axes={"maps": {0: "n"}, output: {0: "n"}},
+            net, tuple(inputs.values()), str(tmp), dynamo=False, opset_version=17, do_constant_folding=True,
+            input_names=list(inputs), output_names=[output],
+            dynamic_axes={**{k: {0: "n"} for k in inputs}, output: {0: "n"}},
         )  # fmt: skip
+        if metadata:
+            import onnx
+
+            model = onnx.load(str(tmp))
+            onnx.helper.set_model_props(model, metadata)
+            onnx.save(model, str(tmp))
 
 
 def main(argv: list[str] | None = None) -> int:
