@@ -59,6 +59,54 @@ def network_input(region: np.ndarray, reg: tuple[int, int, int, int]) -> np.ndar
     return crop_net.maps(region, INPUT_PX, MARGIN)
 
 
+SYMMETRIES = {1: (0,), 2: (0, 3), 4: (0, 1, 2, 3), 8: tuple(range(8))}
+"""The symmetries of the square (elements 0..7: bit 1 mirrors x, bit 2 mirrors y, bit 4 swaps the axes
+first, as training applied them) that `BoxRefiner.refine` averages over, by count: 2 is the half turn,
+4 the two mirrors and the half turn."""
+
+
+def transform_maps(maps: np.ndarray, g: int) -> np.ndarray:
+    """Element g of the square's symmetries on input maps (..., S, S), last axis x."""
+    if g & 4:
+        maps = np.swapaxes(maps, -1, -2)
+    if g & 1:
+        maps = maps[..., ::-1]
+    if g & 2:
+        maps = maps[..., ::-1, :]
+    return maps
+
+
+def untransform_output(q: np.ndarray, g: int) -> np.ndarray:
+    """An output (6,) x0 y0 x1 y1 cx cy in the grid (-1 .. 1) of maps transformed by element g, in the
+    grid of the untransformed maps (the box's corners sorted again)."""
+    pts = np.asarray(q, np.float64).reshape(3, 2).copy()
+    if g & 1:
+        pts[:, 0] *= -1.0
+    if g & 2:
+        pts[:, 1] *= -1.0
+    if g & 4:
+        pts = pts[:, ::-1]
+    lo, hi = np.minimum(pts[0], pts[1]), np.maximum(pts[0], pts[1])
+    return np.concatenate([lo, hi, pts[2]])
+
+
+def symmetry_elements(symmetries: int) -> "tuple[int, ...]":
+    """The elements of `SYMMETRIES`[symmetries]; another count is a ValueError."""
+    group = SYMMETRIES.get(symmetries)
+    if group is None:
+        raise ValueError(f"box refiner symmetries must be one of {sorted(SYMMETRIES)}, not {symmetries!r}")
+    return group
+
+
+def to_image(q: np.ndarray, reg: tuple[int, int, int, int]) -> tuple[np.ndarray, np.ndarray]:
+    """A grid answer (6,) in the input region `reg` -> the pixel-edge box x0, y0, x1, y1 (sorted) and
+    the centroid in pixel centres."""
+    out = from_grid(q, reg)
+    x0, x1 = sorted(out[[0, 2]])
+    y0, y1 = sorted(out[[1, 3]])
+    return np.array([x0, y0, x1, y1]), out[4:6] - 0.5
+
+
 def from_grid(q: np.ndarray, reg: tuple[int, int, int, int]) -> np.ndarray:
     """Grid coordinates (..., 2k) as x, y pairs -> image pixel edges."""
     x0, y0, x1, y1 = reg
@@ -107,22 +155,33 @@ class BoxRefiner(crop_net.CropNet):
             v[0, i] = 1.0
         return v
 
-    def refine(self, region: np.ndarray, reg: tuple[int, int, int, int], class_name: str | None = None
-               ) -> tuple[np.ndarray, np.ndarray]:
+    def answers(self, maps: np.ndarray, class_name: str | None, elements: "tuple[int, ...]") -> np.ndarray:
+        """(k, 6) grid answers (-1 .. 1, the box's corners sorted) to `maps` (`network_input`) under
+        each of the k symmetry `elements` (0..7, `SYMMETRIES`), each turned back into the frame of
+        `maps`; in one run of the network."""
+        if len(elements) == 1 and elements[0] == 0:
+            extra = {"class": self.class_input(class_name)} if self.classes else None
+            return untransform_output(self.run(maps, extra), 0)[None]
+        batch = np.ascontiguousarray(np.stack([transform_maps(maps, g) for g in elements]))
+        extra = {"class": np.repeat(self.class_input(class_name), len(elements), 0)} if self.classes else None
+        return np.stack([untransform_output(o, g) for o, g in zip(self.run(batch, extra), elements)])
+
+    def refine(self, region: np.ndarray, reg: tuple[int, int, int, int], class_name: str | None = None,
+               symmetries: int = 1) -> tuple[np.ndarray, np.ndarray]:
         """The corrected pixel-edge box x0, y0, x1, y1 and the grasp centroid (pixel centres) of the
         dish whose box gave `reg` (`input_region`); `region`: the image's uint8 pixels there;
-        `class_name`: the detector's class of the box (used by models with a class input)."""
-        extra = {"class": self.class_input(class_name)} if self.classes else None
-        out = from_grid(self.run(network_input(region, reg), extra), reg)
-        x0, x1 = sorted(out[[0, 2]])
-        y0, y1 = sorted(out[[1, 3]])
-        return np.array([x0, y0, x1, y1]), out[4:6] - 0.5
+        `class_name`: the detector's class of the box (used by models with a class input);
+        `symmetries` (a key of `SYMMETRIES`): the answer is the mean of the model's answers to the
+        input turned and mirrored so many ways, each turned back (the refiners were trained on all
+        eight, and the mean of eight errs less than one answer: README, "Box refiners")."""
+        q = self.answers(network_input(region, reg), class_name, symmetry_elements(symmetries)).mean(0)
+        return to_image(q, reg)
 
-    def refine_box(self, pixels: np.ndarray, box: np.ndarray, class_name: str | None = None
-                   ) -> tuple[np.ndarray, np.ndarray]:
+    def refine_box(self, pixels: np.ndarray, box: np.ndarray, class_name: str | None = None,
+                   symmetries: int = 1) -> tuple[np.ndarray, np.ndarray]:
         """`refine` for a pixel-edge box in a whole uint8 image."""
         reg = input_region(np.asarray(box, np.float64), pixels.shape[:2])
-        return self.refine(pixels[reg[1]:reg[3], reg[0]:reg[2]], reg, class_name)
+        return self.refine(pixels[reg[1]:reg[3], reg[0]:reg[2]], reg, class_name, symmetries)
 
 
 def setting(params, shape: str) -> str:

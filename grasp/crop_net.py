@@ -76,15 +76,18 @@ class CropNet:
         self.path = path
 
     def run(self, maps: np.ndarray, extra: dict[str, np.ndarray] | None = None) -> np.ndarray:
-        """The model's numbers for one (3, S, S) input (and the model's other inputs, batch of one, in
-        `extra`)."""
-        feed = {self.input_name: maps[None]}
+        """The model's numbers (n_out,) for one (3, S, S) input, or (N, n_out) for a batch (N, 3, S, S);
+        the model's other inputs, of the same batch, in `extra`."""
+        one = maps.ndim == 3
+        feed = {self.input_name: maps[None] if one else maps}
         if extra:
             feed.update(extra)
-        out = np.asarray(self.session.run(None, feed)[0], np.float64).reshape(-1)
-        if out.size != self.n_out or not np.isfinite(out).all():
-            raise ValueError(f"{self.what} model {self.path.name} gave {out[:8]} instead of {self.n_out} numbers")
-        return out
+        n = 1 if one else len(maps)
+        out = np.asarray(self.session.run(None, feed)[0], np.float64)
+        if out.size != n * self.n_out or not np.isfinite(out).all():
+            raise ValueError(f"{self.what} model {self.path.name} gave {out.reshape(-1)[:8]} instead of "
+                             f"{n} x {self.n_out} numbers")
+        return out.reshape(-1) if one else out.reshape(n, self.n_out)
 
 
 _SESSIONS: dict[tuple, CropNet] = {}

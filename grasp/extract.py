@@ -498,7 +498,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Sequence
+from typing import Callable, Sequence
 
 import cv2
 import numpy as np
@@ -622,7 +622,7 @@ def extract_grasp_geometry(
     u, v = float(fit.point[0]) + cx0, float(fit.point[1]) + cy0
     quality = min(max(float(fit.score), 0.0), 1.0) if not math.isnan(fit.score) else None
     if refined_point is not None and shape is ShapeType.IRREGULAR and (quality or 0.0) < p.irregular_refiner_point_below:
-        u, v = float(refined_point[0]), float(refined_point[1])
+        u, v = (float(t) for t in refined_point())
         fit.note = "box refiner's centroid" + (f" (yaw from the {fit.note})" if fit.note else "")
     if p.reject_cut_off and p.square_cut_overshoot_px > 0 and shape is ShapeType.SQUARE:
         if _overshoot(fit, cx0, cy0, W, H) > p.square_cut_overshoot_px:
@@ -655,29 +655,38 @@ def touches_border(box: Sequence[float], hw: tuple[int, int], margin: float) -> 
 
 
 def _refined_box(img: np.ndarray, box: np.ndarray, model: str, shape: str, p: GraspParams,
-                 class_name: str | None) -> tuple[list[float], np.ndarray | None]:
-    """The box refiner's box in the caller's convention (the refiner works on pixel edges) and its
-    centroid (pixel centres); the given box and None when the refined one is too far from it
-    (`box_refiner_min_iou`), or when the given box is near the image border and the refined one does
-    not reach it (`box_refiner_border_px`). An irregular box that the first pass moved far is refined
-    again from the answer (`irregular_second_pass_cells`)."""
+                 class_name: str | None) -> "tuple[list[float], Callable[[], np.ndarray] | None]":
+    """The box refiner's box in the caller's convention (the refiner works on pixel edges), and a
+    function that gives its centroid (pixel centres) averaged over `irregular_refiner_point_symmetries`
+    (run only when the centroid becomes the grasp point); the given box and None when the refined one
+    is too far from it (`box_refiner_min_iou`), or when the given box is near the image border and the
+    refined one does not reach it (`box_refiner_border_px`). An irregular box that the first pass moved
+    far is refined again from the answer (`irregular_second_pass_cells`)."""
     half = 0.0 if p.box_pixel_edges else 0.5
     given = box + half
     H, W = img.shape[:2]
-    reg = box_refiner.input_region(given, (H, W))
     name = class_name if p.box_refiner_class else None
     net = box_refiner.load(model, shape)
-    b, centroid = net.refine(_to_u8(img[reg[1]:reg[3], reg[0]:reg[2]]), reg, name)
+    elements = box_refiner.symmetry_elements(p.irregular_refiner_symmetries if shape == "irregular" else 1)
+
+    def run(b: np.ndarray) -> tuple:
+        reg = box_refiner.input_region(b, (H, W))
+        maps = box_refiner.network_input(_to_u8(img[reg[1]:reg[3], reg[0]:reg[2]]), reg)
+        answers = net.answers(maps, name, elements)
+        return (*box_refiner.to_image(answers.mean(0), reg), reg, maps, answers)
+
+    first = run(given)
+    b, reg = first[0], first[2]
     cells = p.irregular_second_pass_cells
     if shape == "irregular" and cells >= 0:
         cell = np.array([reg[2] - reg[0], reg[3] - reg[1]] * 2) / box_refiner.GRID_CELLS
         if (np.abs(b - given) / cell).max() > cells:
             # A box that far off may have left part of the dish outside the first input region (a
             # chopstick pair's box that snapped to the bowl under it); the region around the answer holds it.
-            reg = box_refiner.input_region(b, (H, W))
-            b2, c2 = net.refine(_to_u8(img[reg[1]:reg[3], reg[0]:reg[2]]), reg, name)
-            if box_iou(b2, given)[0, 0] >= p.box_refiner_min_iou:  # else the first answer stands
-                b, centroid = b2, c2
+            second = run(b)
+            if box_iou(second[0], given)[0, 0] >= p.box_refiner_min_iou:  # else the first answer stands
+                first = second
+    b, _, reg, maps, answers = first
     if box_iou(b, given)[0, 0] < p.box_refiner_min_iou:
         return box.tolist(), None
     if min(given[0], given[1], W - given[2], H - given[3]) <= p.box_refiner_border_px:
@@ -686,7 +695,29 @@ def _refined_box(img: np.ndarray, box: np.ndarray, model: str, shape: str, p: Gr
         # refined box only decides whether the dish is cut off (it reaches the border); else the given box.
         if not touches_border(b - half, (H, W), p.border_margin_px):
             return box.tolist(), None
-    return (b - half).tolist(), centroid
+
+    def point() -> np.ndarray:
+        # The mean over more symmetries errs less, and costs a network run per symmetry: only for the
+        # dishes whose grasp point it becomes, and past the half turn only where the first two disagree.
+        # The answers of the pass itself are reused.
+        got = dict(zip(elements, answers))
+
+        def mean_of(group: "tuple[int, ...]") -> np.ndarray:
+            rest = tuple(g for g in group if g not in got)
+            if rest:
+                got.update(zip(rest, net.answers(maps, name, rest)))
+            return np.mean([got[g] for g in group], 0)
+
+        want = box_refiner.symmetry_elements(p.irregular_refiner_point_symmetries)
+        if len(want) > 2 and p.irregular_refiner_point_agree_px > 0:
+            two = box_refiner.SYMMETRIES[2]
+            c = mean_of(two)
+            c0, c1 = (box_refiner.to_image(got[g], reg)[1] for g in two)
+            if math.hypot(*(c0 - c1)) <= p.irregular_refiner_point_agree_px:
+                return box_refiner.to_image(c, reg)[1]
+        return box_refiner.to_image(mean_of(want), reg)[1]
+
+    return (b - half).tolist(), point
 
 
 def _overshoot(fit: "_shapes.ShapeFit", cx0: float, cy0: float, W: int, H: int) -> float:

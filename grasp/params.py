@@ -211,6 +211,16 @@ class GraspParams:
     box_refiner_class: bool = True
     """Give a refiner that takes the detector's class (`box_refiner`, "class" input) the detection's
     class name; False: none (zeros, as for a class the model does not know)."""
+    irregular_refiner_symmetries: int = 1
+    """How many of the square's symmetries the irregular refiner's box is averaged over (1, 2, 4 or 8;
+    `box_refiner.SYMMETRIES`): the crop is also turned and mirrored, each answer turned back, and the
+    mean taken. Each one more costs one more run of the network."""
+    irregular_refiner_point_symmetries: int = 8
+    """The same for the irregular refiner's centroid when it becomes the grasp point
+    (`irregular_refiner_point_below`); the runs of the box's own symmetries are reused."""
+    irregular_refiner_point_agree_px: float = 1.5
+    """...but when the centroids of the crop and of its half turn lie within this many pixels of each
+    other, their mean is the point and the other symmetries are not run (0: always all of them)."""
     irregular_second_pass_cells: float = 2.0
     """The irregular refiner runs a second time, on its own box, when its first answer moved a side of
     the given box by more than this many of its 32 grid cells (a box that was far off: the dish may
@@ -301,6 +311,11 @@ class GraspParams:
     """"surface" mode, rim grasps: side of the window."""
     rim_depth_inset_px: float = 2.0
     """Rim grasps: the depth window's centre is moved this far from the grasp point towards the dish centre."""
+
+    def __post_init__(self) -> None:
+        for k in ("irregular_refiner_symmetries", "irregular_refiner_point_symmetries"):
+            if getattr(self, k) not in (1, 2, 4, 8):
+                raise ValueError(f"GraspParams.{k}: expected 1, 2, 4 or 8, got {getattr(self, k)!r}")
 
     def replace(self, **changes: Any) -> "GraspParams":
         return replace(self, **changes)

@@ -154,6 +154,8 @@ def test_bench_grasp_takes_the_detectors_tta_boxes(tmp_path: Path, load_script) 
         res = json.loads(out.read_text())
         assert res["config"]["tta"] is bool(flag)
         rows[bool(flag)] = res["rows"]["all"]
-    assert rows[True]["n"] > 0 and rows[False]["n"] > 0 and rows[True]["px_med"] != rows[False]["px_med"]
+    assert rows[True]["n"] > 0 and rows[False]["n"] > 0
+    # other boxes, other grasps (a fit that lands on the same pixels can keep one dish's error, so both figures)
+    assert (rows[True]["px_med"], rows[True]["px_p95"]) != (rows[False]["px_med"], rows[False]["px_p95"])
     with pytest.raises(SystemExit, match="--tta needs --model"):
         bench.main(["--scenes", "1", "--seed", "5000", "--tta"])

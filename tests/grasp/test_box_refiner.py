@@ -109,9 +109,11 @@ def test_extract_grasp_with_the_refiner_finds_the_centroid_of_badly_boxed_dishes
             errs.append(np.hypot(g.u - cen[0, 0], g.v - cen[0, 1]) if g.ok else 99.0)
     on, no_class, off = np.array(on), np.array(no_class), np.array(off)
     # a quarter of a side cut off is a hard box: with the class about 40 % of these grasps are still
-    # over 6 px (medians about 2.9, 6.1 and 9.3 px)
+    # over 6 px (medians about 3.0, 5.1 and 9.3 px, means 5.7, 7.4 and 10.7; the centroid averaged over
+    # eight symmetries, which brought the share over 6 px without the class down to that with it)
     assert np.median(on) < np.median(no_class) < np.median(off)
-    assert np.mean(on > 6) < np.mean(no_class > 6) < np.mean(off > 6)
+    assert np.mean(on) < np.mean(no_class) < np.mean(off)
+    assert np.mean(on > 6) <= np.mean(no_class > 6) < np.mean(off > 6)
 
 
 @pytest.mark.parametrize("shape", ["irregular", "square"])
@@ -324,9 +326,17 @@ def test_a_far_moved_irregular_box_is_refined_again_and_the_grasp_is_its_centroi
     assert 2 < (np.abs(b1 - box) / cell).max() < 3
     reg2 = br.input_region(b1, img.shape[:2])
     b2, c2, c1 = br.from_grid(out[:4], reg2), br.from_grid(out[4:], reg2) - 0.5, br.from_grid(out[4:], reg1) - 0.5
-    p = GraspParams(irregular_box_refiner_model=str(model), irregular_refiner_point_below=1.01)  # whatever the fit
+    p = GraspParams(irregular_box_refiner_model=str(model), irregular_refiner_point_below=1.01,  # whatever the fit
+                    irregular_refiner_point_symmetries=1)
     two = extract_grasp(img, box, "irregular", params=p)
     assert two.ok and (two.u, two.v) == pytest.approx(tuple(c2))  # the second pass's centroid
+    # averaged over the symmetries, a constant answer's centroid is the region's centre (its mirror
+    # images cancel); the box, symmetric about the centre, is the same in each
+    for n in (2, 4, 8):
+        sym = extract_grasp(img, box, "irregular", params=p.replace(irregular_refiner_point_symmetries=n))
+        assert (sym.u, sym.v) == pytest.approx(tuple(br.from_grid([0, 0], reg2) - 0.5))
+    both = extract_grasp(img, box, "irregular", params=p.replace(irregular_refiner_symmetries=8, irregular_refiner_point_symmetries=8))
+    assert (both.u, both.v) == pytest.approx((sym.u, sym.v))
     one = extract_grasp(img, box, "irregular", params=p.replace(irregular_second_pass_cells=3.0))
     assert one.ok and (one.u, one.v) == pytest.approx(tuple(c1))
     # with irregular_refiner_point_below 0 the grasp is the fit in the refined box, as if it had been given
@@ -366,3 +376,63 @@ def test_a_clean_outline_keeps_its_own_point_and_a_doubtful_one_takes_the_refine
     low = extract_grasp(img, box, "irregular", params=GraspParams(irregular_refiner_point_below=fit.quality + 1e-6),
                         class_name="leaf-dish")
     assert (low.u, low.v) == (net.u, net.v)
+
+
+@pytest.mark.parametrize("g", range(8))
+def test_each_symmetry_turns_a_marked_point_back_to_where_it_was(g: int) -> None:
+    S = br.INPUT_PX
+    maps = np.zeros((3, S, S), np.float32)
+    maps[0, 10, 40] = 1.0  # row 10, column 40
+    i, j = np.unravel_index(np.argmax(br.transform_maps(maps, g)[0]), (S, S))
+    grid = lambda r, c: [(c + 0.5) / S * 2 - 1, (r + 0.5) / S * 2 - 1]  # noqa: E731
+    q = br.untransform_output(grid(i, j) * 3, g)
+    np.testing.assert_allclose(q, grid(10, 40) * 3, atol=1e-12)
+    assert (g == 0) == ((i, j) == (10, 40))
+
+
+def _tracking_model(path: Path, offsets: list[float]) -> Path:
+    """A model that answers the mean grid position of the maps' first channel as the centroid and the
+    box that position plus `offsets` (x0, y0, x1, y1): it follows any turn of its input exactly."""
+    from onnx import TensorProto, helper, numpy_helper, save
+
+    S = br.INPUT_PX
+    g = (np.arange(S) + 0.5) / S * 2 - 1
+    gx, gy = np.tile(g, S), np.repeat(g, S)  # of the flattened S x S map, row-major
+    w = np.zeros((3 * S * S, 6), np.float32)
+    for k, col in ((0, gx), (1, gy), (2, gx), (3, gy), (4, gx), (5, gy)):
+        w[:S * S, k] = col
+    x = helper.make_tensor_value_info("maps", TensorProto.FLOAT, ["n", 3, S, S])
+    y = helper.make_tensor_value_info("box", TensorProto.FLOAT, ["n", 6])
+    inits = [numpy_helper.from_array(w, "w"), numpy_helper.from_array(np.asarray(list(offsets) + [0, 0], np.float32), "b")]
+    nodes = [helper.make_node("Flatten", ["maps"], ["f"]), helper.make_node("Gemm", ["f", "w", "b"], ["box"])]
+    graph = helper.make_graph(nodes, "tracking", [x], [y], initializer=inits)
+    save(helper.make_model(graph, opset_imports=[helper.make_opsetid("", 17)]), str(path))
+    return path
+
+
+def test_symmetric_answers_follow_the_input_and_average_out_a_lopsided_box(tmp_path: Path) -> None:
+    S = br.INPUT_PX
+    net = br.BoxRefiner(_tracking_model(tmp_path / "t.onnx", [-0.2, -0.1, 0.3, 0.4]))
+    maps = np.zeros((3, S, S), np.float32)
+    maps[0, 20, 44] = 1.0
+    c = np.array([(44 + 0.5) / S * 2 - 1, (20 + 0.5) / S * 2 - 1])
+    one = net.answers(maps, None, (0,))
+    np.testing.assert_allclose(one[0], np.r_[c - [0.2, 0.1], c + [0.3, 0.4], c], atol=1e-6)
+    for n in (2, 4, 8):
+        a = net.answers(maps, None, br.SYMMETRIES[n])
+        assert a.shape == (n, 6)
+        np.testing.assert_allclose(a[:, 4:], np.tile(c, (n, 1)), atol=1e-6)  # every turn finds the point
+        # the box's lopsided margins (0.2 / 0.3 on x, 0.1 / 0.4 on y) average to 0.25 on every side
+        np.testing.assert_allclose(a.mean(0), np.r_[c - 0.25, c + 0.25, c], atol=1e-6)
+    region = np.full((40, 40), 90, np.uint8)
+    box, cen = net.refine(region, (0, 0, 40, 40), symmetries=8)  # one run of the batch of eight
+    assert box.shape == (4,) and cen.shape == (2,)
+
+
+def test_symmetry_counts_other_than_1_2_4_8_are_refused() -> None:
+    with pytest.raises(ValueError, match="irregular_refiner_point_symmetries"):
+        GraspParams(irregular_refiner_point_symmetries=3)
+    with pytest.raises(ValueError, match="irregular_refiner_symmetries"):
+        GraspParams.from_dict({"irregular_refiner_symmetries": 0})
+    with pytest.raises(ValueError, match="1, 2, 4, 8"):
+        br.symmetry_elements(16)
