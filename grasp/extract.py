@@ -414,6 +414,15 @@ reach past the first input region). Irregular p95 with detector boxes: held out 
 7.72 -> 6.60 (-2.37 to -0.32); truth boxes 5.93 -> 6.05. With session 21's refiner both rules made it
 worse. README ("Box refiners") has the alternatives.
 
+Centroid over the crop's symmetries (session 23): the refiner was trained on all eight mirrors and
+quarter turns of its crops, and the mean of its answers to them, each turned back, errs less than one
+answer (validation centroid p95 9.12 -> 8.15 px). Where its centroid becomes the grasp point, the half
+turn runs too, and the other six only when those two are more than `irregular_refiner_point_agree_px`
+(1.5) apart: 30 % of the validation dishes, about 3 runs more per such dish. Irregular p95 with
+detector boxes: held out 6.88 -> 5.79, pooled 6.60 -> 6.02 (-1.07 to +0.01); truth boxes 6.05 -> 5.55.
+Averaging the box too (`irregular_refiner_symmetries`) bought 0.14 px for eight runs per pass. Frame
+time 1.03-1.04x.
+
 Square box refiner (session 21, `square_box_refiner_model`): the same network trained on squares.
 Detector boxes, square median / p95: held out 0.90 / 6.16 -> 0.80 / 5.70, all eight ranges 0.87 /
 6.24 -> 0.80 / 5.90 (p95 change -1.68 to +0.34); truth boxes worse (eight ranges 4.22 -> 4.91).
