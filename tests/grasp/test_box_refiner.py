@@ -436,3 +436,44 @@ def test_symmetry_counts_other_than_1_2_4_8_are_refused() -> None:
         GraspParams.from_dict({"irregular_refiner_symmetries": 0})
     with pytest.raises(ValueError, match="1, 2, 4, 8"):
         br.symmetry_elements(16)
+
+
+def test_the_point_takes_all_eight_symmetries_only_where_the_half_turn_disagrees(tmp_path: Path) -> None:
+    """A model whose box answer is the given box (no second pass, always taken) and whose centroid is a
+    random linear function of the maps: the point is the mean over the half turn where its two centroids
+    agree within irregular_refiner_point_agree_px, else over all eight."""
+    from onnx import TensorProto, helper, numpy_helper, save
+
+    img = np.full((240, 240, 3), 60, np.uint8)
+    cv2.ellipse(img, (110, 130), (42, 22), 25, 0, 360, (210, 190, 170), -1)
+    box = np.array([70.0, 100.0, 150.0, 160.0])
+    reg = br.input_region(box, img.shape[:2])
+    maps = br.network_input(img[reg[1]:reg[3], reg[0]:reg[2]], reg)
+    S = br.INPUT_PX
+    box_grid = (box.reshape(2, 2) - [reg[0], reg[1]]) / ([reg[2] - reg[0], reg[3] - reg[1]]) * 2 - 1
+    w = np.zeros((3 * S * S, 6), np.float32)
+    w[:, 4:] = np.random.default_rng(7).normal(size=(3 * S * S, 2))
+    w[:, 4:] *= 0.3 / np.abs(maps.reshape(-1) @ w[:, 4:]).max()  # centroid answers of about 0.3 of the grid
+    bias = np.r_[box_grid.reshape(-1), 0.05, -0.04].astype(np.float32)
+    x = helper.make_tensor_value_info("maps", TensorProto.FLOAT, ["n", 3, S, S])
+    y = helper.make_tensor_value_info("box", TensorProto.FLOAT, ["n", 6])
+    nodes = [helper.make_node("Flatten", ["maps"], ["f"]), helper.make_node("Gemm", ["f", "w", "b"], ["box"])]
+    graph = helper.make_graph(nodes, "linear", [x], [y], initializer=[numpy_helper.from_array(w, "w"),
+                                                                        numpy_helper.from_array(bias, "b")])
+    path = tmp_path / "linear.onnx"
+    save(helper.make_model(graph, opset_imports=[helper.make_opsetid("", 17)]), str(path))
+    net = br.BoxRefiner(path)
+    a = net.answers(maps, None, br.SYMMETRIES[8])
+    np.testing.assert_allclose(a[0, :4], box_grid.reshape(-1), atol=1e-5)
+    half, eight = (br.to_image(a[list(g)].mean(0), reg)[1] for g in (br.SYMMETRIES[2], br.SYMMETRIES[8]))
+    apart = float(np.hypot(*(br.to_image(a[0], reg)[1] - br.to_image(a[3], reg)[1])))
+    assert apart > 1.0 and np.hypot(*(half - eight)) > 1.0  # the rule's two answers are told apart
+    p = GraspParams(irregular_box_refiner_model=str(path), irregular_refiner_point_below=1.01,
+                    box_pixel_edges=True)
+    for agree, want in ((0.0, eight), (apart - 0.01, eight), (apart + 0.01, half), (1e6, half)):
+        g = extract_grasp(img, box, "irregular", params=p.replace(irregular_refiner_point_agree_px=agree))
+        assert g.ok and (g.u, g.v) == pytest.approx(tuple(want), abs=1e-6), agree
+    g = extract_grasp(img, box, "irregular", params=p.replace(irregular_refiner_point_symmetries=2))
+    assert (g.u, g.v) == pytest.approx(tuple(half), abs=1e-6)
+    g = extract_grasp(img, box, "irregular", params=p.replace(irregular_refiner_point_symmetries=1))
+    assert (g.u, g.v) == pytest.approx(tuple(br.to_image(a[0], reg)[1]), abs=1e-6)
