@@ -32,8 +32,8 @@ counts, validation errors per dish name of the detector's boxes and of the refin
 class and with it hidden). `--cache DIR` keeps the collected sample sets (about 2 GB for the
 irregular training set) and reads them back on the next run with the same settings.
 
-    .venv/bin/python scripts/train_box_refiner.py                   # irregular (the default), ~37 min on 2 cores
-    .venv/bin/python scripts/train_box_refiner.py --shapes square   # weights/grasp-box-refiner-square.onnx, ~34 min
+    .venv/bin/python scripts/train_box_refiner.py --epochs 40       # weights/grasp-box-refiner.onnx (irregular), ~60 min on 2 cores
+    .venv/bin/python scripts/train_box_refiner.py --shapes square   # weights/grasp-box-refiner-square.onnx (20 epochs), ~34 min
     .venv/bin/python scripts/train_box_refiner.py --scenes 40 --val-scenes 10 --epochs 1 --out /tmp/r.onnx
 """
 

@@ -108,9 +108,9 @@ def test_extract_grasp_with_the_refiner_finds_the_centroid_of_badly_boxed_dishes
             g = extract_grasp(img, wrong, "irregular", params=params, class_name=cls)
             errs.append(np.hypot(g.u - cen[0, 0], g.v - cen[0, 1]) if g.ok else 99.0)
     on, no_class, off = np.array(on), np.array(no_class), np.array(off)
-    # a quarter of a side cut off is a hard box: with the class about 40 % of these grasps are still
-    # over 6 px (medians about 3.0, 5.1 and 9.3 px, means 5.7, 7.4 and 10.7; the centroid averaged over
-    # eight symmetries, which brought the share over 6 px without the class down to that with it)
+    # a quarter of a side cut off is a hard box: with the class about 36 % of these grasps are still
+    # over 6 px, 39 % without it (medians about 1.7, 4.0 and 9.3 px, means 5.1, 6.5 and 10.7; session
+    # 23's file, its centroid averaged over the symmetries; with session 22's the two shares were equal)
     assert np.median(on) < np.median(no_class) < np.median(off)
     assert np.mean(on) < np.mean(no_class) < np.mean(off)
     assert np.mean(on > 6) <= np.mean(no_class > 6) < np.mean(off > 6)
@@ -127,7 +127,7 @@ def test_the_shipped_refiners_read_the_class(shape: str, dishes, squares) -> Non
         wrong = _one_side_wrong(tb, rng)
         given.append(np.abs(net.refine_box(img, wrong, name)[0] - tb).max())
         hidden.append(np.abs(net.refine_box(img, wrong)[0] - tb).max())
-    # irregular about 4.3 against 5.5 px, squares 3.3 against 3.7 (validation: p95 13.6 / 16.2, 5.71 / 6.71)
+    # irregular about 3.3 against 4.4 px, squares 3.3 against 3.7 (validation: p95 12.0 / 14.9, 5.71 / 6.71)
     assert np.mean(given) < {"irregular": 0.85, "square": 0.95}[shape] * np.mean(hidden)
 
 
@@ -354,8 +354,9 @@ def test_a_far_moved_irregular_box_is_refined_again_and_the_grasp_is_its_centroi
 
 
 def test_a_clean_outline_keeps_its_own_point_and_a_doubtful_one_takes_the_refiners() -> None:
-    # drawn leaves unlike the synthetic dishes: the refiner's centroid is 4-5 px off their hull
-    # centroid (its grid is 7 px a cell on a dish this large), the fit in its box within 0.2 px
+    # drawn leaves unlike the synthetic dishes: the refiner's centroid is 3-5 px off their hull
+    # centroid (its grid is 7 px a cell on a dish this large; this one 3.4 px, averaged over the
+    # symmetries, with session 23's file), the fit in its box within 0.4 px
     sys.path.insert(0, str(Path(__file__).parent))
     import drawing as D
 
