@@ -421,7 +421,8 @@ turn runs too, and the other six only when those two are more than `irregular_re
 (1.5) apart: 30 % of the validation dishes, about 3 runs more per such dish. Irregular p95 with
 detector boxes: held out 6.88 -> 5.79, pooled 6.60 -> 6.02 (-1.07 to +0.01); truth boxes 6.05 -> 5.55.
 Averaging the box too (`irregular_refiner_symmetries`) bought 0.14 px for eight runs per pass. Frame
-time 1.03-1.04x.
+time 1.03-1.04x. The refiner retrained for 40 epochs (same data; its loss was still falling at 20)
+then took irregular p95 to 5.40 held out and 5.14 pooled (-1.54 to -0.28), truth boxes 4.82.
 
 Square box refiner (session 21, `square_box_refiner_model`): the same network trained on squares.
 Detector boxes, square median / p95: held out 0.90 / 6.16 -> 0.80 / 5.70, all eight ranges 0.87 /
