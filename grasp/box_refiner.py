@@ -159,10 +159,7 @@ class BoxRefiner(crop_net.CropNet):
         """(k, 6) grid answers (-1 .. 1, the box's corners sorted) to `maps` (`network_input`) under
         each of the k symmetry `elements` (0..7, `SYMMETRIES`), each turned back into the frame of
         `maps`; in one run of the network."""
-        if len(elements) == 1 and elements[0] == 0:
-            extra = {"class": self.class_input(class_name)} if self.classes else None
-            return untransform_output(self.run(maps, extra), 0)[None]
-        batch = np.ascontiguousarray(np.stack([transform_maps(maps, g) for g in elements]))
+        batch = maps[None] if elements == (0,) else np.stack([transform_maps(maps, g) for g in elements])
         extra = {"class": np.repeat(self.class_input(class_name), len(elements), 0)} if self.classes else None
         return np.stack([untransform_output(o, g) for o, g in zip(self.run(batch, extra), elements)])
 

@@ -18,19 +18,23 @@ from edgegrasp.grasp import box_refiner as br
 from edgegrasp.grasp import crop_net
 
 
-def _constant_model(path: Path, out: list[float]) -> Path:
-    """An ONNX model with the refiner's input and output that answers `out` for every crop."""
+def _linear_model(path: Path, w: np.ndarray, b) -> Path:
+    """An ONNX model with the refiner's input and output that answers flatten(maps) @ w + b."""
     from onnx import TensorProto, helper, numpy_helper, save
 
     S = br.INPUT_PX
     x = helper.make_tensor_value_info("maps", TensorProto.FLOAT, ["n", 3, S, S])
     y = helper.make_tensor_value_info("box", TensorProto.FLOAT, ["n", 6])
-    w = numpy_helper.from_array(np.zeros((3 * S * S, 6), np.float32), "w")
-    b = numpy_helper.from_array(np.asarray(out, np.float32), "b")
+    inits = [numpy_helper.from_array(np.asarray(w, np.float32), "w"), numpy_helper.from_array(np.asarray(b, np.float32), "b")]
     nodes = [helper.make_node("Flatten", ["maps"], ["f"]), helper.make_node("Gemm", ["f", "w", "b"], ["box"])]
-    graph = helper.make_graph(nodes, "constant", [x], [y], initializer=[w, b])
+    graph = helper.make_graph(nodes, "linear", [x], [y], initializer=inits)
     save(helper.make_model(graph, opset_imports=[helper.make_opsetid("", 17)]), str(path))
     return path
+
+
+def _constant_model(path: Path, out: list[float]) -> Path:
+    """An ONNX model with the refiner's input and output that answers `out` for every crop."""
+    return _linear_model(path, np.zeros((3 * br.INPUT_PX ** 2, 6)), out)
 
 
 IRREGULAR = ["chopsticks", "spoon", "fish-dish", "leaf-dish"]
@@ -394,21 +398,13 @@ def test_each_symmetry_turns_a_marked_point_back_to_where_it_was(g: int) -> None
 def _tracking_model(path: Path, offsets: list[float]) -> Path:
     """A model that answers the mean grid position of the maps' first channel as the centroid and the
     box that position plus `offsets` (x0, y0, x1, y1): it follows any turn of its input exactly."""
-    from onnx import TensorProto, helper, numpy_helper, save
-
     S = br.INPUT_PX
     g = (np.arange(S) + 0.5) / S * 2 - 1
     gx, gy = np.tile(g, S), np.repeat(g, S)  # of the flattened S x S map, row-major
     w = np.zeros((3 * S * S, 6), np.float32)
     for k, col in ((0, gx), (1, gy), (2, gx), (3, gy), (4, gx), (5, gy)):
         w[:S * S, k] = col
-    x = helper.make_tensor_value_info("maps", TensorProto.FLOAT, ["n", 3, S, S])
-    y = helper.make_tensor_value_info("box", TensorProto.FLOAT, ["n", 6])
-    inits = [numpy_helper.from_array(w, "w"), numpy_helper.from_array(np.asarray(list(offsets) + [0, 0], np.float32), "b")]
-    nodes = [helper.make_node("Flatten", ["maps"], ["f"]), helper.make_node("Gemm", ["f", "w", "b"], ["box"])]
-    graph = helper.make_graph(nodes, "tracking", [x], [y], initializer=inits)
-    save(helper.make_model(graph, opset_imports=[helper.make_opsetid("", 17)]), str(path))
-    return path
+    return _linear_model(path, w, list(offsets) + [0, 0])
 
 
 def test_symmetric_answers_follow_the_input_and_average_out_a_lopsided_box(tmp_path: Path) -> None:
@@ -443,8 +439,6 @@ def test_the_point_takes_all_eight_symmetries_only_where_the_half_turn_disagrees
     """A model whose box answer is the given box (no second pass, always taken) and whose centroid is a
     random linear function of the maps: the point is the mean over the half turn where its two centroids
     agree within irregular_refiner_point_agree_px, else over all eight."""
-    from onnx import TensorProto, helper, numpy_helper, save
-
     img = np.full((240, 240, 3), 60, np.uint8)
     cv2.ellipse(img, (110, 130), (42, 22), 25, 0, 360, (210, 190, 170), -1)
     box = np.array([70.0, 100.0, 150.0, 160.0])
@@ -455,14 +449,8 @@ def test_the_point_takes_all_eight_symmetries_only_where_the_half_turn_disagrees
     w = np.zeros((3 * S * S, 6), np.float32)
     w[:, 4:] = np.random.default_rng(7).normal(size=(3 * S * S, 2))
     w[:, 4:] *= 0.3 / np.abs(maps.reshape(-1) @ w[:, 4:]).max()  # centroid answers of about 0.3 of the grid
-    bias = np.r_[box_grid.reshape(-1), 0.05, -0.04].astype(np.float32)
-    x = helper.make_tensor_value_info("maps", TensorProto.FLOAT, ["n", 3, S, S])
-    y = helper.make_tensor_value_info("box", TensorProto.FLOAT, ["n", 6])
-    nodes = [helper.make_node("Flatten", ["maps"], ["f"]), helper.make_node("Gemm", ["f", "w", "b"], ["box"])]
-    graph = helper.make_graph(nodes, "linear", [x], [y], initializer=[numpy_helper.from_array(w, "w"),
-                                                                        numpy_helper.from_array(bias, "b")])
-    path = tmp_path / "linear.onnx"
-    save(helper.make_model(graph, opset_imports=[helper.make_opsetid("", 17)]), str(path))
+    bias = np.r_[box_grid.reshape(-1), 0.05, -0.04]
+    path = _linear_model(tmp_path / "linear.onnx", w, bias)
     net = br.BoxRefiner(path)
     a = net.answers(maps, None, br.SYMMETRIES[8])
     np.testing.assert_allclose(a[0, :4], box_grid.reshape(-1), atol=1e-5)
