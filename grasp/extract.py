@@ -615,6 +615,8 @@ def extract_grasp_geometry(
             if min(bx2 - bx1, by2 - by1) < p.min_box_px:
                 return Grasp.failed(shape, "box too small (after the box refiner)"), None
         crop, (cx0, cy0), (sx, sy) = _work_crop(img, (bx1, by1, bx2, by2), camera, p)
+        if refined_point is not None and shape is ShapeType.IRREGULAR:
+            crop.caller_point_below = p.irregular_refiner_point_below
         fit = _shapes.FITTERS[shape.value](crop)
         if sx != 1.0 or sy != 1.0:
             scale = np.array([sx, sy])
@@ -633,6 +635,7 @@ def extract_grasp_geometry(
     quality = min(max(float(fit.score), 0.0), 1.0) if not math.isnan(fit.score) else None
     if refined_point is not None and shape is ShapeType.IRREGULAR and (quality or 0.0) < p.irregular_refiner_point_below:
         u, v = (float(t) for t in refined_point())
+        fit.center = np.array([u - cx0, v - cy0])  # an irregular dish's point is its centroid
         fit.note = "box refiner's centroid" + (f" (yaw from the {fit.note})" if fit.note else "")
     if p.reject_cut_off and p.square_cut_overshoot_px > 0 and shape is ShapeType.SQUARE:
         if _overshoot(fit, cx0, cy0, W, H) > p.square_cut_overshoot_px:

@@ -231,7 +231,8 @@ class GraspParams:
     fit in the refined box scores below this, and the refined box was taken; a fit that scores this or
     more keeps its own point (a clean outline is right on any dish; the refiner learned synthetic
     ones, and on drawn leaves unlike them its centroid was 4 px off). The fit still gives the yaw,
-    the extents and the outline. With the detector's class the refiner's centroid is the closer one
+    the extents and the outline; the dish's centre (`GraspGeometry.center_uv`) is the point, and the
+    centroid network (`irregular_centroid_below`) is not run for it. With the detector's class the refiner's centroid is the closer one
     (pooled over the eight benchmark ranges, p95 6.70 px against 7.41 for the fit in the same boxes;
     README, "Box refiners"). 0: never; above 1: always."""
     box_refiner_border_px: float = 8.0

@@ -155,6 +155,9 @@ class Crop:
     params: GraspParams = field(default_factory=GraspParams)
     pp: np.ndarray | None = None
     color: np.ndarray | None = None  # uint8 HxWx3, same pixels as gray (for colour edges)
+    # An irregular fit that scores below this gets its point from the caller (`extract_grasp`: the box
+    # refiner's centroid), so `fit_irregular` does not run the centroid network for it.
+    caller_point_below: float = -math.inf
 
     def __post_init__(self) -> None:
         self.box = np.ascontiguousarray(self.box, np.float64)  # the kernels take float64 boxes
@@ -1245,7 +1248,7 @@ def fit_irregular(crop: Crop) -> ShapeFit:
     ec, ea = _extents(hull, yaw)
     if p.use_fallbacks and p.irregular_centroid_model:
         net = centroid_net.load(p.irregular_centroid_model)  # a bad model file fails on every dish, not on some
-        if fit_score < p.irregular_centroid_below:
+        if fit_score < p.irregular_centroid_below and not quality < crop.caller_point_below:
             # A doubtful outline (or only a band: thin sticks, scale patterns) still gives the yaw and
             # the extents, but its centroid is biased: the network's estimate replaces it unless the two
             # agree (then the outline is right after all, and it is the answer that needs no training).

@@ -383,6 +383,41 @@ def test_a_clean_outline_keeps_its_own_point_and_a_doubtful_one_takes_the_refine
     assert (low.u, low.v) == (net.u, net.v)
 
 
+def test_the_centroid_network_is_left_out_where_the_refiners_point_replaces_the_fit(monkeypatch) -> None:
+    from edgegrasp.grasp import centroid_net, extract_grasp_geometry
+
+    sys.path.insert(0, str(Path(__file__).parent))
+    import drawing as D
+
+    rng = np.random.default_rng(502)
+    img = D.background(200, 240, rng, "texture")
+    pts = D.leaf_pts(120, 100, 130, 55, 65, seed=2)
+    D.dish(img, pts, rng, rim_frac=0.85)
+    img = D.noise(img, rng)
+    box = D.bbox(pts)
+    runs = []
+    real_run = centroid_net.CentroidNet.run
+    monkeypatch.setattr(centroid_net.CentroidNet, "run", lambda self, *a, **k: runs.append(1) or real_run(self, *a, **k))
+    wants_net = dict(irregular_centroid_below=np.inf, irregular_centroid_agree=0.0)  # the network's point always wins
+    # the refiner's centroid replaces the fit's point: the network is not run, the dish's centre is that point
+    g, geom = extract_grasp_geometry(img, box, "irregular", params=GraspParams(irregular_refiner_point_below=1.01, **wants_net),
+                                     class_name="leaf-dish")
+    assert g.ok and not runs
+    assert geom.center_uv == pytest.approx((g.u, g.v), abs=1e-9)
+    both = extract_grasp_geometry(img, box, "irregular", params=GraspParams(irregular_refiner_point_below=1.01),
+                                  class_name="leaf-dish")[0]
+    assert (both.u, both.v, both.yaw_deg) == (g.u, g.v, g.yaw_deg)
+    # the fit keeps its point: the network runs and gives it
+    kept, geom = extract_grasp_geometry(img, box, "irregular", params=GraspParams(irregular_refiner_point_below=0.0, **wants_net),
+                                        class_name="leaf-dish")
+    assert runs and kept.ok and geom.center_uv == pytest.approx((kept.u, kept.v), abs=1e-9)
+    assert np.hypot(kept.u - g.u, kept.v - g.v) > 0.5
+    # without a refiner the network runs as before
+    runs.clear()
+    extract_grasp(img, box, "irregular", params=GraspParams(irregular_box_refiner_model="", **wants_net))
+    assert runs
+
+
 @pytest.mark.parametrize("g", range(8))
 def test_each_symmetry_turns_a_marked_point_back_to_where_it_was(g: int) -> None:
     S = br.INPUT_PX
