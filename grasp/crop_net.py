@@ -1,6 +1,7 @@
-"""The onnxruntime sessions of the grasp side's small crop networks (`centroid_net`, `box_refiner`).
+"""The onnxruntime sessions of the grasp side's small crop networks (`centroid_net`, `box_refiner`,
+`stick_net`).
 
-Each takes "maps" (N, 3, S, S) made from a crop around a detection box and
+Each takes "maps" (N, 3, H, W) made from a crop around a detection box (or a strip along it) and
 gives (N, K) numbers. Sessions run on one CPU thread and are opened on first
 use, once per setting and process (importing edgegrasp.grasp does not load
 onnxruntime). A file replaced while the process runs is not reread.
@@ -47,6 +48,7 @@ class CropNet:
     what = "crop network"
     param = "GraspParams"
     input_px = 0
+    input_hw: "tuple[int, int] | None" = None  # (rows, columns) of a non-square input; else input_px square
     n_out = 0
 
     def __init__(self, path: "str | Path", param: str | None = None) -> None:
@@ -65,10 +67,10 @@ class CropNet:
             self.session = ort.InferenceSession(str(path), so, providers=["CPUExecutionProvider"])
         except Exception as e:  # onnxruntime raises its own exception types for a bad file
             raise CropModelError(f"{self.what} model {path} cannot be loaded: {str(e).strip()[:160]}") from e
-        S = self.input_px
+        h, w = self.input_hw or (self.input_px, self.input_px)
         shape = self.session.get_inputs()[0].shape
-        if len(shape) != 4 or shape[1:] != [3, S, S]:
-            raise CropModelError(f"{self.what} model {path} takes input {shape}, expected [N, 3, {S}, {S}]")
+        if len(shape) != 4 or shape[1:] != [3, h, w]:
+            raise CropModelError(f"{self.what} model {path} takes input {shape}, expected [N, 3, {h}, {w}]")
         out = self.session.get_outputs()[0].shape
         if len(out) != 2 or out[1] != self.n_out:
             raise CropModelError(f"{self.what} model {path} gives output {out}, expected [N, {self.n_out}]")
@@ -76,7 +78,7 @@ class CropNet:
         self.path = path
 
     def run(self, maps: np.ndarray, extra: dict[str, np.ndarray] | None = None) -> np.ndarray:
-        """The model's numbers (n_out,) for one (3, S, S) input, or (N, n_out) for a batch (N, 3, S, S);
+        """The model's numbers (n_out,) for one (3, H, W) input, or (N, n_out) for a batch (N, 3, H, W);
         the model's other inputs, of the same batch, in `extra`."""
         one = maps.ndim == 3
         feed = {self.input_name: maps[None] if one else maps}

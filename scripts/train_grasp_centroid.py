@@ -311,14 +311,15 @@ def _stats(px: np.ndarray) -> dict:
     return {"n": int(len(px)), "px_med": round(float(np.median(px)), 3), "px_p95": round(float(np.percentile(px, 95)), 3)}
 
 
-def export(net, path: Path, size: int = S, output: str = "xy", extra: dict | None = None,
+def export(net, path: Path, size: "int | tuple[int, int]" = S, output: str = "xy", extra: dict | None = None,
            metadata: dict[str, str] | None = None) -> None:
-    """The network as ONNX (input "maps" (N, 3, size, size), then the inputs of `extra`, name -> an
-    example tensor of batch one; output `output`; `metadata` as the model's properties), written
-    atomically."""
+    """The network as ONNX (input "maps" (N, 3, size, size), or (N, 3, h, w) for a size (h, w), then the
+    inputs of `extra`, name -> an example tensor of batch one; output `output`; `metadata` as the model's
+    properties), written atomically."""
     import torch
 
-    inputs = {"maps": torch.zeros(1, 3, size, size), **(extra or {})}
+    h, w = (size, size) if isinstance(size, int) else size
+    inputs = {"maps": torch.zeros(1, 3, h, w), **(extra or {})}
     with atomic_path(path) as tmp, warnings.catch_warnings():
         warnings.simplefilter("ignore")  # tracer notes on the constant sign vectors of the symmetries
         torch.onnx.export(
