@@ -1,10 +1,11 @@
 """edgegrasp.grasp: per-shape grasp points, depth, camera and robot geometry, pick order.
 
 Geometry on arrays and boxes (numpy + OpenCV); never imports torch,
-model_zoo, export or runtime. Two small ONNX networks run in onnxruntime,
+model_zoo, export or runtime. Small ONNX networks run in onnxruntime,
 opened on first use (`edgegrasp.grasp.crop_net`): the centroid of irregular
-dishes (`centroid_net`) and the correction of irregular and square dishes'
-detector boxes (`box_refiner`).
+dishes (`centroid_net`), the correction of irregular and square dishes'
+detector boxes (`box_refiner`) and the grasp point of chopstick pairs from a
+strip along them (`stick_net`).
 
 Public API
 ----------
@@ -13,7 +14,7 @@ extract_grasp(image, box_xyxy, shape, depth=None, camera=None, cam_to_robot=None
 extract_grasps(image, detections, shapes, depth=None, camera=None, cam_to_robot=None, params=None) -> list[Grasp]
     The paper's Algorithm 1 per shape type (see `edgegrasp.grasp.shapes`).
     class_name (extract_grasps: each detection's) is the detector's class,
-    which a box refiner with a class input uses.
+    which a box refiner with a class input and the stick network use.
     Never raise on bad data: a failed grasp is `Grasp.failed(shape, reason)`;
     a box touching the image border fails with "cut off by the image border"
     (`GraspParams.reject_cut_off`, `border_margin_px`). `ok` is about the 2-D

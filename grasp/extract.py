@@ -514,7 +514,7 @@ import cv2
 import numpy as np
 
 from edgegrasp.datasets.dataset import box_iou
-from edgegrasp.grasp import box_refiner, centroid_net, kernels
+from edgegrasp.grasp import box_refiner, centroid_net, kernels, stick_net
 from edgegrasp.grasp import shapes as _shapes
 from edgegrasp.grasp.camera import CameraIntrinsics, as_transform, camera_to_robot
 from edgegrasp.grasp.depth import depth_at, top_surface_depth
@@ -637,6 +637,16 @@ def extract_grasp_geometry(
         u, v = (float(t) for t in refined_point())
         fit.center = np.array([u - cx0, v - cy0])  # an irregular dish's point is its centroid
         fit.note = "box refiner's centroid" + (f" (yaw from the {fit.note})" if fit.note else "")
+    if shape is ShapeType.IRREGULAR and class_name in p.irregular_stick_classes and p.irregular_stick_model \
+            and p.use_fallbacks and img.ndim == 3 and img.shape[2] in (3, 4) and math.isfinite(u + v + fit.yaw_deg) \
+            and fit.extent_closing <= p.irregular_stick_max_aspect * fit.extent_across:
+        try:  # the model was trained on the point and box that reach here, in colour frames
+            u, v = (float(t) for t in stick_net.load(p.irregular_stick_model).point(
+                _to_u8(img), np.array([u, v]), fit.yaw_deg, np.array([x1, y1, x2, y2]), p.irregular_stick_mirrors))
+            fit.center = np.array([u - cx0, v - cy0])
+            fit.note = "stick network" + (f" (yaw from the {fit.note})" if fit.note else "")
+        except ValueError:  # a box too short along the sticks: the point stays
+            pass
     if p.reject_cut_off and p.square_cut_overshoot_px > 0 and shape is ShapeType.SQUARE:
         if _overshoot(fit, cx0, cy0, W, H) > p.square_cut_overshoot_px:
             return Grasp.failed(shape, CUT_OFF_REASON), None
@@ -906,7 +916,7 @@ def extract_grasps(
 def warm_up(params: GraspParams | None = None) -> float:
     """Run one extraction of every shape type on a drawn dish (with depth), so that the first real
     frame does not pay for compiling (or loading from the disk cache) the numba kernels or for opening
-    the sessions of the crop networks (the centroid network and the box refiners: a missing or broken
+    the sessions of the crop networks (the centroid network, the box refiners and the stick network: a missing or broken
     model raises `CropModelError` here);
     seconds taken. Without numba it only touches OpenCV's lazy initialisation, in a few milliseconds."""
     import time
@@ -934,4 +944,6 @@ def warm_up(params: GraspParams | None = None) -> float:
         model = box_refiner.setting(p, shape)
         if model:
             box_refiner.load(model, shape).refine_box(img, np.array([17.5, 17.5, 79.5, 79.5]))
+    if p.use_fallbacks and p.irregular_stick_model and p.irregular_stick_classes:
+        stick_net.load(p.irregular_stick_model).point(img, np.array([48.0, 48.0]), 45.0, np.array([17.5, 17.5, 79.5, 79.5]))
     return time.perf_counter() - t0

@@ -241,6 +241,20 @@ class GraspParams:
     whole dishes only; on a dish cut by the border they answer a smaller, whole one, which would pass the
     border checks (pooled over the eight benchmark ranges, 9 more cut squares were taken without this
     rule). -1: no such rule."""
+    irregular_stick_model: str = "shipped"
+    """A network that places a stick pair's grasp point from a full-resolution strip along the pair
+    (`edgegrasp.grasp.stick_net`): "shipped" (weights/grasp-stick.onnx), the path of another such ONNX
+    model, or "" (none). It replaces the point (box refiner's or fit's) of irregular dishes whose
+    detector class is in `irregular_stick_classes`, in colour frames. Only with use_fallbacks."""
+    irregular_stick_classes: tuple = ("chopsticks",)
+    """The detector classes (`extract_grasp(..., class_name=)`) that are stick pairs."""
+    irregular_stick_max_aspect: float = 0.14
+    """...and only where the fit's outline is at most this wide for its length (`extent_closing` over
+    `extent_across`): the network learned pairs of 0.06 to about 0.15, and drawn pairs of 0.17 it
+    misplaced by 8-10 px (`scripts/bench_stick_drawn.py`); inf: any."""
+    irregular_stick_mirrors: int = 2
+    """How many mirrored strips the stick network's answer is averaged over (1, 2 or 4: the strip, its
+    half turn, its two single mirrors; a network run each, in one batch)."""
     box_refiner_min_iou: float = 0.3
     """A refined box that overlaps the given box by less IoU than this is not taken (the given box
     stays): the refiners were trained on boxes at IoU 0.35 or more with the truth, so an answer that far
@@ -317,6 +331,8 @@ class GraspParams:
         for k in ("irregular_refiner_symmetries", "irregular_refiner_point_symmetries"):
             if getattr(self, k) not in (1, 2, 4, 8):
                 raise ValueError(f"GraspParams.{k}: expected 1, 2, 4 or 8, got {getattr(self, k)!r}")
+        if self.irregular_stick_mirrors not in (1, 2, 4):
+            raise ValueError(f"GraspParams.irregular_stick_mirrors: expected 1, 2 or 4, got {self.irregular_stick_mirrors!r}")
 
     def replace(self, **changes: Any) -> "GraspParams":
         return replace(self, **changes)

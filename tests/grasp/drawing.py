@@ -111,3 +111,20 @@ def stick_scene(seed: int = 700, h: int = 200, w: int = 240):
     stick = np.array([a - n, b - n, b + n, a + n])
     dish(img, stick, rng)
     return noise(img, rng), stick, bbox(stick), d
+
+
+def chopstick_pair(img, back, tip, rng, w_back=6.0, w_tip=3.0, gap_back=4.0, gap_tip=2.0, color=None):
+    """Two tapered sticks side by side from `back` (thick ends) to `tip`, drawn in place: their eight
+    corners (the pair's hull is the grasp truth's outline)."""
+    back, tip = np.asarray(back, np.float64), np.asarray(tip, np.float64)
+    d = (tip - back) / np.linalg.norm(tip - back)
+    n = np.array([-d[1], d[0]])
+    color = np.array(color if color is not None else rng.uniform(150, 230, 3))
+    corners = []
+    for sgn in (-1.0, 1.0):
+        cb, ct = sgn * (gap_back + w_back) / 2, sgn * (gap_tip + w_tip) / 2  # the stick's centre line
+        quad = np.array([back + (cb - w_back / 2) * n, tip + (ct - w_tip / 2) * n,
+                         tip + (ct + w_tip / 2) * n, back + (cb + w_back / 2) * n])
+        fill(img, quad, color)
+        corners.append(quad)
+    return np.concatenate(corners)
