@@ -424,6 +424,26 @@ Averaging the box too (`irregular_refiner_symmetries`) bought 0.14 px for eight 
 time 1.03-1.04x. The refiner retrained for 40 epochs (same data; its loss was still falling at 20)
 then took irregular p95 to 5.40 held out and 5.14 pooled (-1.54 to -0.28), truth boxes 4.82.
 
+Stick network (session 24, `irregular_stick_model`, `edgegrasp.grasp.stick_net`): chopsticks were
+most of what the refiners left (49 of 370 pairs over 6 px with the detector's boxes, 47 with truth
+boxes): their hull centroid hangs on 1-3 px of taper and on both ends. A network reads a 32 x 160
+strip along the pair through the current point and gives the centroid; pooled irregular p95 with
+detector boxes 5.14 -> 3.51 (-2.32 to -1.01), truth boxes 4.82 -> 2.67, fresh ranges (13000-28000,
+never used before) 6.22 -> 4.09. README ("Stick network") and the model card have the rest. Tried
+first in the same session, not kept (chopsticks of the eight ranges, detector boxes, over 6 px 49):
+- Edge traces along the strip past the box: signed gradients and colours just inside each outer edge
+  walked outward, stopping after 3 misses, under-traced where a stick crosses a dish (the polarity
+  flips; 169 over 6 px); Canny edges that run along the axis, near the two outer-edge lines fitted in
+  the middle fifth and refitted as the trace goes (83; median 2.37 -> 2.02, but check-cloth and
+  grain lines carried traces on). Taking only the part past the refined box (its ends moved out by
+  more than 2-10 px, at most 0.2-1 of its length): 57-61.
+- The taper measured: the outer edges' separation near both ends of the refined box's extent, and
+  the trapezoid's centroid: median 2.37 -> 1.75, but 80 over 6 px (neighbouring edges taken for the
+  outer ones); within 3 px of the fit's width, found on 219 pairs only; the mean with the point
+  where the two agree within 2-8 px: 45-52.
+- Boxes grown 1.15-1.5x before the refiner (the fresh ranges' 224 pairs, 43 over 6 px): 39 / 36 / 56
+  over 6 px, and 6 / 20 / 40 more pairs refused at the border.
+
 Square box refiner (session 21, `square_box_refiner_model`): the same network trained on squares.
 Detector boxes, square median / p95: held out 0.90 / 6.16 -> 0.80 / 5.70, all eight ranges 0.87 /
 6.24 -> 0.80 / 5.90 (p95 change -1.68 to +0.34); truth boxes worse (eight ranges 4.22 -> 4.91).
