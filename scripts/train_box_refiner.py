@@ -96,6 +96,32 @@ def centroid_target(o) -> np.ndarray:
     return np.asarray(o.grasp_candidates_uv if o.shape == "irregular" else o.center_uv, np.float64).reshape(-1, 2)[0]
 
 
+def matched_dishes(sc, dets, want) -> list[tuple]:
+    """(object, truth box, the detector's box or None, its class name or None) of each whole,
+    unoccluded object of the scene for which `want(object)` holds and whose truth box keeps 3 px off
+    the border; each detection goes to the first object it overlaps by IoU 0.35 or more, the best."""
+    H, W = sc.image.shape[:2]
+    used: set[int] = set()
+    out = []
+    for o in sc.objects:
+        if not want(o) or not o.fully_visible or o.occluded_fraction > 0:
+            continue
+        tb = np.asarray(o.bbox, np.float64)
+        if tb[0] <= 2 or tb[1] <= 2 or tb[2] >= W - 3 or tb[3] >= H - 3:
+            continue
+        best, bi = 0.35, None
+        for k in range(len(dets)):
+            v = float(box_iou(tb, dets.xyxy[k])[0, 0]) if k not in used else 0.0
+            if v >= best:
+                best, bi = v, k
+        if bi is None:
+            out.append((o, tb, None, None))
+            continue
+        used.add(bi)
+        out.append((o, tb, dets.xyxy[bi].astype(np.float64), dets.class_name(bi)))
+    return out
+
+
 def scene_samples(args: tuple) -> list[tuple]:
     """The samples of one scene: (maps, target, scale, truth diagonal, dish name, kind, the detector
     box's largest side error px, the detector's class name); kind 0 is the detector's box, 1 a moved
@@ -107,27 +133,12 @@ def scene_samples(args: tuple) -> list[tuple]:
 
         _DETECTOR = Detector(detector, threads=1)
     sc = scene(seed, shapes, imgsz)
-    H, W = sc.image.shape[:2]
     dets = _DETECTOR.detect(sc.image, color="rgb")
     rng = np.random.default_rng(seed + 1)
-    used: set[int] = set()
     out = []
-    for o in sc.objects:
-        if o.shape not in shapes or not o.fully_visible or o.occluded_fraction > 0:
+    for o, tb, db, det_class in matched_dishes(sc, dets, lambda o: o.shape in shapes):
+        if db is None:
             continue
-        tb = np.asarray(o.bbox, np.float64)
-        if tb[0] <= 2 or tb[1] <= 2 or tb[2] >= W - 3 or tb[3] >= H - 3:
-            continue
-        best, bi = 0.35, None
-        for k in range(len(dets)):
-            v = float(box_iou(tb, dets.xyxy[k])[0, 0]) if k not in used else 0.0
-            if v >= best:
-                best, bi = v, k
-        if bi is None:
-            continue
-        used.add(bi)
-        db = dets.xyxy[bi].astype(np.float64)
-        det_class = dets.class_name(bi)
         cen = centroid_target(o)
         boxes = [(0, db)]
         if train:

@@ -44,9 +44,9 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
+from train_box_refiner import matched_dishes  # noqa: E402
 from train_grasp_centroid import export  # noqa: E402
 
-from edgegrasp.datasets.dataset import box_iou  # noqa: E402
 from edgegrasp.fileio import atomic_write_text  # noqa: E402
 from edgegrasp.grasp import stick_net as sn  # noqa: E402
 
@@ -86,27 +86,12 @@ def scene_samples(args: tuple) -> list[tuple]:
         _DETECTOR = Detector(detector, threads=1)
     sc = scene(seed, imgsz, vary if train else 0.0)
     img = sc.image
-    H, W = img.shape[:2]
     dets = _DETECTOR.detect(img, color="rgb")
     rng = np.random.default_rng(seed + 7)
     p = GraspParams(irregular_stick_model="")  # the point and box the stick network is given
-    used: set[int] = set()
     out = []
-    for o in sc.objects:
-        if o.name != STICKS or not o.fully_visible or o.occluded_fraction > 0:
-            continue
-        tb = np.asarray(o.bbox, np.float64)
-        if tb[0] <= 2 or tb[1] <= 2 or tb[2] >= W - 3 or tb[3] >= H - 3:
-            continue
-        best, bi = 0.35, None
-        for k in range(len(dets)):
-            v = float(box_iou(tb, dets.xyxy[k])[0, 0]) if k not in used else 0.0
-            if v >= best:
-                best, bi = v, k
-        boxes = []
-        if bi is not None:
-            used.add(bi)
-            boxes.append((0, dets.xyxy[bi].astype(np.float64), dets.class_name(bi)))
+    for o, tb, db, det_class in matched_dishes(sc, dets, lambda o: o.name == STICKS):
+        boxes = [] if db is None else [(0, db, det_class)]
         if train:
             boxes.append((2, tb + rng.uniform(-1.5, 1.5, 4), STICKS))
         target = np.asarray(o.grasp_uv, np.float64)
