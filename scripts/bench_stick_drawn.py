@@ -9,11 +9,13 @@ how many pairs either setting placed more than 2 px better than the other.
 
     .venv/bin/python scripts/bench_stick_drawn.py
     .venv/bin/python scripts/bench_stick_drawn.py --pairs 40 --model /tmp/other-stick.onnx
+    .venv/bin/python scripts/bench_stick_drawn.py --params '{"irregular_stick_max_aspect": 0.2}'
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 from pathlib import Path
 
@@ -50,8 +52,10 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--pairs", type=int, default=40, help="pairs per background and proportion")
     ap.add_argument("--model", default="shipped", help="GraspParams.irregular_stick_model")
+    ap.add_argument("--params", default="{}", help="other GraspParams of the setting with the network, as JSON")
     a = ap.parse_args(argv)
-    params, off = GraspParams(irregular_stick_model=a.model), GraspParams(irregular_stick_model="")
+    params = GraspParams.from_dict({**json.loads(a.params), "irregular_stick_model": a.model})
+    off = GraspParams(irregular_stick_model="")
     print("background  width/length  with: median / p90 px   without: median / p90 px   better by 2 px: with / without")
     for background in ("flat", "texture"):
         for scale in SCALES:
