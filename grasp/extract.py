@@ -665,7 +665,7 @@ def extract_grasp_geometry(
                 _to_u8(img), np.array([u, v]), fit.yaw_deg, np.array([x1, y1, x2, y2]), p.irregular_stick_mirrors))
             fit.center = np.array([u - cx0, v - cy0])
             fit.note = "stick network" + (f" (yaw from the {fit.note})" if fit.note else "")
-        except ValueError:  # a box too short along the sticks: the point stays
+        except (ValueError, cv2.error, FloatingPointError):  # e.g. a box too short along the sticks: the point stays
             pass
     if p.reject_cut_off and p.square_cut_overshoot_px > 0 and shape is ShapeType.SQUARE:
         if _overshoot(fit, cx0, cy0, W, H) > p.square_cut_overshoot_px:

@@ -232,9 +232,9 @@ class GraspParams:
     more keeps its own point (a clean outline is right on any dish; the refiner learned synthetic
     ones, and on drawn leaves unlike them its centroid was 4 px off). The fit still gives the yaw,
     the extents and the outline; the dish's centre (`GraspGeometry.center_uv`) is the point, and the
-    centroid network (`irregular_centroid_below`) is not run for it. With the detector's class the refiner's centroid is the closer one
-    (pooled over the eight benchmark ranges, p95 6.70 px against 7.41 for the fit in the same boxes;
-    README, "Box refiners"). 0: never; above 1: always."""
+    centroid network (`irregular_centroid_below`) is not run for it. With the detector's class the
+    refiner's centroid is the closer one (pooled over the eight benchmark ranges, p95 6.70 px against
+    7.41 for the fit in the same boxes; README, "Box refiners"). 0: never; above 1: always."""
     box_refiner_border_px: float = 8.0
     """A box with a side within this many pixels of the image border is fitted as given, unless the
     refined box reaches the border (then the dish is refused as cut off). The refiners were trained on

@@ -147,3 +147,14 @@ def test_only_stick_classes_in_colour_frames_ask_the_network() -> None:
     # a BGRA frame of the same pixels gives the colour frame's answer
     bgra = np.concatenate([img, np.full(img.shape[:2] + (1,), 255, np.uint8)], 2)
     assert (extract_grasp(bgra, box, "irregular", class_name="chopsticks").u) == pytest.approx(g.u)
+
+
+def test_bad_crops_with_the_stick_class_give_a_grasp_or_a_reason_never_an_exception() -> None:
+    flat = np.full((120, 160, 3), 90, np.uint8)
+    noise = np.random.default_rng(5).integers(0, 255, (120, 160, 3)).astype(np.uint8)
+    for img, box in ((flat, (20, 20, 140, 100)), (noise, (20, 20, 140, 100)), (noise, (10, 50, 150, 53)),
+                     (noise, (70, 10, 73, 110)), (noise[:8, :8], (1, 1, 6, 6))):
+        g = extract_grasp(img, box, "irregular", class_name="chopsticks")
+        assert g.ok or g.reason, (box, g)
+        if g.ok:
+            assert np.isfinite([g.u, g.v]).all()
