@@ -662,7 +662,7 @@ def extract_grasp_geometry(
             and fit.extent_closing <= p.irregular_stick_max_aspect * fit.extent_across:
         try:  # the model was trained on the point and box that reach here, in colour frames
             u, v = (float(t) for t in stick_net.load(p.irregular_stick_model).point(
-                _to_u8(img), np.array([u, v]), fit.yaw_deg, np.array([x1, y1, x2, y2]), p.irregular_stick_mirrors))
+                img, np.array([u, v]), fit.yaw_deg, np.array([x1, y1, x2, y2]), p.irregular_stick_mirrors, _to_u8))
             fit.center = np.array([u - cx0, v - cy0])
             fit.note = "stick network" + (f" (yaw from the {fit.note})" if fit.note else "")
         except (ValueError, cv2.error, FloatingPointError):  # e.g. a box too short along the sticks: the point stays

@@ -20,14 +20,16 @@ turned into the three channel-order-free maps of the other crop networks
 corner to corner: along the axis, then across it.
 
 `StickNet.point` averages the answers for the strip and its half turn (mirrored
-along and across; `GraspParams.irregular_stick_mirrors`), turned back, in one batch. `extract_grasp` asks it for irregular
-dishes of the detector classes in `GraspParams.irregular_stick_classes`.
+along and across; `GraspParams.irregular_stick_mirrors`), turned back, in one
+batch. `extract_grasp` asks it for irregular dishes of the detector classes in
+`GraspParams.irregular_stick_classes` whose fitted outline is at most
+`irregular_stick_max_aspect` as wide as long.
 """
 
 from __future__ import annotations
 
 import math
-from pathlib import Path
+from typing import Callable
 
 import cv2
 import numpy as np
@@ -56,17 +58,28 @@ def strip_frame(point: np.ndarray, yaw_deg: float, box: np.ndarray) -> tuple[np.
     return d, n, float(proj.min() - T_MARGIN * L), float(proj.max() + T_MARGIN * L), S_HALF * L
 
 
-def strip_maps(image: np.ndarray, point: np.ndarray, frame: tuple) -> np.ndarray:
+def strip_maps(image: np.ndarray, point: np.ndarray, frame: tuple, to_u8: "Callable | None" = None) -> np.ndarray:
     """(3, *STRIP_HW) float32 maps of the strip `frame` (`strip_frame`) through `point` in `image`
-    (HxW or HxWx3 uint8; beyond the image the border pixels repeat)."""
+    (HxW or HxWx3 uint8; beyond the image the border pixels repeat). Only the pixels under the strip
+    are read: `to_u8`, when given, turns that region of another kind of frame (BGRA, 16-bit, float)
+    into uint8 first, without a copy of the whole frame."""
     d, n, t0, t1, hs = frame
     h, w = STRIP_HW
     ts = t0 + (np.arange(w) + 0.5) * ((t1 - t0) / w)
     ss = -hs + (np.arange(h) + 0.5) * (2.0 * hs / h)
     S, T = np.meshgrid(ss, ts, indexing="ij")
-    X = (point[0] + T * d[0] + S * n[0]).astype(np.float32)
-    Y = (point[1] + T * d[1] + S * n[1]).astype(np.float32)
-    st = cv2.remap(image, X, Y, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+    X = point[0] + T * d[0] + S * n[0]
+    Y = point[1] + T * d[1] + S * n[1]
+    H, W = image.shape[:2]
+    # the strip's bounding region, with the second pixel of the interpolation: every sample inside the
+    # image lies in it, and one beyond the image repeats the same border pixel as the whole frame would
+    x0, y0 = min(max(math.floor(X.min()), 0), W - 1), min(max(math.floor(Y.min()), 0), H - 1)
+    x1, y1 = max(min(math.floor(X.max()) + 2, W), x0 + 1), max(min(math.floor(Y.max()) + 2, H), y0 + 1)
+    region = image[y0:y1, x0:x1]
+    if to_u8 is not None:
+        region = to_u8(region)
+    st = cv2.remap(region, (X - x0).astype(np.float32), (Y - y0).astype(np.float32), cv2.INTER_LINEAR,
+                   borderMode=cv2.BORDER_REPLICATE)
     if st.ndim == 2:
         st = st[:, :, None]
     return kernels.centroid_maps(np.ascontiguousarray(st), RING)
@@ -103,16 +116,18 @@ class StickNet(crop_net.CropNet):
     input_hw = STRIP_HW
     n_out = 2
 
-    def point(self, image: np.ndarray, point: np.ndarray, yaw_deg: float, box: np.ndarray, mirrors: int = 2) -> np.ndarray:
+    def point(self, image: np.ndarray, point: np.ndarray, yaw_deg: float, box: np.ndarray, mirrors: int = 2,
+              to_u8: "Callable | None" = None) -> np.ndarray:
         """The pair's grasp point (pixel centres of `image`) from the strip through `point` along the
         axis perpendicular to `yaw_deg`, as long as `box` (x1 y1 x2 y2) reaches along it: the mean of
-        the answers for `mirrors` (1, 2 or 4, `MIRRORS`) mirrored strips, turned back, in one batch."""
+        the answers for `mirrors` (1, 2 or 4, `MIRRORS`) mirrored strips, turned back, in one batch.
+        `to_u8`: as in `strip_maps`."""
         if mirrors not in MIRRORS:
             raise ValueError(f"mirrors: expected 1, 2 or 4, got {mirrors!r}")
         frame = strip_frame(point, yaw_deg, box)
         if frame[3] - frame[2] < 8:
             raise ValueError("box too short along the sticks for the stick network")
-        m = strip_maps(image, point, frame)
+        m = strip_maps(image, point, frame, to_u8)
         signs = np.array(MIRRORS[mirrors])
         out = self.run(np.stack([_mirrored(m, s) for s in signs]))
         return from_strip((out * signs).mean(0), point, frame)
@@ -122,9 +137,3 @@ def load(model: str) -> StickNet:
     """The network for `GraspParams.irregular_stick_model` ("shipped" or a path), opened once per
     setting and process."""
     return crop_net.load(StickNet, model, SHIPPED_NAME)
-
-
-def shipped_path() -> Path:
-    from edgegrasp.weights import WEIGHTS_DIR
-
-    return WEIGHTS_DIR / SHIPPED_NAME
