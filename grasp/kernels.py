@@ -513,7 +513,7 @@ def second_moments_loop(pts, cx, cy):
     """Second moments about (cx, cy) of (K, 2) points, summed (not divided by K): sxx, sxy, syy."""
     sxx = sxy = syy = 0.0
     for i in range(pts.shape[0]):
-        x, y = pts[i, 0] - cx, pts[i, 1] - cy
+        x, y = float(pts[i, 0]) - cx, float(pts[i, 1]) - cy  # float64 in plain Python too (NumPy 2 keeps float32 - float in float32)
         sxx += x * x
         sxy += x * y
         syy += y * y
@@ -534,34 +534,37 @@ second_moments = _pick(second_moments_np, second_moments_loop)
 
 
 @_loop
-def strongest_channel_loop(x0, x1, x2, y0, y1, y2):
+def strongest_channel_loop(gx, gy):
     """Per pixel, the (dx, dy) of the colour channel whose gradient is largest (the first on ties),
-    from the three channels' HxW int16 gradients: what OpenCV's Canny takes on a colour image.
-    Squared magnitudes are compared as integers: for Sobel-3 on 8-bit images (magnitude < 1443)
-    that orders exactly as cv2.magnitude's float32 values do. Branch-free, on contiguous planes
-    (the compiler vectorises it)."""
-    n = x0.size
-    fx0, fx1, fx2, fy0, fy1, fy2 = x0.ravel(), x1.ravel(), x2.ravel(), y0.ravel(), y1.ravel(), y2.ravel()
+    from the HxWx3 int16 Sobel gradients of a 3-channel image (one cv2.Sobel call per direction):
+    what OpenCV's Canny takes on a colour image. Squared magnitudes are compared as integers: for
+    Sobel-3 on 8-bit images (magnitude < 1443) that orders exactly as cv2.magnitude's float32 values
+    do. Branch-free over the interleaved channels (the compiler vectorises it). Returns HxW int16 dx, dy."""
+    H, W = gx.shape[0], gx.shape[1]
+    n = H * W
+    fx, fy = gx.reshape(n * 3), gy.reshape(n * 3)
     dx = np.empty(n, np.int16)
     dy = np.empty(n, np.int16)
     for i in range(n):
-        a0, b0 = np.int32(fx0[i]), np.int32(fy0[i])
-        a1, b1 = np.int32(fx1[i]), np.int32(fy1[i])
-        a2, b2 = np.int32(fx2[i]), np.int32(fy2[i])
+        j = 3 * i
+        a0, b0 = np.int32(fx[j]), np.int32(fy[j])
+        a1, b1 = np.int32(fx[j + 1]), np.int32(fy[j + 1])
+        a2, b2 = np.int32(fx[j + 2]), np.int32(fy[j + 2])
         m0, m1, m2 = a0 * a0 + b0 * b0, a1 * a1 + b1 * b1, a2 * a2 + b2 * b2
         t1 = m1 > m0
         bx, by, bm = (a1 if t1 else a0), (b1 if t1 else b0), (m1 if t1 else m0)
         t2 = m2 > bm
         dx[i] = a2 if t2 else bx
         dy[i] = b2 if t2 else by
-    return dx.reshape(x0.shape), dy.reshape(x0.shape)
+    return dx.reshape(H, W), dy.reshape(H, W)
 
 
-def strongest_channel_np(x0, x1, x2, y0, y1, y2):
+def strongest_channel_np(gx, gy):
     """numpy / OpenCV form of `strongest_channel` (cv2.magnitude per channel, the first on ties)."""
-    bx, by = x0.copy(), y0.copy()
+    xs, ys = cv2.split(gx), cv2.split(gy)
+    bx, by = xs[0].copy(), ys[0].copy()
     best = cv2.magnitude(bx.astype(np.float32), by.astype(np.float32))
-    for x, y in ((x1, y1), (x2, y2)):
+    for x, y in zip(xs[1:], ys[1:]):
         m = cv2.magnitude(x.astype(np.float32), y.astype(np.float32))
         sel = cv2.compare(m, best, cv2.CMP_GT)
         bx, by = cv2.copyTo(x, sel, bx), cv2.copyTo(y, sel, by)

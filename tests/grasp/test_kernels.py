@@ -156,8 +156,7 @@ def test_strongest_channel_equals_the_float_magnitude_selection(form: str) -> No
     img[10:20, 10:20] = (0, 255, 0)  # saturated steps: the largest magnitudes there are
     img[25:30, 5:15] = (200, 200, 200)  # equal steps in all channels: ties go to the first
     sx, sy = cv2.Sobel(img, cv2.CV_16S, 1, 0, ksize=3), cv2.Sobel(img, cv2.CV_16S, 0, 1, ksize=3)
-    planes = [np.ascontiguousarray(a[..., c]) for a in (sx, sy) for c in range(3)]
-    dx, dy = _k("strongest_channel", form)(*planes)
+    dx, dy = _k("strongest_channel", form)(sx, sy)
     mag = np.sqrt(sx.astype(np.float32) ** 2 + sy.astype(np.float32) ** 2)  # (H, W, 3)
     c = np.argmax(mag, axis=2)[..., None]  # the first channel on ties
     bx, by = np.take_along_axis(sx, c, 2)[..., 0], np.take_along_axis(sy, c, 2)[..., 0]
