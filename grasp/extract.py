@@ -522,6 +522,27 @@ against the numpy forms):
   `depth_stride_px` 800 (polygon and irregular 0.99x). HoughCircles on its 48 px
   map takes ~57 us warm and ~98 us inside extraction; the centroid network's
   onnxruntime call ~145 us of compute (run overhead under 20 us).
+
+Time, session 25 (seed 5000, truth boxes, fastest of 3):
+
+- Where it goes. A circle whose box is under 50 px still takes about 0.54 ms, and 0.6-0.9 ms is
+  typical for circles, polygons and ellipses. So most of it is a fixed cost per detection: about
+  250 Python calls, and about 40 OpenCV and kernel calls of a few microseconds each. HoughCircles
+  takes ~86 us of that, against ~40 us when one map is run again and again. Irregular dishes
+  average 2.4 ms: onnxruntime 1.0 (the refiner's first pass, the centroid's extra symmetries and
+  the stick strips), the fit 0.76. Squares average 2.4 ms, 1.4 of it the fit, HoughLinesP included.
+- Kept: `Crop.sobel` makes one 3-channel Sobel per direction, and `kernels.strongest_channel`
+  reads them interleaved. Before, it split the channels and ran six one-plane Sobels. The
+  grasps are identical on all 980 extractions (colour and gray). All shapes 0.783 -> 0.738-0.766
+  ms in alternating runs.
+- Tried, not kept:
+  - Crop networks on 2 onnxruntime threads: 1.7-1.9x faster alone, but slower inside extraction
+    (irregular 2.5 -> 3.2 ms; 2.75 without spinning). Likely cause: the pool's threads sleep
+    between the calls, and waking them costs more than the split saves.
+  - A frame's detections split between the process and one helper process (the frame in shared
+    memory, longest first): grasps identical, grasp stage only 1.15-1.28x faster per frame.
+    Each half ran 1.3x slower than in one process, even when the two halves did not overlap.
+  - radial_peaks with a squared-distance prefilter: 3 us per circle.
 """
 
 from __future__ import annotations
