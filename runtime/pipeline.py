@@ -110,6 +110,12 @@ class GraspPipeline:
     gripper: GripperSpec for plan_picks (its default when None); plan_options: more
     plan_picks keywords (drop_point_uv, drop_point_xyz, contained_frac).
     grasps=False skips grasp extraction and planning (detection only).
+    opencv_threads: OpenCV's thread count, set for the whole process (cv2.setNumThreads) when the
+    pipeline is built; None leaves it as it is. The default, 1: grasp extraction works on crops of
+    at most about 100 px, where OpenCV's worker threads cost more than they split (the grasp
+    benchmark, scripts/bench_grasp.py, times it so too). On 150 scenes of seed 5000 with 2
+    onnxruntime threads, frame by frame against OpenCV's default of 2 here: grasp stage 0.956x,
+    whole frame 0.979x.
     """
 
     def __init__(
@@ -121,7 +127,14 @@ class GraspPipeline:
         gripper: Any = None,
         grasps: bool = True,
         plan_options: dict[str, Any] | None = None,
+        opencv_threads: int | None = 1,
     ) -> None:
+        if opencv_threads is not None:
+            if isinstance(opencv_threads, bool) or not isinstance(opencv_threads, int) or opencv_threads < 0:
+                raise ValueError(f"opencv_threads must be a whole number >= 0 or None, got {opencv_threads!r}")
+            import cv2
+
+            cv2.setNumThreads(opencv_threads)
         self.detector = detector if isinstance(detector, Detector) else Detector(detector)
         self.camera = load_camera(camera)
         self.cam_to_robot = load_transform(cam_to_robot)

@@ -101,10 +101,9 @@ def _worker_main(conn, make: Callable[[int], Detector], threads: int, pipeline_o
     """
     cache: dict[str, shared_memory.SharedMemory] = {}
     try:
-        import cv2
-
-        cv2.setNumThreads(threads)  # a one-thread pipeline: OpenCV must not spread over the other workers' cores
-        pipeline = GraspPipeline(make(threads), **pipeline_options)
+        # OpenCV gets the stream's threads (unless the options say otherwise): it must not spread over
+        # the other workers' cores
+        pipeline = GraspPipeline(make(threads), **{"opencv_threads": threads, **pipeline_options})
         pipeline.warmup()
         conn.send(("ready", pipeline.info))
     except BaseException as e:  # noqa: BLE001 - handed to the parent, which raises it
@@ -233,7 +232,7 @@ class StreamPipeline:
     workers: "processes" (default; no shared GIL) or "threads".
 
     pipeline_options go to every GraspPipeline (camera, cam_to_robot, grasp_params, gripper, grasps,
-    plan_options); detector_options to every Detector (providers, conf, iou, max_det, multi_label).
+    plan_options, opencv_threads: by default the stream's threads); detector_options to every Detector (providers, conf, iou, max_det, multi_label).
     A model or option that does not load raises here, with the error the pipeline itself would raise.
     """
 
@@ -275,7 +274,8 @@ class StreamPipeline:
         self._key = 0  # the next frame key of the process workers
         self._done: dict[int, tuple[str, Any]] = {}  # process workers' replies, by frame key, not yet handed out
         if workers == "threads":
-            self.pipelines = [GraspPipeline(make(threads_per_stream), **pipeline_options) for _ in range(streams)]
+            self.pipelines = [GraspPipeline(make(threads_per_stream), **{"opencv_threads": threads_per_stream, **pipeline_options})
+                              for _ in range(streams)]
             for p in self.pipelines:
                 p.warmup()
             # a pipeline is used by one frame at a time: the session is thread-safe, the camera warning state is not

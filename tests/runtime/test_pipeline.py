@@ -85,3 +85,21 @@ def test_warmup_runs_the_detector_and_grasp_extraction(circle_model, monkeypatch
     assert calls == [params]
     GraspPipeline(Detector(circle_model), grasps=False).warmup()  # detection only: no grasp warm-up
     assert calls == [params]
+
+
+def test_pipeline_sets_opencv_threads_for_the_process(circle_model):
+    before = cv2.getNumThreads()
+    try:
+        cv2.setNumThreads(2)
+        GraspPipeline(circle_model)  # the default: one OpenCV thread (small crops)
+        assert cv2.getNumThreads() == 1
+        cv2.setNumThreads(2)
+        GraspPipeline(circle_model, opencv_threads=None)  # left as it is
+        assert cv2.getNumThreads() == 2
+        GraspPipeline(circle_model, opencv_threads=3)
+        assert cv2.getNumThreads() == 3
+        for bad in (-1, 1.5, True, "2"):
+            with pytest.raises(ValueError, match="opencv_threads"):
+                GraspPipeline(circle_model, opencv_threads=bad)
+    finally:
+        cv2.setNumThreads(before)
