@@ -383,9 +383,13 @@ def test_centroid_maps_of_a_block_on_a_plain_ground(form: str) -> None:
 
 def test_centroid_maps_forms_agree_on_random_crops() -> None:
     rng = np.random.default_rng(2)
-    for shape in ((32, 32, 3), (32, 32, 1), (20, 27, 3)):
+    for shape, k in (((32, 32, 3), 4), ((32, 32, 1), 4), ((20, 27, 3), 4), ((32, 160, 3), 3), ((7, 9, 3), 1), ((5, 6, 1), 3)):
         c = rng.integers(0, 256, shape).astype(np.uint8)
-        np.testing.assert_allclose(K.centroid_maps_loop(c, 4), K.centroid_maps_np(c, 4), atol=1e-5)
+        np.testing.assert_allclose(K.centroid_maps_loop(c, k), K.centroid_maps_np(c, k), atol=1e-5)
+    # few levels: the ring's median falls between two equal or two different middle values
+    for levels in ((10, 200), (0, 255, 40)):
+        c = rng.choice(np.array(levels, np.uint8), (12, 13, 3))
+        np.testing.assert_allclose(K.centroid_maps_loop(c, 2), K.centroid_maps_np(c, 2), atol=1e-5)
 
 
 @pytest.mark.parametrize("form", FORMS)
