@@ -535,6 +535,12 @@ Time, session 25 (seed 5000, truth boxes, fastest of 3):
   reads them interleaved. Before, it split the channels and ran six one-plane Sobels. The
   grasps are identical on all 980 extractions (colour and gray). All shapes 0.783 -> 0.738-0.766
   ms in alternating runs.
+- Kept: `kernels.centroid_maps` takes the ring's median from a 256-level histogram, not a sort. It
+  is the same number, so the grasps are identical. The crop networks' 64 x 64 maps take 54 -> 42 us.
+- Kept: `GraspPipeline(opencv_threads=1)`. Frame by frame on 150 scenes of seed 5000, against
+  OpenCV's default of 2 threads, the grasp stage took 0.956x and the whole frame 0.979x.
+- Left: whole-process A/B runs a few seconds apart differ by up to 1.3x with identical code. Only
+  in-process interleaving (the `--compare` ratios) or microbenchmarks of one step can be compared.
 - Tried, not kept:
   - Crop networks on 2 onnxruntime threads: 1.7-1.9x faster alone, but slower inside extraction
     (irregular 2.5 -> 3.2 ms; 2.75 without spinning). Likely cause: the pool's threads sleep
