@@ -127,6 +127,7 @@ class Unit:
     stages: dict[str, list[float]] = field(default_factory=lambda: {k: [] for k in STAGES})
     detections: list[int] = field(default_factory=list)
     grasps_ok: list[int] = field(default_factory=list)
+    grasp_each: list[float] = field(default_factory=list)  # every timed detection's extraction ms
     memory: dict | None = None
     mirrored: list = field(default_factory=list)  # the inputs mirrored left to right (tta)
 
@@ -180,13 +181,13 @@ class BenchResult:
                 r["model"], r["precision"], str(r["threads"]), f"{r['file_mb']:.2f}", _fmt(r.get("load_ms"), 1),
                 _fmt(mem.get("peak_delta_mb"), 1), _fmt(inf["p50_ms"], 2), _fmt(inf["p95_ms"], 2), _fmt(inf["fps"], 1),
                 _fmt(pipe["p50_ms"], 2), _fmt(pipe["p95_ms"], 2), _fmt(pipe["fps"], 1),
-                _fmt(pipe.get("grasp_ms_per_detection"), 3),
+                _fmt(pipe.get("grasp_ms_per_detection"), 3), _fmt(pipe.get("grasp_ms_p50_per_detection"), 3),
                 _fmt(ratio.get("inference_p50"), 2, "x"), _fmt(ratio.get("pipeline_p50"), 2, "x"),
             ])
         return rows
 
     HEADERS = ["model", "precision", "threads", "MB", "load ms", "peak MB", "inf p50", "inf p95", "inf FPS",
-               "pipe p50", "pipe p95", "pipe FPS", "grasp / det", "inf / first", "pipe / first"]
+               "pipe p50", "pipe p95", "pipe FPS", "grasp / det", "grasp p50", "inf / first", "pipe / first"]
 
 
 def _per_detection(stage_ms: list[float], detections: list[int]) -> float | None:
@@ -309,6 +310,7 @@ def run_benchmark(
                 for k in STAGES:
                     u.stages[k].append(float(res.timings.get(k, 0.0)))
                 u.detections.append(len(res.detections))
+                u.grasp_each.extend(res.grasp_ms_each)
                 u.grasps_ok.append(sum(1 for g in (res.grasps or []) if g.ok))
 
     results = []
@@ -332,6 +334,8 @@ def run_benchmark(
                          "detections_mean": round(float(np.mean(u.detections)), 3) if u.detections else 0.0,
                          "grasp_ms_per_detection":
                              _per_detection(u.stages["grasp_ms"], u.detections) if pipeline else None,
+                         "grasp_ms_p50_per_detection":
+                             round(float(np.median(u.grasp_each)), 4) if pipeline and u.grasp_each else None,
                          "grasps_ok_mean": round(float(np.mean(u.grasps_ok)), 3) if u.grasps_ok else 0.0,
                          "grasps": pipeline},
         }

@@ -554,6 +554,7 @@ Time, session 25 (seed 5000, truth boxes, fastest of 3):
 from __future__ import annotations
 
 import math
+import time
 from dataclasses import dataclass
 from typing import Callable, Sequence
 
@@ -933,14 +934,19 @@ def extract_grasps_geometry(
     camera: CameraIntrinsics | None = None,
     cam_to_robot: np.ndarray | None = None,
     params: GraspParams | None = None,
+    times_ms: list[float] | None = None,
 ) -> tuple[list[Grasp], list[GraspGeometry | None]]:
-    """As `extract_grasps`, also returning each detection's `GraspGeometry` (for `plan_picks`)."""
+    """As `extract_grasps`, also returning each detection's `GraspGeometry` (for `plan_picks`).
+    times_ms: a list that gets each detection's extraction time (ms) appended, in order."""
     grasps, geoms = [], []
     for i in range(len(detections)):
+        t0 = time.perf_counter()
         g, geo = extract_grasp_geometry(
             image, detections.xyxy[i], _shape_for(shapes, int(detections.class_id[i])), depth, camera, cam_to_robot,
             params, detections.class_name(i),
         )
+        if times_ms is not None:
+            times_ms.append((time.perf_counter() - t0) * 1e3)
         grasps.append(g)
         geoms.append(geo)
     return grasps, geoms
@@ -966,8 +972,6 @@ def warm_up(params: GraspParams | None = None) -> float:
     the sessions of the crop networks (the centroid network, the box refiners and the stick network: a missing or broken
     model raises `CropModelError` here);
     seconds taken. Without numba it only touches OpenCV's lazy initialisation, in a few milliseconds."""
-    import time
-
     t0 = time.perf_counter()
     img = np.full((96, 96, 3), 90, np.uint8)
     cv2.circle(img, (48, 48), 30, (220, 210, 200), -1)

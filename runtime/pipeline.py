@@ -18,7 +18,9 @@ from edgegrasp.runtime.sources import check_depth
 
 @dataclass
 class FrameResult:
-    """One frame's results. pick_order: detection indices in picking order; picks: the planner's own plan."""
+    """One frame's results. pick_order: detection indices in picking order; picks: the planner's own plan;
+    grasp_ms_each: each detection's grasp extraction time (ms), in order (its share of timings'
+    grasp_ms, which also holds the pick plan)."""
 
     detections: Detections
     grasps: list[Grasp] | None
@@ -28,6 +30,7 @@ class FrameResult:
     image_size: tuple[int, int] = (0, 0)  # (W, H)
     name: str | None = None
     notes: list[str] = field(default_factory=list)
+    grasp_ms_each: list[float] = field(default_factory=list)
 
     def pick_rank(self, i: int) -> int | None:
         """1-based pick number of detection i, None when it is not to be picked."""
@@ -213,21 +216,23 @@ class GraspPipeline:
         plan: Any = None
         order: list[int] = []
         notes: list[str] = []
+        each: list[float] = []
         t0 = time.perf_counter()
         if self.grasps_enabled:
             notes += self._check_camera(image)
-            grasps, plan, order, plan_notes = self._grasps(image, depth, dets)
+            grasps, plan, order, plan_notes = self._grasps(image, depth, dets, each)
             notes += plan_notes
         timings["grasp_ms"] = (time.perf_counter() - t0) * 1e3
         timings["total_ms"] = sum(timings.values())
         size = (int(image.shape[1]), int(image.shape[0]))
-        return FrameResult(dets, grasps, order, plan, timings, size, name, notes)
+        return FrameResult(dets, grasps, order, plan, timings, size, name, notes, each)
 
-    def _grasps(self, image, depth, dets: Detections) -> tuple[list[Grasp], Any, list[int], list[str]]:
+    def _grasps(self, image, depth, dets: Detections, times_ms: list[float]) -> tuple[list[Grasp], Any, list[int], list[str]]:
         from edgegrasp.grasp import GripperSpec, extract_grasps_geometry, plan_picks
 
         grasps, geoms = extract_grasps_geometry(
-            image, dets, self.shapes, depth=depth, camera=self.camera, cam_to_robot=self.cam_to_robot, params=self.grasp_params
+            image, dets, self.shapes, depth=depth, camera=self.camera, cam_to_robot=self.cam_to_robot,
+            params=self.grasp_params, times_ms=times_ms,
         )
         try:
             plan = plan_picks(

@@ -89,7 +89,8 @@ def bench(
     console.print("ms: median (p50) and 95th percentile per frame; FPS = 1000 / p50; inf = session.run alone; "
                   "pipe = preprocess + inference + NMS" + (" + grasps" if grasps else "") + "; "
                   + ("grasp / det = the grasp stage's ms (extraction and pick plan) over all frames / their "
-                     "detections; " if grasps else "") +
+                     "detections; grasp p50 = the median detection's extraction ms inside the pipeline "
+                     "(refused ones count); " if grasps else "") +
                   "ratios against the first model at the same thread count.", highlight=False)
     if memory:
         console.print("peak MB: peak RSS added by the model, measured alone in a fresh process.", highlight=False)

@@ -62,6 +62,7 @@ def test_benchmark_json_has_every_field_and_interleaves(make_toy, bench_dir, fra
         assert set(r["pipeline"]["stages_p50_ms"]) == {"preprocess_ms", "inference_ms", "nms_ms", "grasp_ms"}
         assert r["pipeline"]["detections_mean"] > 0  # the toy predicts the first scene's boxes: NMS + grasps ran
         assert 0 < r["pipeline"]["grasp_ms_per_detection"] <= r["pipeline"]["p95_ms"]
+        assert 0 < r["pipeline"]["grasp_ms_p50_per_detection"] <= r["pipeline"]["p95_ms"]
         mem = r["memory"]
         assert "error" not in mem, mem
         assert mem["peak_delta_mb"] >= mem["loaded_delta_mb"] >= 0 and mem["load_ms"] > 0
@@ -131,7 +132,9 @@ def test_no_grasp_cost_per_detection_without_grasps(make_toy, bench_dir, frames)
                         memory=False, pipeline=False)
     r = res.to_dict()["results"][0]
     assert r["pipeline"]["detections_mean"] > 0 and r["pipeline"]["grasp_ms_per_detection"] is None
+    assert r["pipeline"]["grasp_ms_p50_per_detection"] is None
     assert res.table_rows()[0][res.HEADERS.index("grasp / det")] == "-"
+    assert res.table_rows()[0][res.HEADERS.index("grasp p50")] == "-"
 
 
 def test_tta_units_follow_their_model_and_run_two_passes(make_toy, bench_dir, frames, monkeypatch):

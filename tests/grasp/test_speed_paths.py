@@ -267,3 +267,18 @@ def test_top_surface_depth_integer_and_float_agree() -> None:
     zf, _ = top_surface_depth(f, win, depth_scale=0.001)
     assert zi == pytest.approx(zf, abs=1e-6)
     assert top_surface_depth(d, win, depth_scale=0.0)[0] is None  # no scale, no depth
+
+
+def test_extract_grasps_geometry_times_each_detection() -> None:
+    from edgegrasp.grasp import extract_grasps_geometry
+    from edgegrasp.results import Detections
+
+    img, box, _ = _circle_scene(4)
+    dets = Detections(xyxy=np.array([box, box], np.float32), confidence=np.array([0.9, 0.8], np.float32),
+                      class_id=np.array([0, 0]), names=["plate"])
+    times: list[float] = []
+    grasps, _ = extract_grasps_geometry(img, dets, ["circle"], times_ms=times)
+    assert len(times) == 2 and all(0 < t < 10_000 for t in times)
+    assert grasps[0].ok and repr(grasps[0]) == repr(grasps[1])
+    grasps2, _ = extract_grasps_geometry(img, dets, ["circle"])  # without the list: the same grasps
+    assert repr(grasps2) == repr(grasps)

@@ -42,6 +42,9 @@ def test_pipeline_grasp_depth_xyz_and_json(circle_model, scene, tmp_path):
     assert not res.grasps[1].ok
     assert res.pick_order == [0] and res.pick_rank(0) == 1 and res.pick_rank(1) is None
     assert set(res.timings) == {"preprocess_ms", "inference_ms", "nms_ms", "grasp_ms", "total_ms"}
+    # one extraction time per detection, inside the grasp stage (which also holds the pick plan)
+    assert len(res.grasp_ms_each) == 2 and all(t > 0 for t in res.grasp_ms_each)
+    assert sum(res.grasp_ms_each) <= res.timings["grasp_ms"]
     out = res.to_json()
     json.dumps(out)
     assert out["source"] == "scene.png" and out["image_size"] == [200, 160] and out["pick_order"] == [0]
@@ -57,7 +60,7 @@ def test_pipeline_without_depth_or_grasps(circle_model, scene):
     res = pipe.run(img)
     assert res.grasps[0].ok and res.grasps[0].depth_m is None and res.grasps[0].camera_xyz is None
     res = GraspPipeline(circle_model, grasps=False).run(img)
-    assert res.grasps is None and "grasp" not in res.to_json()["objects"][0]
+    assert res.grasps is None and "grasp" not in res.to_json()["objects"][0] and res.grasp_ms_each == []
     with pytest.raises(ValueError, match="depth"):
         pipe.run(img, depth[:100])
     with pytest.raises(ValueError, match="depth"):
