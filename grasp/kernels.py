@@ -539,7 +539,7 @@ def strongest_channel_loop(gx, gy):
     from the HxWx3 int16 Sobel gradients of a 3-channel image (one cv2.Sobel call per direction):
     what OpenCV's Canny takes on a colour image. Squared magnitudes are compared as integers: for
     Sobel-3 on 8-bit images (magnitude < 1443) that orders exactly as cv2.magnitude's float32 values
-    do. Branch-free over the interleaved channels (the compiler vectorises it). Returns HxW int16 dx, dy."""
+    do. Branch-free selects over the interleaved channels. Returns HxW int16 dx, dy."""
     H, W = gx.shape[0], gx.shape[1]
     n = H * W
     fx, fy = gx.reshape(n * 3), gy.reshape(n * 3)
