@@ -549,6 +549,10 @@ Time, session 25 (seed 5000, truth boxes, fastest of 3):
     memory, longest first): grasps identical, grasp stage only 1.15-1.28x faster per frame.
     Each half ran 1.3x slower than in one process, even when the two halves did not overlap.
   - radial_peaks with a squared-distance prefilter: 3 us per circle.
+  - The next frame's inference in a thread while this frame's grasps run (one process, results
+    identical): 1.06x the frames/s with 2 onnxruntime threads, 0.99x with 1.
+  - `irregular_stick_mirrors` 1: pooled detector-box p95 3.51 -> 3.49 px, but fresh ranges 4.09
+    -> 4.31 and truth boxes 2.67 -> 2.79, for 2-3 % of the irregular time.
 """
 
 from __future__ import annotations
