@@ -245,12 +245,19 @@ def radial_peaks_loop(pts, centres, rmin, rmax, support):
     r0 = int(math.floor(rmin))
     nb = int(math.ceil(rmax)) - r0 + 1
     hist = np.zeros((C, nb))
+    N = pts.shape[0]
+    d = np.empty(N)
     for c in range(C):
         cx, cy = centres[c, 0], centres[c, 1]
-        for i in range(pts.shape[0]):
-            d = math.hypot(pts[i, 0] - cx, pts[i, 1] - cy)
-            if d >= rmin and d < rmax:
-                hist[c, int(d - r0)] += 1.0
+        # The distances first, in a loop of their own that the compiler vectorises; sqrt(x^2 + y^2),
+        # not hypot (4x the cost per point): the two differ in the last bit, which moves a point to
+        # another 1-px bin only within 1e-14 px of a bin edge.
+        for i in range(N):
+            ex, ey = pts[i, 0] - cx, pts[i, 1] - cy
+            d[i] = math.sqrt(ex * ex + ey * ey)
+        for i in range(N):
+            if d[i] >= rmin and d[i] < rmax:
+                hist[c, int(d[i] - r0)] += 1.0
     ci = np.zeros(C * nb, np.int64)
     rr = np.zeros(C * nb)
     n = 0
@@ -307,13 +314,19 @@ def circle_refine_loop(pts, xc, yc, r, band, iters):
     max(12, r / 2) points are near (too little of the rim to trust a fit), the fit fails, or it moves
     the centre or radius by more than 2 band. Returns (xc, yc, r)."""
     N = pts.shape[0]
+    dist = np.empty(N)
+    near = np.empty(N, np.bool_)  # the band's points, found once per iteration for both sums
     for it in range(max(0, iters)):
         bw = band if it == 0 else max(1.5, band * 0.6)
+        for i in range(N):  # vectorised; sqrt, not hypot, as in radial_peaks_loop
+            ex, ey = pts[i, 0] - xc, pts[i, 1] - yc
+            dist[i] = math.sqrt(ex * ex + ey * ey)
         n = 0
         mx = 0.0
         my = 0.0
         for i in range(N):
-            if abs(math.hypot(pts[i, 0] - xc, pts[i, 1] - yc) - r) <= bw:
+            near[i] = abs(dist[i] - r) <= bw
+            if near[i]:
                 n += 1
                 mx += pts[i, 0]
                 my += pts[i, 1]
@@ -323,7 +336,7 @@ def circle_refine_loop(pts, xc, yc, r, band, iters):
         my /= n
         sxx = sxy = syy = sxz = syz = sz = 0.0
         for i in range(N):
-            if abs(math.hypot(pts[i, 0] - xc, pts[i, 1] - yc) - r) <= bw:
+            if near[i]:
                 qx, qy = pts[i, 0] - mx, pts[i, 1] - my
                 z = qx * qx + qy * qy
                 sxx += qx * qx
