@@ -461,8 +461,9 @@ def ellipse_band_loop(pts, xc, yc, a, b, major_deg, band):
     for i in range(pts.shape[0]):
         rx, ry = pts[i, 0] - xc, pts[i, 1] - yc
         x, y = rx * c + ry * s_, ry * c - rx * s_
-        r = math.hypot(x, y)
-        k = max(math.hypot(x / a, y / b), 1e-9)
+        xa, yb = x / a, y / b
+        r = math.sqrt(x * x + y * y)  # not hypot: vectorised (see radial_peaks_loop)
+        k = max(math.sqrt(xa * xa + yb * yb), 1e-9)
         keep[i] = abs(r - r / k) <= band
         n += keep[i]
     out = np.empty((n, 2), pts.dtype)
