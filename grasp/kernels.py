@@ -232,6 +232,61 @@ def box_misfit_np(lo, hi, overhang, box, allow):
 box_misfit = _pick(box_misfit_np, box_misfit_loop)
 
 
+
+@_loop
+def outline_scores_loop(near, dx, dy, pts, normals, cos_min, lo, hi, overhang, box, allow, weight):
+    """`outline_support` of (M, K, 2) points minus `weight` times the `box_misfit` of their (M, 2)
+    extents lo, hi: what `Crop.score` computes, in one call. Returns (M,) float64."""
+    return (outline_support_loop(near, dx, dy, pts, normals, cos_min)
+            - weight * box_misfit_loop(lo, hi, overhang, box, allow))
+
+
+def outline_scores_np(near, dx, dy, pts, normals, cos_min, lo, hi, overhang, box, allow, weight):
+    """numpy form of `outline_scores`."""
+    return outline_support_np(near, dx, dy, pts, normals, cos_min) - weight * box_misfit_np(lo, hi, overhang, box, allow)
+
+
+outline_scores = _pick(outline_scores_np, outline_scores_loop)
+
+
+# ---------------------------------------------------------------- circle scores
+
+
+@_loop
+def circle_scores_loop(circles, unit, near, dx, dy, cos_min, box, allow, weight):
+    """Scores of (M, 3) circles xc, yc, r: the `outline_support` of their K outline points
+    (centre + r * unit, (K, 2) unit vectors, which are also the normals) minus `weight` times the
+    `box_misfit` of their extent (centre -+ r, no overhang allowed). `Crop.score` of the same
+    points in one call: the numpy glue of building and checking them cost 4x the arithmetic.
+    Returns (M,) float64."""
+    M, K = circles.shape[0], unit.shape[0]
+    pts = np.empty((M, K, 2))
+    lo = np.empty((M, 2))
+    hi = np.empty((M, 2))
+    for m in range(M):
+        xc, yc, r = circles[m, 0], circles[m, 1], circles[m, 2]
+        for k in range(K):
+            pts[m, k, 0] = xc + r * unit[k, 0]
+            pts[m, k, 1] = yc + r * unit[k, 1]
+        lo[m, 0], lo[m, 1] = xc - r, yc - r
+        hi[m, 0], hi[m, 1] = xc + r, yc + r
+    sup = outline_support_loop(near, dx, dy, pts, unit.reshape(1, K, 2), cos_min)
+    mis = box_misfit_loop(lo, hi, np.zeros(1), box, allow)
+    return sup - weight * mis
+
+
+def circle_scores_np(circles, unit, near, dx, dy, cos_min, box, allow, weight):
+    """numpy form of `circle_scores`."""
+    c = circles
+    pts = c[:, None, :2] + c[:, None, 2:3] * unit[None]
+    sup = outline_support_np(near, dx, dy, pts, unit[None], cos_min)
+    mis = box_misfit_np(c[:, :2] - c[:, 2:3], c[:, :2] + c[:, 2:3], np.zeros(1), box, allow)
+    return sup - weight * mis
+
+
+circle_scores = _pick(circle_scores_np, circle_scores_loop)
+
+
 # ---------------------------------------------------------------- radial peaks
 
 
@@ -1249,7 +1304,7 @@ near_surface = _pick(near_surface_np, near_surface_loop)
 
 
 NAMES = (
-    "outline_support", "polylines_samples", "box_misfit", "radial_peaks", "circle_refine",
+    "outline_support", "polylines_samples", "box_misfit", "outline_scores", "circle_scores", "radial_peaks", "circle_refine",
     "ellipse_samples", "ellipse_band", "ellipse_scale_hist", "second_moments", "strongest_channel",
     "colour_mask", "otsu_contrast", "snap_sides", "segment_intersections", "centroid_maps",
     "area_resize", "near_surface",

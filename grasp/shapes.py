@@ -402,8 +402,22 @@ class Crop:
         return out if np.ndim(lo) == 2 else float(out[0])
 
     def score(self, pts: np.ndarray, lo, hi, overhang_ok: "float | np.ndarray" = 0.0, *, normals) -> "float | np.ndarray":
-        """support - box_weight * misfit / side, for (K, 2) points or (M, K, 2) batches."""
-        return self.support(pts, normals) - (self.params.box_weight / self.side) * self.misfit(lo, hi, overhang_ok)
+        """support - box_weight * misfit / side, for (K, 2) points or (M, K, 2) batches (one kernel call:
+        `support` and `misfit` in one)."""
+        n = pts.shape[-2]
+        if n == 0:
+            return self.support(pts, normals) - (self.params.box_weight / self.side) * self.misfit(lo, hi, overhang_ok)
+        xy = np.ascontiguousarray(pts, np.float64).reshape(-1, n, 2)
+        nrm = np.ascontiguousarray(normals, np.float64).reshape(-1, n, 2)
+        if nrm.shape[0] not in (1, xy.shape[0]):
+            raise ValueError(f"normals of shape {np.shape(normals)} do not match points of shape {pts.shape}")
+        out = kernels.outline_scores(
+            self._support_near, *self.sobel, xy, nrm, self._cos_support,
+            np.ascontiguousarray(lo, np.float64).reshape(-1, 2), np.ascontiguousarray(hi, np.float64).reshape(-1, 2),
+            np.ascontiguousarray(overhang_ok, np.float64).reshape(-1), self.box, self.wall_allow,
+            self.params.box_weight / self.side,
+        )  # fmt: skip
+        return out if pts.ndim == 3 else float(out[0])
 
 
 # ---------------------------------------------------------------- helpers
@@ -542,10 +556,10 @@ _UNIT72 = np.stack([np.cos(np.linspace(0, 2 * np.pi, 72, endpoint=False)), np.si
 
 
 def _circle_scores(crop: Crop, circles: np.ndarray) -> np.ndarray:
-    """Scores of (M, 3) circles xc, yc, r."""
-    c = np.asarray(circles, np.float64).reshape(-1, 3)
-    pts = c[:, None, :2] + c[:, None, 2:3] * _UNIT72[None]
-    return crop.score(pts, c[:, :2] - c[:, 2:3], c[:, :2] + c[:, 2:3], normals=_UNIT72[None])
+    """Scores of (M, 3) circles xc, yc, r: `Crop.score` of their 72 outline points, in one kernel."""
+    c = np.ascontiguousarray(circles, np.float64).reshape(-1, 3)
+    return kernels.circle_scores(c, _UNIT72, crop._support_near, *crop.sobel, crop._cos_support, crop.box,
+                                 crop.wall_allow, crop.params.box_weight / crop.side)
 
 
 def _circle_score(crop: Crop, c: tuple[float, float, float]) -> float:

@@ -529,7 +529,8 @@ def test_warm_up_compiles_every_kernel_that_extraction_uses() -> None:
         from edgegrasp.grasp import warm_up, extract_grasp, CameraIntrinsics, kernels as K
         assert warm_up() > 0
         n = {k: len(getattr(K, k).signatures) for k in K.NAMES}
-        assert all(n.values()), n
+        inner = ('outline_support', 'box_misfit')  # extraction runs these inside outline_scores / circle_scores
+        assert all(v for k, v in n.items() if k not in inner), n
         rng = np.random.default_rng(0)
         cam = CameraIntrinsics(fx=300.0, fy=300.0, cx=120.0, cy=100.0, width=240, height=200)
         for shape, pts in (("circle", D.circle_pts(120, 100, 70)), ("square", D.regular_polygon_pts(120, 100, 80, 4, 20)),

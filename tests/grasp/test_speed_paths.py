@@ -282,3 +282,36 @@ def test_extract_grasps_geometry_times_each_detection() -> None:
     assert grasps[0].ok and repr(grasps[0]) == repr(grasps[1])
     grasps2, _ = extract_grasps_geometry(img, dets, ["circle"])  # without the list: the same grasps
     assert repr(grasps2) == repr(grasps)
+
+
+def test_circle_scores_kernel_equals_crop_score() -> None:
+    from edgegrasp.grasp import kernels as K
+
+    c = _crop(5)
+    b = c.box
+    xc, yc, r = (b[0] + b[2]) / 2, (b[1] + b[3]) / 2, (b[2] - b[0]) / 2
+    circles = np.array([[xc, yc, r], [xc + 3, yc - 2, 0.8 * r], [xc, yc, 1.3 * r], [5.0, 5.0, 4.0]])
+    pts = circles[:, None, :2] + circles[:, None, 2:3] * S._UNIT72[None]
+    want = c.score(pts, circles[:, :2] - circles[:, 2:3], circles[:, :2] + circles[:, 2:3], normals=S._UNIT72[None])
+    assert np.array_equal(S._circle_scores(c, circles), want)
+    args = (S._UNIT72, c._support_near, *c.sobel, c._cos_support, c.box, c.wall_allow, c.params.box_weight / c.side)
+    assert np.array_equal(K.circle_scores_np(circles, *args), K.circle_scores_loop(circles, *args))
+    assert want[0] > want[1] and want[0] > want[3]  # the dish's own rim scores best
+
+
+def test_score_is_support_minus_the_weighted_misfit_in_one_kernel() -> None:
+    from edgegrasp.grasp import kernels as K
+
+    c = _crop(6)
+    b = c.box
+    xc, yc, r = (b[0] + b[2]) / 2, (b[1] + b[3]) / 2, (b[2] - b[0]) / 2
+    rng = np.random.default_rng(6)
+    pts = np.array([xc, yc]) + np.array([1.0, 0.7])[:, None, None] * r * S._UNIT72[None] + rng.normal(0, 0.5, (2, 72, 2))
+    lo, hi = pts.min(axis=1), pts.max(axis=1)
+    over = np.array([0.0, 3.0])
+    w = c.params.box_weight / c.side
+    want = c.support(pts, S._UNIT72[None]) - w * c.misfit(lo, hi, over)
+    assert np.array_equal(c.score(pts, lo, hi, over, normals=S._UNIT72[None]), want)
+    assert c.score(pts[0], lo[0], hi[0], normals=S._UNIT72) == want[0]  # one outline (K, 2), no overhang: a float
+    args = (c._support_near, *c.sobel, pts, S._UNIT72[None], c._cos_support, lo, hi, over, c.box, c.wall_allow, w)
+    assert np.allclose(K.outline_scores_np(*args), K.outline_scores_loop(*args), rtol=0, atol=1e-12)
