@@ -249,6 +249,36 @@ def outline_scores_np(near, dx, dy, pts, normals, cos_min, lo, hi, overhang, box
 outline_scores = _pick(outline_scores_np, outline_scores_loop)
 
 
+
+@_loop
+def points_in_box_loop(pts, box, pad):
+    """The rows of (N, 2) `pts` inside `box` (x1, y1, x2, y2) grown by `pad` on every side (edges
+    included), in their order."""
+    N = pts.shape[0]
+    keep = np.empty(N, np.bool_)
+    n = 0
+    x1, y1, x2, y2 = box[0] - pad, box[1] - pad, box[2] + pad, box[3] + pad
+    for i in range(N):
+        x, y = pts[i, 0], pts[i, 1]
+        keep[i] = x >= x1 and x <= x2 and y >= y1 and y <= y2
+        n += keep[i]
+    out = np.empty((n, 2), pts.dtype)
+    j = 0
+    for i in range(N):
+        if keep[i]:
+            out[j, 0], out[j, 1] = pts[i, 0], pts[i, 1]
+            j += 1
+    return out
+
+
+def points_in_box_np(pts, box, pad):
+    """numpy form of `points_in_box`."""
+    return pts[(pts[:, 0] >= box[0] - pad) & (pts[:, 0] <= box[2] + pad) & (pts[:, 1] >= box[1] - pad) & (pts[:, 1] <= box[3] + pad)]
+
+
+points_in_box = _pick(points_in_box_np, points_in_box_loop)
+
+
 # ---------------------------------------------------------------- circle scores
 
 
@@ -1304,7 +1334,7 @@ near_surface = _pick(near_surface_np, near_surface_loop)
 
 
 NAMES = (
-    "outline_support", "polylines_samples", "box_misfit", "outline_scores", "circle_scores", "radial_peaks", "circle_refine",
+    "outline_support", "polylines_samples", "box_misfit", "outline_scores", "circle_scores", "points_in_box", "radial_peaks", "circle_refine",
     "ellipse_samples", "ellipse_band", "ellipse_scale_hist", "second_moments", "strongest_channel",
     "colour_mask", "otsu_contrast", "snap_sides", "segment_intersections", "centroid_maps",
     "area_resize", "near_surface",

@@ -324,8 +324,7 @@ class Crop:
     @cached_property
     def edge_points_in_box(self) -> np.ndarray:
         """`edge_points` inside the box grown by 2 px."""
-        pts, b = self.edge_points, self.box
-        return pts[(pts[:, 0] >= b[0] - 2) & (pts[:, 0] <= b[2] + 2) & (pts[:, 1] >= b[1] - 2) & (pts[:, 1] <= b[3] + 2)]
+        return kernels.points_in_box(self.edge_points, self.box, 2.0)
 
     @cached_property
     def support_edge_points(self) -> np.ndarray:

@@ -548,3 +548,14 @@ def test_warm_up_compiles_every_kernel_that_extraction_uses() -> None:
     ) % str(Path(__file__).parent)
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=240)
     assert out.returncode == 0 and out.stdout.strip() == "ok", out.stderr[-2000:]
+
+
+@pytest.mark.parametrize("form", FORMS)
+def test_points_in_box_keeps_the_rows_inside_the_grown_box_in_order(form: str) -> None:
+    rng = np.random.default_rng(21)
+    pts = rng.integers(0, 60, (400, 2)).astype(np.float64)
+    box = np.array([10.5, 20.0, 40.0, 45.5])
+    got = _k("points_in_box", form)(pts, box, 2.0)
+    want = np.array([p for p in pts if 8.5 <= p[0] <= 42.0 and 18.0 <= p[1] <= 47.5]).reshape(-1, 2)
+    assert np.array_equal(got, want) and got.dtype == np.float64
+    assert _k("points_in_box", form)(np.zeros((0, 2)), box, 2.0).shape == (0, 2)
