@@ -537,6 +537,18 @@ Time, session 25 (seed 5000, truth boxes, fastest of 3):
   ms in alternating runs.
 - Kept: `kernels.centroid_maps` takes the ring's median from a 256-level histogram, not a sort. It
   is the same number, so the grasps are identical. The crop networks' 64 x 64 maps take 54 -> 42 us.
+- Kept: distances in vectorised passes of their own, with sqrt instead of hypot: radial_peaks
+  42 -> 22 us, circle_refine 42 -> 13 us (its band found once per iteration), ellipse_band
+  17 -> 10.5 us, on 1,200 edge points. The two differ in the last bit, which can move a point
+  only within 1e-14 px of a bin or band edge. `kernels.circle_scores` builds and scores a circle
+  batch in one call (22.7 -> 6.1 us for 4 circles), `kernels.outline_scores` is `Crop.score` in
+  one call (10.6 -> 8.0 us), and `kernels.points_in_box` is `edge_points_in_box` (17 -> 1.8 us).
+  Grasps are identical on the 980 extractions of seed 5000. The accuracy tables are identical
+  on seeds 3000 + 13000 with the detector's boxes.
+- All of these together, timed in one process against the session's starting kernels.py and
+  shapes.py (`scripts/ab_grasp_code.py --ref`, alternating detection by detection, fastest of 3):
+  all shapes 0.927-0.955x in three runs, circles 0.85x, ellipses 0.93-0.96x, squares 0.92-0.94x,
+  polygons 0.91-1.01x, irregular 0.95-0.98x.
 - Kept: `GraspPipeline(opencv_threads=1)`. Frame by frame on 150 scenes of seed 5000, against
   OpenCV's default of 2 threads, the grasp stage took 0.956x and the whole frame 0.979x.
 - Left: whole-process A/B runs a few seconds apart differ by up to 1.3x with identical code. Only

@@ -1,0 +1,136 @@
+"""Time two versions of the grasp code in one process: this checkout's against another's.
+
+On a shared machine whole-process runs a few seconds apart differ by up to 1.3x with identical
+code, so two versions of the fitters can only be compared interleaved. This loads the other
+checkout's `grasp/kernels.py` and `grasp/shapes.py` as modules of their own, beside this
+package's, and swaps them into extraction (`extract`, `crop_net`, `stick_net`) detection by
+detection. A and B take turns going first. Each detection keeps its fastest of --repeat runs.
+
+The dishes are those of `bench_grasp.py` with truth boxes: fully visible, not touching the
+border. The script prints whether every grasp is identical (a pure speed change must say
+"identical"), the all-shape and per-shape medians of both, and B / A.
+
+    .venv/bin/python scripts/ab_grasp_code.py --ref ../old-checkout --scenes 300 --seed 5000 --cache DIR
+
+Only kernels.py and shapes.py come from --ref. The rest of the grasp code (extract.py, the
+crop networks, params) is this checkout's for both, so a change elsewhere is not compared.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib.util
+import sys
+import time
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import bench_grasp as B  # noqa: E402
+
+from edgegrasp.grasp import CameraIntrinsics, GraspParams  # noqa: E402
+from edgegrasp.grasp import crop_net, stick_net  # noqa: E402
+from edgegrasp.grasp import extract as ex  # noqa: E402
+from edgegrasp.grasp import kernels as kernels_b  # noqa: E402
+from edgegrasp.grasp import shapes as shapes_b  # noqa: E402
+
+
+def load_reference(grasp_dir: Path) -> tuple:
+    """The other checkout's kernels and shapes modules. Its shapes module imports
+    `edgegrasp.grasp.kernels`, so that name points at its kernels while the module loads."""
+    for name in ("kernels.py", "shapes.py"):
+        if not (grasp_dir / name).is_file():
+            raise SystemExit(f"--ref: {grasp_dir / name} not found")
+    import edgegrasp.grasp as G
+
+    def load(name: str, path: Path):
+        spec = importlib.util.spec_from_file_location(name, path)
+        mod = importlib.util.module_from_spec(spec)
+        sys.modules[name] = mod
+        spec.loader.exec_module(mod)
+        return mod
+
+    k = load("edgegrasp_ref_kernels", grasp_dir / "kernels.py")
+    saved = G.kernels
+    G.kernels, sys.modules["edgegrasp.grasp.kernels"] = k, k
+    try:
+        s = load("edgegrasp_ref_shapes", grasp_dir / "shapes.py")
+    finally:
+        G.kernels, sys.modules["edgegrasp.grasp.kernels"] = saved, saved
+    return k, s
+
+
+def use(kernels, shapes) -> None:
+    ex._shapes, ex.kernels, crop_net.kernels, stick_net.kernels = shapes, kernels, kernels, kernels
+
+
+def dishes(seeds: list[int], scenes: int, imgsz: int, cache: str | None, params: GraspParams) -> list[tuple]:
+    out = []
+    for start in seeds:
+        for s in range(start, start + scenes):
+            sc = B._render(s, imgsz, cache)
+            cam = CameraIntrinsics.from_dict(sc.camera.to_dict())
+            for o in sc.objects:
+                box = np.asarray(o.bbox, np.float64)
+                if o.fully_visible and o.occluded_fraction <= 0 and not B._touches_border(box, sc.image.shape, params):
+                    out.append((sc.image, box, o.shape, sc.depth_mm, cam, o.name))
+    return out
+
+
+def run(args: argparse.Namespace) -> dict:
+    cv2.setNumThreads(1)
+    root = Path(args.ref)
+    k_a, s_a = load_reference(root / "grasp" if (root / "grasp").is_dir() else root)
+    versions = {"A": (k_a, s_a), "B": (kernels_b, shapes_b)}
+    params = GraspParams()
+    for v in versions.values():
+        use(*v)
+        ex.warm_up(params)
+    jobs = dishes(B._seed_starts(args.seed), args.scenes, args.imgsz, args.cache, params)
+    if not jobs:
+        raise SystemExit("no whole dishes in those scenes")
+    times = {v: [float("inf")] * len(jobs) for v in versions}
+    same = 0
+    for rep in range(max(1, args.repeat)):
+        for i, (img, box, shape, depth, cam, cname) in enumerate(jobs):
+            got = {}
+            for v in (("A", "B") if (i + rep) % 2 == 0 else ("B", "A")):
+                use(*versions[v])
+                t0 = time.perf_counter()
+                g = ex.extract_grasp(img, box, shape, depth=depth, camera=cam, params=params, class_name=cname)
+                times[v][i] = min(times[v][i], (time.perf_counter() - t0) * 1e3)
+                got[v] = repr(g)
+            same += got["A"] == got["B"]
+    use(*versions["B"])
+    shapes = np.array([j[2] for j in jobs])
+    res = {"dishes": len(jobs), "runs": len(jobs) * max(1, args.repeat), "identical": same, "shapes": {}}
+    ta, tb = np.array(times["A"]), np.array(times["B"])
+    res["all"] = {"a_ms": float(np.median(ta)), "b_ms": float(np.median(tb)), "ratio": float(np.median(tb) / np.median(ta))}
+    for s in sorted(set(shapes)):
+        m = shapes == s
+        res["shapes"][s] = {"n": int(m.sum()), "a_ms": float(np.median(ta[m])), "b_ms": float(np.median(tb[m])),
+                            "ratio": float(np.median(tb[m]) / np.median(ta[m]))}
+    return res
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--ref", required=True, help="the other checkout (A), or its grasp/ folder")
+    ap.add_argument("--seed", default="5000", help="first scene seed(s), comma-separated (as bench_grasp.py)")
+    ap.add_argument("--scenes", type=int, default=100, help="scenes per seed")
+    ap.add_argument("--imgsz", type=int, default=416)
+    ap.add_argument("--repeat", type=int, default=3, help="runs per detection and version; the fastest counts")
+    ap.add_argument("--cache", default=None, help="cache rendered scenes in this folder (bench_grasp.py's)")
+    r = run(ap.parse_args(argv))
+    print(f"{r['dishes']} dishes, {r['runs']} runs of each: grasps "
+          + ("identical" if r["identical"] == r["runs"] else f"DIFFER in {r['runs'] - r['identical']} runs"))
+    print(f"{'shape':<10} {'n':>5} {'A ms':>7} {'B ms':>7} {'B / A':>6}")
+    for name, row in [("all", {**r["all"], "n": r["dishes"]})] + list(r["shapes"].items()):
+        print(f"{name:<10} {row['n']:>5} {row['a_ms']:>7.3f} {row['b_ms']:>7.3f} {row['ratio']:>6.3f}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
