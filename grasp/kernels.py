@@ -1282,7 +1282,64 @@ def near_surface_loop(win, sel, percentile, tol):
     anchor when none is). Returns (depth in the window's units, n); NaN when n is 0."""
     H, W = win.shape
     every = sel.shape[0] == 0
-    buf = np.empty(H * W, np.float64)
+    n = 0
+    lo, hi = np.int64(0), np.int64(-1)
+    for y in range(H):
+        for x in range(W):
+            if every or sel[y, x]:
+                v = np.int64(win[y, x])
+                if v > 0:
+                    if n == 0 or v < lo:
+                        lo = v
+                    if n == 0 or v > hi:
+                        hi = v
+                    n += 1
+    if n == 0:
+        return np.nan, 0
+    k = min(max(int(round(percentile / 100.0 * (n - 1))), 0), n - 1)
+    if hi - lo < 4096:
+        # A depth window spans a few hundred units: the order statistics from a histogram of its values
+        # (the same numbers as the partitions below, at a third of the cost on an outline's window).
+        hist = np.zeros(hi - lo + 1, np.int64)
+        for y in range(H):
+            for x in range(W):
+                if every or sel[y, x]:
+                    v = np.int64(win[y, x])
+                    if v > 0:
+                        hist[v - lo] += 1
+        acc = 0
+        a = 0
+        for b in range(hist.shape[0]):
+            acc += hist[b]
+            if acc > k:
+                a = b
+                break
+        anchor = float(lo + a)
+        c = 0
+        for b in range(hist.shape[0]):  # the values closer than tol to the anchor: a run of bins
+            if abs(float(lo + b) - anchor) < tol:
+                c += hist[b]
+        if c == 0:
+            return anchor, n
+        h = c // 2  # the h-th smallest of them (and the (h-1)-th for an even count)
+        acc = 0
+        q_prev, q_h = -1.0, -1.0
+        for b in range(hist.shape[0]):
+            if not abs(float(lo + b) - anchor) < tol:
+                continue
+            cnt = hist[b]
+            if cnt == 0:
+                continue
+            if q_prev < 0 and acc + cnt > h - 1 and h >= 1:
+                q_prev = float(lo + b)
+            if acc + cnt > h:
+                q_h = float(lo + b)
+                break
+            acc += cnt
+        if c % 2:
+            return q_h, n
+        return (q_h + q_prev) / 2.0, n
+    buf = np.empty(n, np.float64)
     n = 0
     for y in range(H):
         for x in range(W):
@@ -1291,10 +1348,7 @@ def near_surface_loop(win, sel, percentile, tol):
                 if v > 0:
                     buf[n] = v
                     n += 1
-    if n == 0:
-        return np.nan, 0
     m = buf[:n]
-    k = min(max(int(round(percentile / 100.0 * (n - 1))), 0), n - 1)
     anchor = np.partition(m, k)[k]
     c = 0
     for i in range(n):

@@ -476,6 +476,13 @@ def test_near_surface_forms_agree_on_random_windows() -> None:
             assert a[1] == b[1] and (a[0] == b[0] or (np.isnan(a[0]) and np.isnan(b[0])))
             if a[1]:
                 assert a[0] == _near_surface_reference(win, sel, 10.0, tol)[0]
+    # windows spanning 4096 units or more take the partitions instead of the histogram
+    for t in range(40):
+        win = rng.integers(0, 20000, (9, 7)).astype(np.uint16)
+        win[0, 0], win[0, 1] = 1, 19999 if t % 2 else 4097
+        for tol in (0.0, 500.0, 30000.0):
+            a = K.near_surface_loop(win, K_EVERY, 25.0, tol)
+            assert a[0] == _near_surface_reference(win, K_EVERY, 25.0, tol)[0] and a == K.near_surface_np(win, K_EVERY, 25.0, tol)
 
 
 def test_extraction_gives_the_same_grasps_with_the_numpy_forms(monkeypatch) -> None:
