@@ -3,8 +3,8 @@
 On a shared machine whole-process runs a few seconds apart differ by up to 1.3x with identical
 code, so two versions of the fitters can only be compared interleaved. This loads the other
 checkout's `grasp/kernels.py` and `grasp/shapes.py` as modules of their own, beside this
-package's, and swaps them into extraction (`extract`, `crop_net`, `stick_net`) detection by
-detection. A and B take turns going first. Each detection keeps its fastest of --repeat runs.
+package's, and swaps them into extraction (`extract` and every module that calls the kernels)
+detection by detection. A and B take turns going first. Each detection keeps its fastest of --repeat runs.
 
 The dishes are those of `bench_grasp.py` with truth boxes: fully visible, not touching the
 border. The script prints whether every grasp is identical (a pure speed change must say
@@ -31,7 +31,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 import bench_grasp as B  # noqa: E402
 
 from edgegrasp.grasp import CameraIntrinsics, GraspParams  # noqa: E402
-from edgegrasp.grasp import crop_net, stick_net  # noqa: E402
+from edgegrasp.grasp import crop_net, cvcompat, depth, stick_net  # noqa: E402
 from edgegrasp.grasp import extract as ex  # noqa: E402
 from edgegrasp.grasp import kernels as kernels_b  # noqa: E402
 from edgegrasp.grasp import shapes as shapes_b  # noqa: E402
@@ -62,8 +62,14 @@ def load_reference(grasp_dir: Path) -> tuple:
     return k, s
 
 
+USERS = (ex, crop_net, cvcompat, depth, stick_net)
+"""The grasp modules that call the kernels (besides shapes): each gets the version's kernels."""
+
+
 def use(kernels, shapes) -> None:
-    ex._shapes, ex.kernels, crop_net.kernels, stick_net.kernels = shapes, kernels, kernels, kernels
+    ex._shapes = shapes
+    for m in USERS:
+        m.kernels = kernels
 
 
 def dishes(seeds: list[int], scenes: int, imgsz: int, cache: str | None, params: GraspParams) -> list[tuple]:

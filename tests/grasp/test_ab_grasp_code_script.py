@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pytest
 
-from edgegrasp.grasp import crop_net, stick_net
+from edgegrasp.grasp import crop_net
 from edgegrasp.grasp import extract as ex
 from edgegrasp.grasp import kernels, shapes
 
@@ -21,7 +21,7 @@ def test_this_checkout_against_itself_is_identical(load_script, capsys) -> None:
     assert "grasps identical" in out and out.splitlines()[2].startswith("all")
     r = ab.run(ab.argparse.Namespace(ref=str(ROOT / "grasp"), seed="5000", scenes=1, imgsz=416, repeat=1, cache=None))
     assert r["identical"] == r["runs"] == r["dishes"] > 0 and r["all"]["a_ms"] > 0 and r["all"]["ratio"] > 0
-    assert ex._shapes is shapes and ex.kernels is kernels and crop_net.kernels is kernels and stick_net.kernels is kernels
+    assert ex._shapes is shapes and all(m.kernels is kernels for m in ab.USERS) and crop_net in ab.USERS
     # the reference's shapes module used the reference's kernels, not this package's
     k_ref, s_ref = ab.load_reference(ROOT / "grasp")
     assert s_ref.kernels is k_ref and k_ref is not kernels
