@@ -545,12 +545,19 @@ Time, session 25 (seed 5000, truth boxes, fastest of 3):
   one call (10.6 -> 8.0 us), and `kernels.points_in_box` is `edge_points_in_box` (17 -> 1.8 us).
   Grasps are identical on the 980 extractions of seed 5000. The accuracy tables are identical
   on seeds 3000 + 13000 with the detector's boxes.
+- Kept: `kernels.near_surface` takes its order statistics from a histogram when the window spans
+  under 4096 units. The numbers are the same; a 50 x 50 masked window takes 12.7 -> 3.9 us, where
+  it was 9 % of a polygon's time.
 - All of these together, timed in one process against the session's starting kernels.py and
   shapes.py (`scripts/ab_grasp_code.py --ref`, alternating detection by detection, fastest of 3):
-  all shapes 0.927-0.955x in three runs, circles 0.85x, ellipses 0.93-0.96x, squares 0.92-0.94x,
-  polygons 0.91-1.01x, irregular 0.95-0.98x.
+  all shapes 0.890x and 0.948x (0.861 -> 0.817 ms), circles 0.84-0.87x, ellipses 0.94-0.96x,
+  squares 0.95-0.98x, polygons 0.95-0.97x, irregular 0.94-0.95x.
 - Kept: `GraspPipeline(opencv_threads=1)`. Frame by frame on 150 scenes of seed 5000, against
   OpenCV's default of 2 threads, the grasp stage took 0.956x and the whole frame 0.979x.
+- Inside the pipeline a detection costs 1.3-1.5x: the same detections took 1.29 ms median there,
+  0.89 extracted frame by frame alone. That is the caches. Summing a 32 MB array between frames
+  costs about what an inference between frames does (1.27 / 1.31 ms against 1.02-1.18 with
+  nothing between, one loop).
 - Left: whole-process A/B runs a few seconds apart differ by up to 1.3x with identical code. Only
   in-process interleaving (the `--compare` ratios) or microbenchmarks of one step can be compared.
 - Tried, not kept:
