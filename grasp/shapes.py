@@ -371,6 +371,27 @@ class Crop:
     def _cos_support(self) -> float:
         return float(np.cos(np.radians(self.params.support_angle_deg)))
 
+    @cached_property
+    def misfit_weight(self) -> float:
+        """What one px of box misfit costs in a score (box_weight / side)."""
+        return self.params.box_weight / self.side
+
+    @staticmethod
+    def _outline_arrays(pts: np.ndarray, normals: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(M, K, 2) float64 points and (1 or M, K, 2) normals, as the kernels take them."""
+        n = pts.shape[-2]
+        xy = np.ascontiguousarray(pts, np.float64).reshape(-1, n, 2)
+        nrm = np.ascontiguousarray(normals, np.float64).reshape(-1, n, 2)  # (1, K, 2): shared by all outlines
+        if nrm.shape[0] not in (1, xy.shape[0]):
+            raise ValueError(f"normals of shape {np.shape(normals)} do not match points of shape {pts.shape}")
+        return xy, nrm
+
+    @staticmethod
+    def _extent_arrays(lo, hi, overhang_ok) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(M, 2) lo, hi and (1 or M,) overhang, float64, as the kernels take them."""
+        return (np.ascontiguousarray(lo, np.float64).reshape(-1, 2), np.ascontiguousarray(hi, np.float64).reshape(-1, 2),
+                np.ascontiguousarray(overhang_ok, np.float64).reshape(-1))
+
     def support(self, pts: np.ndarray, normals: np.ndarray) -> "float | np.ndarray":
         """Share of outline sample points within `support_px` of an edge pixel where the image
         gradient (`sobel`) runs along the outline's normal (within `support_angle_deg`), so texture
@@ -380,42 +401,25 @@ class Crop:
         unit normals at the points (broadcastable to pts). Points are looked up at their nearest
         pixel; off the crop counts as no support.
         """
-        n = pts.shape[-2]
-        if n == 0:
+        if pts.shape[-2] == 0:
             return 0.0
-        xy = np.ascontiguousarray(pts, np.float64).reshape(-1, n, 2)
-        nrm = np.ascontiguousarray(normals, np.float64).reshape(-1, n, 2)  # (1, K, 2): shared by all outlines
-        if nrm.shape[0] not in (1, xy.shape[0]):
-            raise ValueError(f"normals of shape {np.shape(normals)} do not match points of shape {pts.shape}")
-        out = kernels.outline_support(self._support_near, *self.sobel, xy, nrm, self._cos_support)
+        out = kernels.outline_support(self._support_near, *self.sobel, *self._outline_arrays(pts, normals), self._cos_support)
         return out if pts.ndim == 3 else float(out[0])
 
     def misfit(self, lo: np.ndarray, hi: np.ndarray, overhang_ok: "float | np.ndarray" = 0.0) -> "float | np.ndarray":
         """Box misfit (px) of a candidate extent lo = (xmin, ymin), hi = (xmax, ymax) ((2,) or (M, 2)):
         overhanging a box side by more than `overhang_ok` (scalar or per candidate), or falling short of
         it by more than `wall_allow`."""
-        lo2 = np.ascontiguousarray(lo, np.float64).reshape(-1, 2)
-        hi2 = np.ascontiguousarray(hi, np.float64).reshape(-1, 2)
-        over = np.ascontiguousarray(overhang_ok, np.float64).reshape(-1)  # (1,) or (M,)
-        out = kernels.box_misfit(lo2, hi2, over, self.box, self.wall_allow)
+        out = kernels.box_misfit(*self._extent_arrays(lo, hi, overhang_ok), self.box, self.wall_allow)
         return out if np.ndim(lo) == 2 else float(out[0])
 
     def score(self, pts: np.ndarray, lo, hi, overhang_ok: "float | np.ndarray" = 0.0, *, normals) -> "float | np.ndarray":
-        """support - box_weight * misfit / side, for (K, 2) points or (M, K, 2) batches (one kernel call:
+        """support - misfit_weight * misfit, for (K, 2) points or (M, K, 2) batches (one kernel call:
         `support` and `misfit` in one)."""
-        n = pts.shape[-2]
-        if n == 0:
-            return self.support(pts, normals) - (self.params.box_weight / self.side) * self.misfit(lo, hi, overhang_ok)
-        xy = np.ascontiguousarray(pts, np.float64).reshape(-1, n, 2)
-        nrm = np.ascontiguousarray(normals, np.float64).reshape(-1, n, 2)
-        if nrm.shape[0] not in (1, xy.shape[0]):
-            raise ValueError(f"normals of shape {np.shape(normals)} do not match points of shape {pts.shape}")
-        out = kernels.outline_scores(
-            self._support_near, *self.sobel, xy, nrm, self._cos_support,
-            np.ascontiguousarray(lo, np.float64).reshape(-1, 2), np.ascontiguousarray(hi, np.float64).reshape(-1, 2),
-            np.ascontiguousarray(overhang_ok, np.float64).reshape(-1), self.box, self.wall_allow,
-            self.params.box_weight / self.side,
-        )  # fmt: skip
+        if pts.shape[-2] == 0:
+            return self.support(pts, normals) - self.misfit_weight * self.misfit(lo, hi, overhang_ok)
+        out = kernels.outline_scores(self._support_near, *self.sobel, *self._outline_arrays(pts, normals), self._cos_support,
+                                     *self._extent_arrays(lo, hi, overhang_ok), self.box, self.wall_allow, self.misfit_weight)
         return out if pts.ndim == 3 else float(out[0])
 
 
@@ -558,7 +562,7 @@ def _circle_scores(crop: Crop, circles: np.ndarray) -> np.ndarray:
     """Scores of (M, 3) circles xc, yc, r: `Crop.score` of their 72 outline points, in one kernel."""
     c = np.ascontiguousarray(circles, np.float64).reshape(-1, 3)
     return kernels.circle_scores(c, _UNIT72, crop._support_near, *crop.sobel, crop._cos_support, crop.box,
-                                 crop.wall_allow, crop.params.box_weight / crop.side)
+                                 crop.wall_allow, crop.misfit_weight)
 
 
 def _circle_score(crop: Crop, c: tuple[float, float, float]) -> float:
