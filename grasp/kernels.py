@@ -389,6 +389,97 @@ def radial_peaks_np(pts, centres, rmin, rmax, support):
 radial_peaks = _pick(radial_peaks_np, radial_peaks_loop)
 
 
+# ---------------------------------------------------------------- circle candidates
+
+
+@_loop
+def circle_candidates_loop(circles, box, rmin, rmax, peak_centres, peak_support, inscribed, pts, unit, near, dx, dy,
+                           cos_min, allow, weight):
+    """`shapes.fit_circle`'s candidates and their scores in one call (its numpy glue over a handful of
+    circles cost more than the kernels it called).
+
+    circles: (N, 3) Hough circles xc, yc, r, strongest first; those whose centre lies within 2 px of
+    `box` are the paper's candidates. With `peak_centres` > 0 the `peak_centres` best-scoring of them
+    (< 0: all) get the concentric radii of their radial edge profile (`radial_peaks` on the (P, 2) edge
+    points `pts`, radii differing from the centre's circle by more than 1 px), also paper candidates;
+    with `inscribed` the circle inscribed in the box follows. Scores as `circle_scores` (the remaining
+    arguments). Returns (M, 3) candidates, (M,) scores and the number of paper candidates (the first)."""
+    N = circles.shape[0]
+    inb = np.zeros(N, np.bool_)
+    for i in range(N):
+        x, y = circles[i, 0], circles[i, 1]
+        inb[i] = x >= box[0] - 2 and x <= box[2] + 2 and y >= box[1] - 2 and y <= box[3] + 2
+    cands = circles[inb]
+    nh = cands.shape[0]
+    scores = np.zeros(0)
+    if nh > 0 and peak_centres > 0:
+        scores = circle_scores_loop(cands, unit, near, dx, dy, cos_min, box, allow, weight)
+        top = np.argsort(-scores, kind="mergesort")[:peak_centres]
+    else:
+        top = np.arange(nh)
+    extra = np.zeros((0, 3))
+    if nh > 0 and peak_centres != 0:
+        C = top.shape[0]
+        if pts.shape[0] > 0 and rmax > rmin and C > 0:
+            centres = np.empty((C, 2))
+            for c in range(C):
+                centres[c, 0], centres[c, 1] = cands[top[c], 0], cands[top[c], 1]
+            ci, rr = radial_peaks_loop(pts, centres, rmin, rmax, peak_support)
+            n = 0
+            extra = np.empty((ci.shape[0], 3))
+            for i in range(ci.shape[0]):
+                src = top[ci[i]]
+                if abs(rr[i] - cands[src, 2]) > 1.0:
+                    extra[n, 0], extra[n, 1], extra[n, 2] = cands[src, 0], cands[src, 1], rr[i]
+                    n += 1
+            extra = extra[:n]
+    n_paper = nh + extra.shape[0]
+    M = n_paper + (1 if inscribed else 0)
+    out = np.empty((M, 3))
+    out[:nh] = cands
+    out[nh:n_paper] = extra
+    if inscribed:
+        bw, bh = box[2] - box[0], box[3] - box[1]
+        out[n_paper, 0], out[n_paper, 1], out[n_paper, 2] = (box[0] + box[2]) / 2.0, (box[1] + box[3]) / 2.0, (bw + bh) / 4.0
+    s = np.empty(M)
+    k = scores.shape[0]
+    s[:k] = scores
+    if k < M:
+        s[k:] = circle_scores_loop(out[k:], unit, near, dx, dy, cos_min, box, allow, weight)
+    return out, s, n_paper
+
+
+def circle_candidates_np(circles, box, rmin, rmax, peak_centres, peak_support, inscribed, pts, unit, near, dx, dy,
+                         cos_min, allow, weight):
+    """numpy form of `circle_candidates`."""
+    b = box
+    inb = (circles[:, 0] >= b[0] - 2) & (circles[:, 0] <= b[2] + 2) & (circles[:, 1] >= b[1] - 2) & (circles[:, 1] <= b[3] + 2)
+    cands = circles[inb]
+    nh = len(cands)
+    scores = np.zeros(0)
+    if nh > 0 and peak_centres > 0:
+        scores = circle_scores_np(cands, unit, near, dx, dy, cos_min, box, allow, weight)
+        top = np.argsort(-scores, kind="stable")[:peak_centres]
+    else:
+        top = np.arange(nh)
+    extra = np.zeros((0, 3))
+    if nh > 0 and peak_centres != 0 and len(pts) and rmax > rmin and len(top):
+        ci, rr = radial_peaks_np(pts, np.ascontiguousarray(cands[top, :2]), rmin, rmax, peak_support)
+        keep = np.abs(rr - cands[top[ci], 2]) > 1.0
+        extra = np.column_stack([cands[top[ci[keep]], :2], rr[keep]])
+    n_paper = nh + len(extra)
+    out = np.concatenate([cands, extra])
+    if inscribed:
+        bw, bh = b[2] - b[0], b[3] - b[1]
+        out = np.concatenate([out, [[(b[0] + b[2]) / 2.0, (b[1] + b[3]) / 2.0, (bw + bh) / 4.0]]])
+    if len(scores) < len(out):
+        scores = np.concatenate([scores, circle_scores_np(out[len(scores):], unit, near, dx, dy, cos_min, box, allow, weight)])
+    return out, scores, n_paper
+
+
+circle_candidates = _pick(circle_candidates_np, circle_candidates_loop)
+
+
 # ---------------------------------------------------------------- circle refinement
 
 
@@ -1388,7 +1479,8 @@ near_surface = _pick(near_surface_np, near_surface_loop)
 
 
 NAMES = (
-    "outline_support", "polylines_samples", "box_misfit", "outline_scores", "circle_scores", "points_in_box", "radial_peaks", "circle_refine",
+    "outline_support", "polylines_samples", "box_misfit", "outline_scores", "circle_scores", "points_in_box", "radial_peaks",
+    "circle_candidates", "circle_refine",
     "ellipse_samples", "ellipse_band", "ellipse_scale_hist", "second_moments", "strongest_channel",
     "colour_mask", "otsu_contrast", "snap_sides", "segment_intersections", "centroid_maps",
     "area_resize", "near_surface",

@@ -569,16 +569,6 @@ def _circle_score(crop: Crop, c: tuple[float, float, float]) -> float:
     return float(_circle_scores(crop, np.array([c]))[0])
 
 
-def _radial_peaks(crop: Crop, centres: np.ndarray, rmin: float, rmax: float) -> tuple[np.ndarray, np.ndarray]:
-    """Concentric circles with strong edge support (peaks of the radial edge profile) about each of
-    (C, 2) centres: (index of the centre, radius) arrays."""
-    pts = crop.edge_points_in_box
-    C = len(centres)
-    if len(pts) == 0 or rmax <= rmin or C == 0:
-        return np.zeros(0, np.intp), np.zeros(0)
-    return kernels.radial_peaks(pts, np.ascontiguousarray(centres, np.float64), float(rmin), float(rmax), float(crop.params.circle_peak_support))
-
-
 def _refine_circle(crop: Crop, circ: tuple[float, float, float]) -> tuple[float, float, float]:
     p = crop.params
     xc, yc, r = kernels.circle_refine(crop.edge_points_in_box, *map(float, circ), float(p.circle_refine_band_px), int(p.circle_refine_iters))
@@ -619,31 +609,17 @@ def fit_circle(crop: Crop) -> ShapeFit:
     side, big = crop.side, max(bw, bh)
     rmin, rmax = p.circle_r_min_frac * side, p.circle_r_max_frac * big
     circles = _hough_circles(crop, rmin, rmax)
-    inb = (circles[:, 0] >= b[0] - 2) & (circles[:, 0] <= b[2] + 2) & (circles[:, 1] >= b[1] - 2) & (circles[:, 1] <= b[3] + 2)
-    cands = circles[inb]
-    nh = len(cands)
-    scores = np.zeros(0)
-    if nh > 0 and p.circle_peak_centres > 0:  # concentric radii of the best-scoring centres only
-        scores = _circle_scores(crop, cands)
-        top = np.argsort(-scores, kind="stable")[: p.circle_peak_centres]
-    else:
-        top = np.arange(nh)
-    # the concentric radii of the Hough centres' radial edge profiles (a rim around a well)
-    extra = np.zeros((0, 3))
-    if nh > 0 and p.circle_peak_centres != 0:
-        ci, rr = _radial_peaks(crop, cands[top, :2], rmin, rmax)
-        keep = np.abs(rr - cands[top[ci], 2]) > 1.0
-        extra = np.column_stack([cands[top[ci[keep]], :2], rr[keep]])
-    notes: list[str | None] = [None] * (nh + len(extra))
-    if p.use_fallbacks:  # the circle inscribed in the box costs nothing to build: score it with them
-        bc = crop.box_center
-        extra = np.concatenate([extra, [[bc[0], bc[1], (bw + bh) / 4.0]]])
+    # The Hough circles in the box, the concentric radii of the best-scoring centres' radial edge
+    # profiles (a rim around a well), and the circle inscribed in the box (it costs nothing to build:
+    # scored with them), in one kernel call.
+    cands, scores, n_paper = kernels.circle_candidates(
+        circles, b, float(rmin), float(rmax), int(p.circle_peak_centres), float(p.circle_peak_support), bool(p.use_fallbacks),
+        crop.edge_points_in_box, _UNIT72, crop._support_near, *crop.sobel, crop._cos_support, crop.wall_allow, crop.misfit_weight,
+    )  # fmt: skip
+    notes: list[str | None] = [None] * n_paper
+    if p.use_fallbacks:
         notes.append("circle inscribed in the box")
-    cands = np.concatenate([cands, extra])
-    if len(scores) < len(cands):  # one batch for whatever is not scored yet
-        scores = np.concatenate([scores, _circle_scores(crop, cands[len(scores) :])])
-    paper = [i for i, n in enumerate(notes) if n is None]
-    early = bool(paper) and float(scores[paper].max()) >= p.early_accept_score
+    early = n_paper > 0 and float(scores[:n_paper].max()) >= p.early_accept_score  # the paper's come first
     if p.use_fallbacks and p.circle_mask_outlines and not early:
         extra, names = [], []
         for c, name in mask_contours(crop, p.circle_mask_outlines):

@@ -149,6 +149,58 @@ def test_radial_peaks_forms_agree() -> None:
         assert np.array_equal(a[0], b[0]) and np.allclose(a[1], b[1])
 
 
+_UNIT72 = np.stack([np.cos(np.linspace(0, 2 * np.pi, 72, endpoint=False)), np.sin(np.linspace(0, 2 * np.pi, 72, endpoint=False))], 1)
+
+
+def _circle_inputs(seed: int):
+    """A box, edge points on a rim of radius 11.4 about (26, 20) plus clutter, and random score maps."""
+    rng, near, dx, dy = _maps(seed)
+    box = np.array([8.0, 6.0, 44.0, 35.0])
+    t = rng.uniform(0, 2 * np.pi, 200)
+    pts = np.concatenate([np.stack([26 + 11.4 * np.cos(t), 20 + 11.4 * np.sin(t)], 1), rng.uniform(0, 50, (60, 2))])
+    maps = (near, dx, dy, COS25, np.array([0.0, 1.5, 0.0, 0.0]), 0.02)  # ..., wall allowance, misfit weight
+    return rng, box, pts, maps
+
+
+@pytest.mark.parametrize("form", FORMS)
+def test_circle_candidates_are_the_box_circles_their_rims_and_the_inscribed_one(form: str) -> None:
+    _, box, pts, maps = _circle_inputs(7)
+    circles = np.array([[26.0, 20.0, 8.0], [60.0, 20.0, 8.0], [20.0, 15.0, 9.0], [26.2, 19.8, 11.3]])  # the second: outside the box
+    inside = circles[[0, 2, 3]]
+    f = _k("circle_candidates", form)
+    score = lambda q: K.circle_scores_np(np.asarray(q, np.float64).reshape(-1, 3), _UNIT72, *maps[:4], box, *maps[4:])  # noqa: E731
+    # every centre's rims (< 0) that an edge pixel per rim pixel supports (1.0): the 11.4 rim about (26, 20); about (26.2, 19.8) it is within 1 px of
+    # that circle's own radius (dropped); none about (20, 15)
+    c, s, n_paper = f(circles, box, 5.0, 20.0, -1, 1.0, True, pts, _UNIT72, *maps)
+    assert n_paper == 4 and len(c) == 5
+    assert np.array_equal(c[:3], inside)
+    assert np.allclose(c[3, :2], [26.0, 20.0]) and abs(c[3, 2] - 11.4) < 0.3
+    assert np.allclose(c[4], [26.0, 20.5, (36.0 + 29.0) / 4])  # inscribed: the box centre, the mean half side
+    assert np.array_equal(s, score(c))
+    # rims about the best-scoring centre only (1)
+    best = inside[int(np.argmax(score(inside)))]
+    c1, s1, n1 = f(circles, box, 5.0, 20.0, 1, 1.0, False, pts, _UNIT72, *maps)
+    assert len(c1) == n1 >= 3 and np.array_equal(c1[:3], inside) and np.array_equal(s1, score(c1))
+    assert all(np.array_equal(q[:2], best[:2]) and abs(q[2] - best[2]) > 1.0 for q in c1[3:])
+    # no rims (0), none inscribed
+    c0, s0, n0 = f(circles, box, 5.0, 20.0, 0, 1.0, False, pts, _UNIT72, *maps)
+    assert n0 == 3 and np.array_equal(c0, inside) and np.array_equal(s0, score(c0))
+    # nothing in the box: only the inscribed circle
+    ce, se, ne = f(circles[1:2], box, 5.0, 20.0, 1, 1.0, True, pts, _UNIT72, *maps)
+    assert ne == 0 and ce.shape == (1, 3) and np.array_equal(se, score(ce))
+
+
+def test_circle_candidates_forms_agree() -> None:
+    rng, box, pts, maps = _circle_inputs(8)
+    for _ in range(40):
+        n = int(rng.integers(0, 9))
+        circles = np.column_stack([rng.uniform(0, 55, (n, 2)), rng.uniform(4, 16, n)])
+        args = (box, 5.0, float(rng.uniform(8, 24)), int(rng.integers(-1, 3)), 0.15, bool(rng.integers(0, 2)),
+                pts[: rng.integers(0, len(pts))], _UNIT72, *maps)
+        a, b = K.circle_candidates_np(circles, *args), K.circle_candidates_loop(circles, *args)
+        assert a[2] == b[2] and np.array_equal(a[0], b[0]) and np.allclose(a[1], b[1], rtol=0, atol=1e-12)
+
+
 @pytest.mark.parametrize("form", FORMS)
 def test_strongest_channel_equals_the_float_magnitude_selection(form: str) -> None:
     rng = np.random.default_rng(3)
@@ -536,7 +588,7 @@ def test_warm_up_compiles_every_kernel_that_extraction_uses() -> None:
         from edgegrasp.grasp import warm_up, extract_grasp, CameraIntrinsics, kernels as K
         assert warm_up() > 0
         n = {k: len(getattr(K, k).signatures) for k in K.NAMES}
-        inner = ('outline_support', 'box_misfit')  # extraction runs these inside outline_scores / circle_scores
+        inner = ('outline_support', 'box_misfit', 'radial_peaks')  # run inside outline_scores / circle_scores / circle_candidates
         assert all(v for k, v in n.items() if k not in inner), n
         rng = np.random.default_rng(0)
         cam = CameraIntrinsics(fx=300.0, fy=300.0, cx=120.0, cy=100.0, width=240, height=200)
