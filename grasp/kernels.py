@@ -249,6 +249,25 @@ def outline_scores_np(near, dx, dy, pts, normals, cos_min, lo, hi, overhang, box
 outline_scores = _pick(outline_scores_np, outline_scores_loop)
 
 
+@_loop
+def contour_scores_loop(P, starts, ends, frac, smooth, near, dx, dy, cos_min, box, allow, weight):
+    """Scores of M closed polygons (P, starts, ends as `polylines_samples`): `outline_scores` of their
+    `polylines_samples` (len(frac) points, normals over +- `smooth` samples) and their vertex extents,
+    no overhang allowed; also their areas. One call for what `shapes._contour_fits` did in numpy glue
+    between two kernels. Returns (M,) scores and (M,) areas."""
+    q, nrm, lo, hi, area = polylines_samples_loop(P, starts, ends, frac, smooth)
+    return outline_scores_loop(near, dx, dy, q, nrm, cos_min, lo, hi, np.zeros(1), box, allow, weight), area
+
+
+def contour_scores_np(P, starts, ends, frac, smooth, near, dx, dy, cos_min, box, allow, weight):
+    """numpy form of `contour_scores`."""
+    q, nrm, lo, hi, area = polylines_samples_np(P, starts, ends, frac, smooth)
+    return outline_scores_np(near, dx, dy, q, nrm, cos_min, lo, hi, np.zeros(1), box, allow, weight), area
+
+
+contour_scores = _pick(contour_scores_np, contour_scores_loop)
+
+
 
 @_loop
 def points_in_box_loop(pts, box, pad):
@@ -1479,7 +1498,7 @@ near_surface = _pick(near_surface_np, near_surface_loop)
 
 
 NAMES = (
-    "outline_support", "polylines_samples", "box_misfit", "outline_scores", "circle_scores", "points_in_box", "radial_peaks",
+    "outline_support", "polylines_samples", "box_misfit", "outline_scores", "contour_scores", "circle_scores", "points_in_box", "radial_peaks",
     "circle_candidates", "circle_refine",
     "ellipse_samples", "ellipse_band", "ellipse_scale_hist", "second_moments", "strongest_channel",
     "colour_mask", "otsu_contrast", "snap_sides", "segment_intersections", "centroid_maps",

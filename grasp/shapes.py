@@ -511,25 +511,6 @@ def _extents(points: np.ndarray, yaw_deg: float) -> tuple[float, float]:
     return float(a.max() - a.min()), float(b.max() - b.min())
 
 
-def _polyline_samples(poly: np.ndarray, n: int = 96, smooth: int = 2) -> tuple[np.ndarray, np.ndarray]:
-    """n points evenly spaced along a closed polygon, and unit normals there.
-
-    Normals come from the chord over +- `smooth` samples (pixel contours zig-zag).
-    """
-    q, nrm = _polylines_samples([poly], n, smooth)
-    return q[0], nrm[0]
-
-
-def _polylines_samples(polys: list[np.ndarray], n: int = 96, smooth: int = 2, extra: bool = False):
-    """`_polyline_samples` of M closed polygons at once: (M, n, 2) points and unit normals; with
-    `extra` also each polygon's vertex extent lo, hi (M, 2) and its area (M,)."""
-    sizes = np.array([len(p) for p in polys], np.int64)
-    P = np.ascontiguousarray(np.concatenate(polys).reshape(-1, 2), np.float64)
-    ends = np.cumsum(sizes)
-    q, nrm, lo, hi, area = kernels.polylines_samples(P, ends - sizes, ends, _frac(n), smooth)
-    return (q, nrm, lo, hi, area) if extra else (q, nrm)
-
-
 _FRAC: dict = {}
 def _frac(n: int) -> np.ndarray:
     if n not in _FRAC:
@@ -542,8 +523,12 @@ def _contour_fits(crop: Crop, polys: list[np.ndarray], n: int = 96) -> tuple[np.
     areas in box areas."""
     if not polys:
         return np.zeros(0), np.zeros(0)
-    q, nrm, lo, hi, area = _polylines_samples(polys, n, extra=True)
-    return crop.score(q, lo, hi, normals=nrm), area / _box_area(crop)
+    sizes = np.array([len(p) for p in polys], np.int64)
+    P = np.ascontiguousarray(np.concatenate([p.reshape(-1, 2) for p in polys]), np.float64)  # (K, 2) or (K, 1, 2) each
+    ends = np.cumsum(sizes)
+    fit, area = kernels.contour_scores(P, ends - sizes, ends, _frac(n), 2, crop._support_near, *crop.sobel, crop._cos_support,
+                                       crop.box, crop.wall_allow, crop.misfit_weight)
+    return fit, area / _box_area(crop)
 
 
 def _contour_scores(crop: Crop, polys: list[np.ndarray], n: int = 96, area_weight: float = 0.0) -> np.ndarray:

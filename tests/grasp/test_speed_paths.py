@@ -89,15 +89,29 @@ def test_support_counts_edges_along_the_normal_only() -> None:
 # ------------------------------------------------------------------ batched helpers
 
 
-def test_batched_polyline_samples_equal_single_ones() -> None:
+def test_batched_contour_scores_equal_single_polygon_scores() -> None:
+    """`_contour_fits` scores M polygons in one kernel call; each must score as `Crop.score` of its own
+    outline samples (the polylines kernel run on it alone) and have its own area."""
+    from edgegrasp.grasp import kernels as K
+
+    c = _crop(5)
     rng = np.random.default_rng(0)
-    polys = [rng.uniform(0, 50, (k, 2)) for k in (3, 4, 17, 60)]
-    q, nrm, lo, hi, area = S._polylines_samples(polys, 96, extra=True)
-    for j, p in enumerate(polys):
-        q1, n1 = S._polyline_samples(p, 96)
-        assert np.allclose(q[j], q1) and np.allclose(nrm[j], n1)
-        assert np.allclose(lo[j], p.min(axis=0)) and np.allclose(hi[j], p.max(axis=0))
-        assert area[j] == pytest.approx(cv2.contourArea(p.astype(np.float32)), rel=1e-5)
+    b = c.box
+    polys = [rng.uniform(b[:2], b[2:], (k, 2)) for k in (3, 4, 17, 60)]
+    polys.append(cv2.convexHull(np.round(polys[-1]).astype(np.int32)))  # int32 (K, 1, 2), as contours come
+    fits, areas = S._contour_fits(c, polys)
+    for j, poly in enumerate(polys):
+        pts = np.ascontiguousarray(poly.reshape(-1, 2), np.float64)
+        q, nrm, lo, hi, area = K.polylines_samples(pts, np.array([0]), np.array([len(pts)]), S._frac(96), 2)
+        assert fits[j] == c.score(q[0], lo[0], hi[0], normals=nrm[0])
+        assert np.allclose(lo[0], pts.min(axis=0)) and np.allclose(hi[0], pts.max(axis=0))
+        assert areas[j] * S._box_area(c) == pytest.approx(cv2.contourArea(pts.astype(np.float32)), rel=1e-5)
+    args = (c._support_near, *c.sobel, c._cos_support, c.box, c.wall_allow, c.misfit_weight)
+    P = np.concatenate([p.reshape(-1, 2) for p in polys]).astype(np.float64)
+    ends = np.cumsum([len(p) for p in polys])
+    a, b2 = K.contour_scores_np(P, ends - [len(p) for p in polys], ends, S._frac(96), 2, *args), \
+        K.contour_scores_loop(P, ends - [len(p) for p in polys], ends, S._frac(96), 2, *args)
+    assert np.allclose(a[0], b2[0], rtol=0, atol=1e-12) and np.allclose(a[1], b2[1])
 
 
 def test_snapping_several_rectangles_equals_one_at_a_time() -> None:
