@@ -642,6 +642,27 @@ def ellipse_samples_np(E, cos_t, sin_t):
 ellipse_samples = _pick(ellipse_samples_np, ellipse_samples_loop)
 
 
+@_loop
+def ellipse_scores_loop(E, cos_t, sin_t, near, dx, dy, cos_min, overhang, box, allow, weight):
+    """Scores of M ellipses E (M, 5) as `ellipse_samples` gives them: `outline_scores` of their
+    outline points and normals, with the box misfit of their exact extents (each may overhang the
+    box by `overhang` px). One call for what `shapes._ellipse_scores` did in numpy glue between two
+    kernels. Returns (M,) float64."""
+    pts, nrm, lo, hi = ellipse_samples_loop(E, cos_t, sin_t)
+    ov = np.empty(1)
+    ov[0] = overhang
+    return outline_scores_loop(near, dx, dy, pts, nrm, cos_min, lo, hi, ov, box, allow, weight)
+
+
+def ellipse_scores_np(E, cos_t, sin_t, near, dx, dy, cos_min, overhang, box, allow, weight):
+    """numpy form of `ellipse_scores`."""
+    pts, nrm, lo, hi = ellipse_samples_np(E, cos_t, sin_t)
+    return outline_scores_np(near, dx, dy, pts, nrm, cos_min, lo, hi, np.array([overhang], np.float64), box, allow, weight)
+
+
+ellipse_scores = _pick(ellipse_scores_np, ellipse_scores_loop)
+
+
 # ---------------------------------------------------------------- points against an ellipse
 
 
@@ -1500,7 +1521,7 @@ near_surface = _pick(near_surface_np, near_surface_loop)
 NAMES = (
     "outline_support", "polylines_samples", "box_misfit", "outline_scores", "contour_scores", "circle_scores", "points_in_box", "radial_peaks",
     "circle_candidates", "circle_refine",
-    "ellipse_samples", "ellipse_band", "ellipse_scale_hist", "second_moments", "strongest_channel",
+    "ellipse_samples", "ellipse_scores", "ellipse_band", "ellipse_scale_hist", "second_moments", "strongest_channel",
     "colour_mask", "otsu_contrast", "snap_sides", "segment_intersections", "centroid_maps",
     "area_resize", "near_surface",
 )  # fmt: skip

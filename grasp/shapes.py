@@ -955,8 +955,8 @@ def _ellipse_scores(crop: Crop, es: list[cvc.Ellipse]) -> np.ndarray:
     if not es:
         return np.zeros(0)
     E = np.array([(e.center[0], e.center[1], e.a, e.b, e.major_deg) for e in es], np.float64)
-    pts, nrm, lo, hi = kernels.ellipse_samples(E, _COS72, _SIN72)
-    return crop.score(pts, lo, hi, crop.params.ellipse_overhang_frac * crop.side, normals=nrm)
+    return kernels.ellipse_scores(E, _COS72, _SIN72, crop._support_near, *crop.sobel, crop._cos_support,
+                                  float(crop.params.ellipse_overhang_frac * crop.side), crop.box, crop.wall_allow, crop.misfit_weight)
 
 
 def _ellipse_ok(crop: Crop, e: cvc.Ellipse) -> bool:

@@ -329,3 +329,20 @@ def test_score_is_support_minus_the_weighted_misfit_in_one_kernel() -> None:
     assert c.score(pts[0], lo[0], hi[0], normals=S._UNIT72) == want[0]  # one outline (K, 2), no overhang: a float
     args = (c._support_near, *c.sobel, pts, S._UNIT72[None], c._cos_support, lo, hi, over, c.box, c.wall_allow, w)
     assert np.allclose(K.outline_scores_np(*args), K.outline_scores_loop(*args), rtol=0, atol=1e-12)
+
+
+def test_ellipse_scores_kernel_equals_crop_score() -> None:
+    from edgegrasp.grasp import kernels as K
+
+    c = _crop(5)
+    b = c.box
+    xc, yc, a = (b[0] + b[2]) / 2, (b[1] + b[3]) / 2, (b[2] - b[0]) / 2
+    E = np.array([[xc, yc, a, 0.9 * a, 10.0], [xc + 3, yc - 2, 0.8 * a, 0.5 * a, -40.0], [xc, yc, 1.3 * a, 1.2 * a, 0.0], [5.0, 5.0, 4.0, 3.0, 80.0]])
+    over = c.params.ellipse_overhang_frac * c.side
+    pts, nrm, lo, hi = K.ellipse_samples(E, S._COS72, S._SIN72)
+    want = c.score(pts, lo, hi, over, normals=nrm)
+    es = [S.cvc.Ellipse(center=e[:2].copy(), a=float(e[2]), b=float(e[3]), major_deg=float(e[4])) for e in E]
+    assert np.array_equal(S._ellipse_scores(c, es), want)
+    args = (S._COS72, S._SIN72, c._support_near, *c.sobel, c._cos_support, over, c.box, c.wall_allow, c.misfit_weight)
+    assert np.allclose(K.ellipse_scores_np(E, *args), K.ellipse_scores_loop(E, *args), rtol=0, atol=1e-12)
+    assert want[0] > want[3]  # an outline near the dish's rim scores above one in the corner
