@@ -142,6 +142,9 @@ def _disc_kernel(radius: float) -> np.ndarray:
     return _KERNELS[key]
 
 
+_COS_OF_DEG: dict[float, float] = {}  # Crop._cos_support's cosines, by angle
+
+
 @dataclass
 class Crop:
     """A grayscale crop around one detection box, with cached edge maps.
@@ -161,6 +164,9 @@ class Crop:
 
     def __post_init__(self) -> None:
         self.box = np.ascontiguousarray(self.box, np.float64)  # the kernels take float64 boxes
+        # The same four numbers as Python floats, for scalar arithmetic (on numpy scalars it costs
+        # several times as much, and the crop's helpers do a lot of it).
+        self.box_floats: tuple[float, float, float, float] = tuple(self.box.tolist())
         if self.gray is None:
             if self.color is None:
                 raise ValueError("a crop needs gray or colour pixels")
@@ -176,11 +182,13 @@ class Crop:
 
     @cached_property
     def side(self) -> float:
-        return float(max(1.0, min(self.box[2] - self.box[0], self.box[3] - self.box[1])))
+        x0, y0, x1, y1 = self.box_floats
+        return float(max(1.0, min(x1 - x0, y1 - y0)))
 
     @cached_property
     def box_center(self) -> np.ndarray:
-        c = np.array([(self.box[0] + self.box[2]) / 2.0, (self.box[1] + self.box[3]) / 2.0])
+        x0, y0, x1, y1 = self.box_floats
+        c = np.array([(x0 + x1) / 2.0, (y0 + y1) / 2.0])
         c.flags.writeable = False
         return c
 
@@ -220,9 +228,9 @@ class Crop:
     def box_mask(self) -> np.ndarray:
         """255 inside the box (grown by 1 px), 0 outside."""
         m = np.zeros(self.hw, np.uint8)
-        b = self.box
-        x0, y0 = int(max(0, np.floor(b[0] - 1))), int(max(0, np.floor(b[1] - 1)))
-        x1, y1 = int(np.ceil(b[2] + 1)) + 1, int(np.ceil(b[3] + 1)) + 1
+        b = self.box_floats
+        x0, y0 = max(0, math.floor(b[0] - 1)), max(0, math.floor(b[1] - 1))
+        x1, y1 = math.ceil(b[2] + 1) + 1, math.ceil(b[3] + 1) + 1
         m[y0:y1, x0:x1] = 255
         return m
 
@@ -348,7 +356,8 @@ class Crop:
         if self.pp is None:
             return allow
         k = self.params.wall_allow_frac
-        dx, dy = self.box_center - self.pp
+        x0, y0, x1, y1 = self.box_floats
+        dx, dy = (x0 + x1) / 2.0 - float(self.pp[0]), (y0 + y1) / 2.0 - float(self.pp[1])  # box_center - pp
         # A deep dish's wall shows on the side facing the principal point.
         if dx > 0:
             allow[0] = k * dx
@@ -369,7 +378,11 @@ class Crop:
 
     @cached_property
     def _cos_support(self) -> float:
-        return float(np.cos(np.radians(self.params.support_angle_deg)))
+        a = self.params.support_angle_deg
+        c = _COS_OF_DEG.get(a)
+        if c is None:  # once per setting, not per crop
+            c = _COS_OF_DEG[a] = float(np.cos(np.radians(a)))
+        return c
 
     @cached_property
     def misfit_weight(self) -> float:
@@ -466,7 +479,8 @@ def _largest(contours: list[np.ndarray]) -> np.ndarray | None:
 
 
 def _box_area(crop: Crop) -> float:
-    return float((crop.box[2] - crop.box[0]) * (crop.box[3] - crop.box[1]))
+    x0, y0, x1, y1 = crop.box_floats
+    return float((x1 - x0) * (y1 - y0))
 
 
 def otsu_contour(crop: Crop, simple: bool = False) -> np.ndarray | None:
@@ -590,7 +604,8 @@ def _hough_circles(crop: Crop, rmin: float, rmax: float) -> np.ndarray:
 def fit_circle(crop: Crop) -> ShapeFit:
     p = crop.params
     b = crop.box
-    bw, bh = b[2] - b[0], b[3] - b[1]
+    x0, y0, x1, y1 = crop.box_floats
+    bw, bh = x1 - x0, y1 - y0
     side, big = crop.side, max(bw, bh)
     rmin, rmax = p.circle_r_min_frac * side, p.circle_r_max_frac * big
     circles = _hough_circles(crop, rmin, rmax)
@@ -960,9 +975,9 @@ def _ellipse_scores(crop: Crop, es: list[cvc.Ellipse]) -> np.ndarray:
 
 
 def _ellipse_ok(crop: Crop, e: cvc.Ellipse) -> bool:
-    b = crop.box
+    b = crop.box_floats
     big = max(b[2] - b[0], b[3] - b[1])
-    cx, cy = e.center
+    cx, cy = e.center.tolist()
     return math.isfinite(e.a) and math.isfinite(e.b) and math.isfinite(cx) and math.isfinite(cy) and 0.1 * crop.side < e.b <= e.a < 0.75 * big
 
 
@@ -998,7 +1013,7 @@ def _ellipse_scaled(crop: Crop, e: cvc.Ellipse) -> list[cvc.Ellipse]:
 
 def _inscribed_ellipse(crop: Crop, major_deg: float) -> cvc.Ellipse | None:
     """The ellipse with the given orientation, centred in the box and tangent to its four sides."""
-    b = crop.box
+    b = crop.box_floats
     hw, hh = (b[2] - b[0]) / 2.0, (b[3] - b[1]) / 2.0
     c2, s2 = np.cos(np.radians(major_deg)) ** 2, np.sin(np.radians(major_deg)) ** 2
     det = c2 - s2
@@ -1243,7 +1258,7 @@ def fit_round(crop: Crop) -> ShapeFit:
     try:
         return fit_circle(crop)
     except NoGrasp:
-        p, b = crop.params, crop.box
+        p, b = crop.params, crop.box_floats
         w, h = b[2] - b[0], b[3] - b[1]
         if not (p.use_fallbacks and min(w, h) < p.circle_tilted_aspect * max(w, h)):
             raise
