@@ -101,10 +101,15 @@ def symmetry_elements(symmetries: int) -> "tuple[int, ...]":
 def to_image(q: np.ndarray, reg: tuple[int, int, int, int]) -> tuple[np.ndarray, np.ndarray]:
     """A grid answer (6,) in the input region `reg` -> the pixel-edge box x0, y0, x1, y1 (sorted) and
     the centroid in pixel centres."""
-    out = from_grid(q, reg)
-    x0, x1 = sorted(out[[0, 2]])
-    y0, y1 = sorted(out[[1, 3]])
-    return np.array([x0, y0, x1, y1]), out[4:6] - 0.5
+    # from_grid's arithmetic on Python floats: one detection's six numbers, where numpy's per-call cost
+    # was most of the time
+    rx0, ry0, rx1, ry1 = reg
+    a = np.asarray(q, np.float64).reshape(-1).tolist()
+    xs = [(a[i] + 1.0) * 0.5 * (rx1 - rx0) + rx0 for i in (0, 2, 4)]
+    ys = [(a[i] + 1.0) * 0.5 * (ry1 - ry0) + ry0 for i in (1, 3, 5)]
+    x0, x1 = sorted(xs[:2])
+    y0, y1 = sorted(ys[:2])
+    return np.array([x0, y0, x1, y1]), np.array([xs[2] - 0.5, ys[2] - 0.5])
 
 
 def from_grid(q: np.ndarray, reg: tuple[int, int, int, int]) -> np.ndarray:

@@ -501,3 +501,26 @@ def test_the_point_takes_all_eight_symmetries_only_where_the_half_turn_disagrees
     assert (g.u, g.v) == pytest.approx(tuple(half), abs=1e-6)
     g = extract_grasp(img, box, "irregular", params=p.replace(irregular_refiner_point_symmetries=1))
     assert (g.u, g.v) == pytest.approx(tuple(br.to_image(a[0], reg)[1]), abs=1e-6)
+
+
+def test_to_image_is_from_grid_with_sorted_corners() -> None:
+    rng = np.random.default_rng(4)
+    for _ in range(50):
+        q = rng.uniform(-1.2, 1.2, 6)
+        reg = tuple(int(v) for v in (rng.integers(0, 50), rng.integers(0, 50), rng.integers(60, 200), rng.integers(60, 200)))
+        out = br.from_grid(q, reg)
+        box, c = br.to_image(q, reg)
+        assert np.array_equal(box, [min(out[0], out[2]), min(out[1], out[3]), max(out[0], out[2]), max(out[1], out[3])])
+        assert np.array_equal(c, out[4:6] - 0.5)
+
+
+def test_scalar_iou_equals_box_iou() -> None:
+    from edgegrasp.grasp.extract import _iou
+
+    rng = np.random.default_rng(5)
+    for _ in range(200):
+        a = np.sort(rng.uniform(0, 100, (2, 2)), 0).T.reshape(-1)[[0, 2, 1, 3]]
+        b = np.sort(rng.uniform(0, 100, (2, 2)), 0).T.reshape(-1)[[0, 2, 1, 3]]
+        assert _iou(a, b) == box_iou(a, b)[0, 0]
+    assert _iou(np.array([0.0, 0, 10, 10]), np.array([20.0, 20, 30, 30])) == 0.0
+    assert _iou(np.array([0.0, 0, 10, 10]), np.array([0.0, 0, 10, 10])) == 1.0
