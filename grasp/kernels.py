@@ -336,6 +336,54 @@ def circle_scores_np(circles, unit, near, dx, dy, cos_min, box, allow, weight):
 circle_scores = _pick(circle_scores_np, circle_scores_loop)
 
 
+@_loop
+def rect_scores_loop(C, T, near, dx, dy, cos_min, box, allow, weight):
+    """Scores of (M, 4, 2) rectangles by their corners: `outline_scores` of the points at fractions
+    `T` (K,) along each side (corner i to i + 1) with the side's unit normal, and the box misfit of the
+    corners' extent, each rectangle allowed to overhang the box by 0.08 of its longest side (rounded
+    corners stop short of the sharp ones). `shapes._rect_scores` in one call. Returns (M,)."""
+    M, K = C.shape[0], T.shape[0]
+    pts = np.empty((M, 4 * K, 2))
+    nrm = np.empty((M, 4 * K, 2))
+    lo = np.empty((M, 2))
+    hi = np.empty((M, 2))
+    over = np.empty(M)
+    for m in range(M):
+        longest = 0.0
+        for i in range(4):
+            j = (i + 1) % 4
+            ex, ey = C[m, j, 0] - C[m, i, 0], C[m, j, 1] - C[m, i, 1]
+            L = math.hypot(ex, ey)
+            longest = max(longest, L)
+            d = max(L, 1e-9)
+            nx, ny = -ey / d, ex / d
+            for k in range(K):
+                pts[m, i * K + k, 0] = C[m, i, 0] + ex * T[k]
+                pts[m, i * K + k, 1] = C[m, i, 1] + ey * T[k]
+                nrm[m, i * K + k, 0], nrm[m, i * K + k, 1] = nx, ny
+        lo[m, 0] = min(min(C[m, 0, 0], C[m, 1, 0]), min(C[m, 2, 0], C[m, 3, 0]))
+        lo[m, 1] = min(min(C[m, 0, 1], C[m, 1, 1]), min(C[m, 2, 1], C[m, 3, 1]))
+        hi[m, 0] = max(max(C[m, 0, 0], C[m, 1, 0]), max(C[m, 2, 0], C[m, 3, 0]))
+        hi[m, 1] = max(max(C[m, 0, 1], C[m, 1, 1]), max(C[m, 2, 1], C[m, 3, 1]))
+        over[m] = 0.08 * longest
+    return outline_scores_loop(near, dx, dy, pts, nrm, cos_min, lo, hi, over, box, allow, weight)
+
+
+def rect_scores_np(C, T, near, dx, dy, cos_min, box, allow, weight):
+    """numpy form of `rect_scores`."""
+    M = len(C)
+    e = np.concatenate([C[:, 1:], C[:, :1]], axis=1) - C
+    samples = (C[:, :, None, :] + e[:, :, None, :] * T[:, None]).reshape(M, -1, 2)
+    lens = np.hypot(e[..., 0], e[..., 1])  # (M, 4)
+    nrm = np.stack([-e[..., 1], e[..., 0]], axis=-1) / np.maximum(lens, 1e-9)[..., None]
+    nrm = np.repeat(nrm, len(T), axis=1)  # (M, 4 * K, 2)
+    return outline_scores_np(near, dx, dy, samples, nrm, cos_min, C.min(axis=1), C.max(axis=1), 0.08 * lens.max(axis=1),
+                             box, allow, weight)
+
+
+rect_scores = _pick(rect_scores_np, rect_scores_loop)
+
+
 # ---------------------------------------------------------------- radial peaks
 
 
@@ -1519,7 +1567,7 @@ near_surface = _pick(near_surface_np, near_surface_loop)
 
 
 NAMES = (
-    "outline_support", "polylines_samples", "box_misfit", "outline_scores", "contour_scores", "circle_scores", "points_in_box", "radial_peaks",
+    "outline_support", "polylines_samples", "box_misfit", "outline_scores", "contour_scores", "circle_scores", "rect_scores", "points_in_box", "radial_peaks",
     "circle_candidates", "circle_refine",
     "ellipse_samples", "ellipse_scores", "ellipse_band", "ellipse_scale_hist", "second_moments", "strongest_channel",
     "colour_mask", "otsu_contrast", "snap_sides", "segment_intersections", "centroid_maps",

@@ -428,7 +428,9 @@ class Crop:
 
     def score(self, pts: np.ndarray, lo, hi, overhang_ok: "float | np.ndarray" = 0.0, *, normals) -> "float | np.ndarray":
         """support - misfit_weight * misfit, for (K, 2) points or (M, K, 2) batches (one kernel call:
-        `support` and `misfit` in one)."""
+        `support` and `misfit` in one). The definition of a candidate's score: the fitters call the
+        kernels that build and score a kind of outline in one go (`kernels.circle_scores`,
+        `rect_scores`, `ellipse_scores`, `contour_scores`), and tests hold those to this."""
         if pts.shape[-2] == 0:
             return self.support(pts, normals) - self.misfit_weight * self.misfit(lo, hi, overhang_ok)
         out = kernels.outline_scores(self._support_near, *self.sobel, *self._outline_arrays(pts, normals), self._cos_support,
@@ -819,16 +821,11 @@ _RECT_T = np.linspace(0.15, 0.85, 20)
 
 
 def _rect_scores(crop: Crop, rects: list[cvc.Rect]) -> np.ndarray:
+    """Scores of rectangles: 20 points along each side (`kernels.rect_scores`)."""
     if not rects:
         return np.zeros(0)
-    c = np.stack([r.corners for r in rects])  # (M, 4, 2)
-    e = np.concatenate([c[:, 1:], c[:, :1]], axis=1) - c
-    samples = (c[:, :, None, :] + e[:, :, None, :] * _RECT_T[:, None]).reshape(len(rects), -1, 2)
-    lens = np.hypot(e[..., 0], e[..., 1])  # (M, 4)
-    nrm = np.stack([-e[..., 1], e[..., 0]], axis=-1) / np.maximum(lens, 1e-9)[..., None]
-    nrm = np.repeat(nrm, len(_RECT_T), axis=1)  # (M, 4 * 20, 2)
-    # rounded corners stop short of the sharp corners: allow the rectangle to overhang the box a little
-    return crop.score(samples, c.min(axis=1), c.max(axis=1), overhang_ok=0.08 * lens.max(axis=1)[:, None], normals=nrm)
+    return kernels.rect_scores(np.stack([r.corners for r in rects]), _RECT_T, crop._support_near, *crop.sobel, crop._cos_support,
+                               crop.box, crop.wall_allow, crop.misfit_weight)
 
 
 def _inscribed_rect(crop: Crop, theta_deg: float) -> cvc.Rect | None:

@@ -37,6 +37,19 @@ from edgegrasp.grasp import kernels as kernels_b  # noqa: E402
 from edgegrasp.grasp import shapes as shapes_b  # noqa: E402
 
 
+def _no_disk_cache(module) -> None:
+    """Compile the module's kernels without writing numba's disk cache. With two copies of the kernels in
+    one process, an overload compiled here can refer to the other copy's module, and a later process
+    that loads it from the cache fails with "No module named 'edgegrasp_ref_kernels'"."""
+    try:
+        from numba.core.caching import NullCache
+    except ImportError:  # no numba: nothing is compiled
+        return
+    for v in vars(module).values():
+        if hasattr(v, "py_func") and hasattr(v, "_cache"):
+            v._cache = NullCache()
+
+
 def load_reference(grasp_dir: Path) -> tuple:
     """The other checkout's kernels and shapes modules. Its shapes module imports
     `edgegrasp.grasp.kernels`, so that name points at its kernels while the module loads."""
@@ -53,6 +66,8 @@ def load_reference(grasp_dir: Path) -> tuple:
         return mod
 
     k = load("edgegrasp_ref_kernels", grasp_dir / "kernels.py")
+    for mod in (k, G.kernels):
+        _no_disk_cache(mod)
     saved = G.kernels
     G.kernels, sys.modules["edgegrasp.grasp.kernels"] = k, k
     try:

@@ -588,7 +588,7 @@ def test_warm_up_compiles_every_kernel_that_extraction_uses() -> None:
         from edgegrasp.grasp import warm_up, extract_grasp, CameraIntrinsics, kernels as K
         assert warm_up() > 0
         n = {k: len(getattr(K, k).signatures) for k in K.NAMES}
-        inner = ('outline_support', 'box_misfit', 'radial_peaks', 'polylines_samples', 'ellipse_samples')  # run inside other kernels only
+        inner = ('outline_support', 'box_misfit', 'outline_scores', 'radial_peaks', 'polylines_samples', 'ellipse_samples')  # run inside other kernels only
         assert all(v for k, v in n.items() if k not in inner), n
         rng = np.random.default_rng(0)
         cam = CameraIntrinsics(fx=300.0, fy=300.0, cx=120.0, cy=100.0, width=240, height=200)

@@ -346,3 +346,25 @@ def test_ellipse_scores_kernel_equals_crop_score() -> None:
     args = (S._COS72, S._SIN72, c._support_near, *c.sobel, c._cos_support, over, c.box, c.wall_allow, c.misfit_weight)
     assert np.allclose(K.ellipse_scores_np(E, *args), K.ellipse_scores_loop(E, *args), rtol=0, atol=1e-12)
     assert want[0] > want[3]  # an outline near the dish's rim scores above one in the corner
+
+
+def test_rect_scores_kernel_equals_crop_score() -> None:
+    from edgegrasp.grasp import cvcompat as cvc
+    from edgegrasp.grasp import kernels as K
+
+    c = _crop(5)
+    b = c.box
+    ctr, half = (b[:2] + b[2:]) / 2, (b[2:] - b[:2]) / 2
+    rects = [cvc.min_area_rect(np.array([[ctr[0] + sx * w, ctr[1] + sy * h] for sx, sy in ((-1, -1), (1, -1), (1, 1), (-1, 1))]))
+             for w, h in ((half[0], half[1]), (0.7 * half[0], 0.9 * half[1]))]
+    rects.append(cvc.min_area_rect(cv2.boxPoints(((float(ctr[0]), float(ctr[1])), (30.0, 18.0), 27.0))))
+    C = np.stack([r.corners for r in rects])
+    e = np.roll(C, -1, axis=1) - C
+    T = S._RECT_T
+    pts = (C[:, :, None, :] + e[:, :, None, :] * T[:, None]).reshape(len(C), -1, 2)
+    lens = np.hypot(e[..., 0], e[..., 1])
+    nrm = np.repeat(np.stack([-e[..., 1], e[..., 0]], -1) / lens[..., None], len(T), axis=1)
+    want = c.score(pts, C.min(axis=1), C.max(axis=1), overhang_ok=0.08 * lens.max(axis=1), normals=nrm)
+    assert np.array_equal(S._rect_scores(c, rects), want)
+    args = (T, c._support_near, *c.sobel, c._cos_support, c.box, c.wall_allow, c.misfit_weight)
+    assert np.allclose(K.rect_scores_np(C, *args), K.rect_scores_loop(C, *args), rtol=0, atol=1e-12)
