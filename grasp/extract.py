@@ -889,8 +889,9 @@ def _grasp_depth(depth, u, v, center, rim, outline, scale, p: GraspParams):
     if dd.ndim < 2:
         return top_surface_depth(dd, np.zeros((1, 1), bool), (0, 0), scale, p)  # the frame's error note
     H, W = dd.shape[:2]
-    x0, y0 = max(math.floor(float(outline[:, 0].min())), 0), max(math.floor(float(outline[:, 1].min())), 0)
-    x1, y1 = min(math.ceil(float(outline[:, 0].max())) + 1, W), min(math.ceil(float(outline[:, 1].max())) + 1, H)
+    (lx, ly), (hx, hy) = outline.min(axis=0).tolist(), outline.max(axis=0).tolist()
+    x0, y0 = max(math.floor(lx), 0), max(math.floor(ly), 0)
+    x1, y1 = min(math.ceil(hx) + 1, W), min(math.ceil(hy) + 1, H)
     if x1 <= x0 or y1 <= y0:
         return None, "depth: grasp region outside the depth frame"
     # Big outlines: every `st`-th pixel in both directions (the statistics are robust; 4x fewer pixels).

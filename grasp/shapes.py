@@ -539,10 +539,14 @@ def _contour_fits(crop: Crop, polys: list[np.ndarray], n: int = 96) -> tuple[np.
     areas in box areas."""
     if not polys:
         return np.zeros(0), np.zeros(0)
-    sizes = np.array([len(p) for p in polys], np.int64)
-    P = np.ascontiguousarray(np.concatenate([p.reshape(-1, 2) for p in polys]), np.float64)  # (K, 2) or (K, 1, 2) each
-    ends = np.cumsum(sizes)
-    fit, area = kernels.contour_scores(P, ends - sizes, ends, _frac(n), 2, crop._support_near, *crop.sobel, crop._cos_support,
+    flat = [p.reshape(-1, 2) for p in polys]  # (K, 2) or (K, 1, 2) each
+    P = np.ascontiguousarray(flat[0] if len(flat) == 1 else np.concatenate(flat), np.float64)
+    bounds, at = [], 0  # each polygon's start and end in P
+    for f in flat:
+        bounds.append((at, at + len(f)))
+        at += len(f)
+    se = np.array(bounds, np.int64).T
+    fit, area = kernels.contour_scores(P, se[0], se[1], _frac(n), 2, crop._support_near, *crop.sobel, crop._cos_support,
                                        crop.box, crop.wall_allow, crop.misfit_weight)
     return fit, area / _box_area(crop)
 
