@@ -68,10 +68,10 @@ class Rect:
 
     def short_side_direction_deg(self) -> float:
         """Direction of the shorter side (the narrow extent), folded to [-90, 90)."""
-        e0 = self.corners[1] - self.corners[0]
-        e1 = self.corners[2] - self.corners[1]
+        (x0, y0), (x1, y1), (x2, y2) = self.corners[:3].tolist()  # numpy's functions, on floats
+        e0, e1 = (x1 - x0, y1 - y0), (x2 - x1, y2 - y1)
         e = e0 if np.hypot(*e0) <= np.hypot(*e1) else e1
-        return fold_deg(np.degrees(np.arctan2(e[1], e[0])))
+        return fold_deg(float(np.degrees(np.arctan2(e[1], e[0]))))
 
 
 @dataclass(frozen=True)
@@ -86,10 +86,11 @@ class Ellipse:
     def axis_ends(self) -> np.ndarray:
         """(4, 2): both major axis ends, then both minor axis ends."""
         t = np.radians(self.major_deg)
-        d_major = np.array([np.cos(t), np.sin(t)])
-        d_minor = np.array([-np.sin(t), np.cos(t)])
-        c = self.center
-        return np.array([c + self.a * d_major, c - self.a * d_major, c + self.b * d_minor, c - self.b * d_minor])
+        co, si = float(np.cos(t)), float(np.sin(t))
+        cx, cy = self.center.tolist()
+        a, b = self.a, self.b  # the arithmetic of centre +- semi-axis * direction, on floats (a third of the time)
+        return np.array([[cx + a * co, cy + a * si], [cx - a * co, cy - a * si],
+                         [cx + b * -si, cy + b * co], [cx - b * -si, cy - b * co]])
 
 
 def hough_lines_p(

@@ -787,6 +787,40 @@ ellipse_scale_hist = _pick(ellipse_scale_hist_np, ellipse_scale_hist_loop)
 
 
 @_loop
+def scale_peaks_loop(hist, kmin, step, circ, support):
+    """The scales of the peaks of a scale histogram (`ellipse_scale_hist`): bins whose count, summed
+    with their neighbours' (zero past the ends), is a local maximum (at least the one before, more
+    than the one after) and covers at least `support` of the circumference there, `circ` times the
+    bin's scale kmin + (i + 0.5) step (circ: the ellipse's circumference at scale 1, at least 1 px);
+    not the ends, nor within 0.02 of scale 1. Returns (P,) scales."""
+    n = hist.shape[0]
+    sm = np.empty(n)
+    for i in range(n):
+        sm[i] = (hist[i - 1] if i > 0 else 0.0) + hist[i] + (hist[i + 1] if i + 1 < n else 0.0)
+    out = np.empty(max(n, 0))
+    m = 0
+    for i in range(1, n - 1):
+        k = kmin + (i + 0.5) * step
+        if sm[i] / max(circ * k, 1.0) >= support and sm[i] >= sm[i - 1] and sm[i] > sm[i + 1] and abs(k - 1) > 0.02:
+            out[m] = k
+            m += 1
+    return out[:m]
+
+
+def scale_peaks_np(hist, kmin, step, circ, support):
+    """numpy form of `scale_peaks`."""
+    sm = np.convolve(hist, [1, 1, 1], mode="same")
+    ks = kmin + (np.arange(len(hist)) + 0.5) * step
+    frac = sm / np.maximum(circ * ks, 1.0)
+    i = np.arange(1, len(hist) - 1)
+    ok = (frac[i] >= support) & (sm[i] >= sm[i - 1]) & (sm[i] > sm[i + 1]) & (np.abs(ks[i] - 1) > 0.02)
+    return ks[i[ok]]
+
+
+scale_peaks = _pick(scale_peaks_np, scale_peaks_loop)
+
+
+@_loop
 def second_moments_loop(pts, cx, cy):
     """Second moments about (cx, cy) of (K, 2) points, summed (not divided by K): sxx, sxy, syy."""
     sxx = sxy = syy = 0.0
@@ -1569,7 +1603,7 @@ near_surface = _pick(near_surface_np, near_surface_loop)
 NAMES = (
     "outline_support", "polylines_samples", "box_misfit", "outline_scores", "contour_scores", "circle_scores", "rect_scores", "points_in_box", "radial_peaks",
     "circle_candidates", "circle_refine",
-    "ellipse_samples", "ellipse_scores", "ellipse_band", "ellipse_scale_hist", "second_moments", "strongest_channel",
+    "ellipse_samples", "ellipse_scores", "ellipse_band", "ellipse_scale_hist", "scale_peaks", "second_moments", "strongest_channel",
     "colour_mask", "otsu_contrast", "snap_sides", "segment_intersections", "centroid_maps",
     "area_resize", "near_surface",
 )  # fmt: skip

@@ -998,18 +998,9 @@ def _ellipse_scaled(crop: Crop, e: cvc.Ellipse) -> list[cvc.Ellipse]:
     kmin, kmax = 0.7, 1.4
     nbins = int((kmax - kmin) / step) + 1
     hist = kernels.ellipse_scale_hist(pts, float(e.center[0]), float(e.center[1]), float(e.a), float(e.b), float(e.major_deg), kmin, kmax, step, nbins)
-    if not hist.any():
-        return []
-    sm = np.convolve(hist, [1, 1, 1], mode="same")
-    ks = kmin + (np.arange(len(hist)) + 0.5) * step
-    per = np.pi * (e.a + e.b) * ks  # circumference at that scale, about
-    frac = (sm / np.maximum(per, 1.0)).tolist()
-    sm, ks = sm.tolist(), ks.tolist()
-    out = []
-    for i in range(1, len(sm) - 1):
-        if frac[i] >= crop.params.circle_peak_support and sm[i] >= sm[i - 1] and sm[i] > sm[i + 1] and abs(ks[i] - 1) > 0.02:
-            out.append(cvc.Ellipse(center=e.center.copy(), a=e.a * ks[i], b=e.b * ks[i], major_deg=e.major_deg))
-    return out
+    # peaks of the histogram that cover enough of the circumference at their scale (pi (a + b), about)
+    ks = kernels.scale_peaks(hist, kmin, step, float(np.pi * (e.a + e.b)), float(crop.params.circle_peak_support))
+    return [cvc.Ellipse(center=e.center.copy(), a=e.a * k, b=e.b * k, major_deg=e.major_deg) for k in ks.tolist()]
 
 
 def _inscribed_ellipse(crop: Crop, major_deg: float) -> cvc.Ellipse | None:

@@ -202,6 +202,26 @@ def test_circle_candidates_forms_agree() -> None:
 
 
 @pytest.mark.parametrize("form", FORMS)
+def test_scale_peaks_are_the_supported_local_maxima_away_from_one(form: str) -> None:
+    f = _k("scale_peaks", form)
+    hist = np.zeros(40)
+    hist[[5, 6, 7]] = [4, 30, 5]  # a rim at scale kmin + 6.5 step
+    hist[[19, 20, 21]] = [10, 40, 10]  # about scale 1 (kmin 0.7, step 0.015): the ellipse itself, not a copy
+    hist[[30, 31]] = [2, 3]  # too weak for support 0.1 of circumference 100 k
+    ks = f(hist, 0.7, 0.015, 100.0, 0.1)
+    assert np.allclose(ks, [0.7 + 6.5 * 0.015])
+    assert len(f(np.zeros(40), 0.7, 0.015, 100.0, 0.0)) == 0
+
+
+def test_scale_peaks_forms_agree() -> None:
+    rng = np.random.default_rng(9)
+    for _ in range(60):
+        hist = rng.poisson(rng.uniform(0.5, 6), rng.integers(3, 60)).astype(np.float64)
+        args = (float(rng.uniform(0.6, 0.8)), float(rng.uniform(0.01, 0.05)), float(rng.uniform(20, 300)), float(rng.uniform(0, 0.2)))
+        assert np.array_equal(K.scale_peaks_np(hist, *args), K.scale_peaks_loop(hist, *args))
+
+
+@pytest.mark.parametrize("form", FORMS)
 def test_strongest_channel_equals_the_float_magnitude_selection(form: str) -> None:
     rng = np.random.default_rng(3)
     img = cv2.GaussianBlur((rng.random((37, 45, 3)) * 255).astype(np.uint8), (5, 5), 1.0)
