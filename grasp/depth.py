@@ -104,7 +104,7 @@ def top_surface_depth(
             return None, "depth: grasp region outside the depth frame"
         sel = reg[cy0 - y0 : cy1 - y0, cx0 - x0 : cx1 - x0]
     else:
-        x0, y0, x1, y1 = (int(v) for v in reg.reshape(4))
+        x0, y0, x1, y1 = (int(v) for v in reg.reshape(4).tolist())  # Python numbers: int() of numpy scalars is slow
         cx0, cy0, cx1, cy1 = max(x0, 0), max(y0, 0), min(x1, W), min(y1, H)
         if cx1 <= cx0 or cy1 <= cy0:
             return None, "depth: grasp point outside the depth frame"

@@ -598,11 +598,10 @@ def _hough_circles(crop: Crop, rmin: float, rmax: float) -> np.ndarray:
     side = crop.side * k
     c = cvc.hough_circles(
         eb, cv2.HOUGH_GRADIENT, p.circle_dp, max(2.0, 0.1 * side), p.circle_param1, p.circle_param2,
-        int(np.floor(rmin * k)), int(np.ceil(rmax * k)),
+        math.floor(rmin * k), math.ceil(rmax * k),
     )[: p.circle_max_candidates].astype(np.float64)  # fmt: skip
-    if k != 1.0:
-        c[:, 0] = (c[:, 0] + 0.5) / kx - 0.5
-        c[:, 1] = (c[:, 1] + 0.5) / ky - 0.5
+    if k != 1.0:  # back to crop pixels, by pixel centres
+        c[:, :2] = (c[:, :2] + 0.5) / np.array([kx, ky]) - 0.5
         c[:, 2] /= k
     return c
 
