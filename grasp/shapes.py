@@ -1019,10 +1019,13 @@ def _inscribed_ellipse(crop: Crop, major_deg: float) -> cvc.Ellipse | None:
     return cvc.Ellipse(center=crop.box_center.copy(), a=float(a_), b=float(b_), major_deg=cvc.fold_deg(major_deg))
 
 
-def _edge_chains(crop: Crop, min_len: int) -> list[np.ndarray]:
+def _edge_chains(crop: Crop, min_len: int, keep: int) -> list[np.ndarray]:
+    """The `keep` longest chains of Canny edges in the box that are at least `min_len` long, longest first,
+    as (K, 2) float32 points (what cvcompat.fit_ellipse takes; pixel coordinates, so exact)."""
     chains = cvc.find_contours(cv2.bitwise_and(crop.edges, crop.box_mask), cv2.RETR_LIST, cv2.CHAIN_APPROX_NONE)
     # A 1-px chain's contour runs along both sides: halve the point count for its length.
-    return [c.reshape(-1, 2).astype(np.float64) for c in chains if len(c) >= 2 * min_len]
+    long = sorted((c for c in chains if len(c) >= 2 * min_len), key=len, reverse=True)[:keep]
+    return [c.reshape(-1, 2).astype(np.float32) for c in long]
 
 
 def fit_ellipse(crop: Crop) -> ShapeFit:
@@ -1039,7 +1042,7 @@ def fit_ellipse(crop: Crop) -> ShapeFit:
             early = s_paper >= p.early_accept_score
     if p.use_fallbacks and not early:
         per = np.pi * (crop.box[2] - crop.box[0] + crop.box[3] - crop.box[1]) / 2
-        chains = sorted(_edge_chains(crop, int(0.2 * per)), key=len, reverse=True)[: p.ellipse_max_chains]
+        chains = _edge_chains(crop, int(0.2 * per), p.ellipse_max_chains)
         for ch in chains:
             cands.append((cvc.fit_ellipse(ch), "ellipse fitted to an edge chain"))
         for oc, name in mask_contours(crop, p.ellipse_mask_outlines):
