@@ -14,6 +14,17 @@ border. The script prints whether every grasp is identical (a pure speed change 
 
 Only kernels.py and shapes.py come from --ref. The rest of the grasp code (extract.py, the
 crop networks, params) is this checkout's for both, so a change elsewhere is not compared.
+
+With --pipeline MODEL the same two versions run inside the whole pipeline instead (GraspPipeline:
+letterbox, inference on 2 threads, NMS, grasps with the detector's boxes, pick plan): every scene's
+frame goes through it once with each version, which first alternating frame by frame, twice over.
+A detection costs more there than back to back (inference between frames takes the caches), and
+that is the time a robot sees: the script prints the median detection's extraction time
+(`FrameResult.grasp_ms_each`) and the mean frame time of each version, and whether every frame's
+grasps are identical.
+
+    .venv/bin/python scripts/ab_grasp_code.py --ref ../old-checkout --scenes 300 --cache DIR \
+        --pipeline weights/yolo-gs-relu-synth_int8.onnx
 """
 
 from __future__ import annotations
@@ -136,6 +147,41 @@ def run(args: argparse.Namespace) -> dict:
     return res
 
 
+def run_pipeline(args: argparse.Namespace) -> dict:
+    """--pipeline: both versions inside GraspPipeline, frame by frame (see the module docstring)."""
+    from edgegrasp.runtime import Detector, GraspPipeline
+
+    root = Path(args.ref)
+    k_a, s_a = load_reference(root / "grasp" if (root / "grasp").is_dir() else root)
+    versions = {"A": (k_a, s_a), "B": (kernels_b, shapes_b)}
+    scenes = [B._render(s, args.imgsz, args.cache) for start in B._seed_starts(args.seed) for s in range(start, start + args.scenes)]
+    pipe = GraspPipeline(Detector(args.pipeline, threads=2), camera=CameraIntrinsics.from_dict(scenes[0].camera.to_dict()))
+    pipe.warmup()
+    for v in versions.values():
+        use(*v)
+        ex.warm_up(pipe.grasp_params)
+    each = {v: [] for v in versions}
+    frame = {v: [] for v in versions}
+    same = frames = 0
+    for rep in range(2):
+        for i, sc in enumerate(scenes):
+            got = {}
+            for v in (("A", "B") if (i + rep) % 2 == 0 else ("B", "A")):
+                use(*versions[v])
+                r = pipe.run(sc.image, sc.depth_mm, color_order="rgb")
+                each[v] += r.grasp_ms_each
+                frame[v].append(r.timings["total_ms"])
+                got[v] = repr(r.grasps)
+            same += got["A"] == got["B"]
+            frames += 1
+    use(*versions["B"])
+    out = {"frames": frames, "identical": same}
+    for v in versions:
+        out[v] = {"detections": len(each[v]), "det_ms_median": float(np.median(each[v])) if each[v] else float("nan"),
+                  "frame_ms_mean": float(np.mean(frame[v]))}
+    return out
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--ref", required=True, help="the other checkout (A), or its grasp/ folder")
@@ -144,7 +190,20 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--imgsz", type=int, default=416)
     ap.add_argument("--repeat", type=int, default=3, help="runs per detection and version; the fastest counts")
     ap.add_argument("--cache", default=None, help="cache rendered scenes in this folder (bench_grasp.py's)")
-    r = run(ap.parse_args(argv))
+    ap.add_argument("--pipeline", default=None, metavar="MODEL",
+                    help="time both inside GraspPipeline with this exported model (the detector's boxes) instead")
+    args = ap.parse_args(argv)
+    if args.pipeline:
+        r = run_pipeline(args)
+        print(f"{r['frames']} frames through the pipeline with each: grasps "
+              + ("identical" if r["identical"] == r["frames"] else f"DIFFER in {r['frames'] - r['identical']} frames"))
+        for v in ("A", "B"):
+            print(f"{v}: {r[v]['detections']} detections, median {r[v]['det_ms_median']:.3f} ms; "
+                  f"frame mean {r[v]['frame_ms_mean']:.2f} ms ({1e3 / r[v]['frame_ms_mean']:.1f} frames/s)")
+        print(f"B / A: median detection {r['B']['det_ms_median'] / r['A']['det_ms_median']:.3f}, "
+              f"frame {r['B']['frame_ms_mean'] / r['A']['frame_ms_mean']:.3f}")
+        return 0
+    r = run(args)
     print(f"{r['dishes']} dishes, {r['runs']} runs of each: grasps "
           + ("identical" if r["identical"] == r["runs"] else f"DIFFER in {r['runs'] - r['identical']} runs"))
     print(f"{'shape':<10} {'n':>5} {'A ms':>7} {'B ms':>7} {'B / A':>6}")

@@ -31,3 +31,13 @@ def test_a_missing_reference_is_named(load_script, tmp_path) -> None:
     ab = load_script("ab_grasp_code")
     with pytest.raises(SystemExit, match="kernels.py"):
         ab.main(["--ref", str(tmp_path), "--scenes", "1"])
+
+
+def test_inside_the_pipeline_against_itself_is_identical(load_script, capsys) -> None:
+    ab = load_script("ab_grasp_code")
+    model = ROOT / "weights" / "yolo-gs-relu-synth_int8.onnx"
+    assert ab.main(["--ref", str(ROOT), "--scenes", "2", "--seed", "5000", "--pipeline", str(model)]) == 0
+    out = capsys.readouterr().out.splitlines()
+    assert out[0] == "4 frames through the pipeline with each: grasps identical"
+    assert out[1].startswith("A: ") and out[2].startswith("B: ") and out[3].startswith("B / A: median detection")
+    assert ex._shapes is shapes and all(m.kernels is kernels for m in ab.USERS)
