@@ -572,6 +572,42 @@ Time, session 25 (seed 5000, truth boxes, fastest of 3):
     identical): 1.06x the frames/s with 2 onnxruntime threads, 0.99x with 1.
   - `irregular_stick_mirrors` 1: pooled detector-box p95 3.51 -> 3.49 px, but fresh ranges 4.09
     -> 4.31 and truth boxes 2.67 -> 2.79, for 2-3 % of the irregular time.
+
+Time, session 26 (seed 5000; grasps identical on its 980 extractions in both kernel forms, and on 600
+pipeline frames with the detector's boxes):
+
+- Where the time went, by py-spy with native frames over circles, polygons and ellipses extracted
+  back to back: about a quarter in numpy's C code, called from the fitters' glue on a handful of
+  candidates (fit_circle's own lines 8 % of all, _contour_fits 10 % of a polygon, _ellipse_scores
+  32 us a call, 3.6 calls an ellipse; _rect_scores 50 us a call, two a square; datasets.box_iou 16-20
+  us on one pair).
+- Kept: one kernel per kind of candidate, building and scoring it (`kernels.circle_candidates`,
+  `contour_scores`, `ellipse_scores`, `rect_scores`, `scale_peaks`), the crop's box as Python
+  floats (`Crop.box_floats`) for the helpers' arithmetic, the refiner's `to_image` and IoU on
+  floats, only the three longest edge chains converted for the ellipse fits. numpy's cos, sin,
+  hypot and arctan2 stay where they were: Python's math.hypot differs from numpy's (and numba's) in
+  the last bit on 0.6 % of random pairs, which would move a tie.
+- In one process against the session's start (`scripts/ab_grasp_code.py --repeat 5`): all shapes
+  0.914-0.939x, circles 0.85-0.88x, polygons 0.90-0.95x, squares 0.93-0.98x, ellipses 0.89-1.01x.
+  Inside the pipeline (`--pipeline`): the median detection 0.910x and 0.915x (1.232 -> 1.121 ms and
+  1.170 -> 1.071 ms), frames 0.968x and 0.980x.
+- Tried, not kept:
+  - The refiner's half turn (the first of the centroid's symmetries) in the first pass's batch, since
+    three quarters of the irregular dishes ask for the centroid after the fit: batched answers are
+    bit-identical, but in the pipeline irregular dishes took 3.120 -> 3.111 ms (the batch of 2 costs
+    1.55x a run of 1, and the later single run was no colder than that).
+  - `area_resize` with the horizontal pass over whole transposed rows, or over the output pixels
+    tap by tap (gathers): bit-identical, no faster (60-100 us on a 150 px colour crop either way).
+  - onnxruntime session options for the crop networks (no memory pattern, no arena, basic
+    optimisation) and the models simplified with fixed batch 1 (onnxsim): within noise. A crop
+    network's run costs 2-2.5x its warm time inside extraction because its weights and code come
+    back from memory: after a 32 MB sweep 637 us, after 8 MB 207 us, warm 246 us.
+  - Transparent huge pages for the heap (GLIBC_TUNABLES=glibc.malloc.hugetlb=1): no change.
+- Measured: a frame's first detection pays most of the pipeline's penalty (circles 1.24 ms first
+  in a frame against 0.78 later; alone, 0.79 and 0.66). Extraction pinned to one core while the
+  detector ran in a loop on the other took 1.06-1.14 ms per detection, against 1.04-1.07 with the
+  other core idle and 1.19-1.24 with inference between frames on the same core: splitting the
+  stages over the two cores would buy about 10 % per detection, at a one-thread inference's latency.
 """
 
 from __future__ import annotations
