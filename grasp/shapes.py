@@ -749,8 +749,11 @@ def _offset_peaks(t: np.ndarray, min_count: float, n_each: int = 2) -> tuple[lis
     lo = np.floor(t.min())
     hist = np.bincount((t - lo).astype(np.int64)).astype(np.float64)
     sm = np.convolve(hist, [1, 1, 1], mode="same")
-    need = max(min_count, 0.3 * sm.max())
-    peaks = [i for i in range(len(sm)) if sm[i] >= need and (i == 0 or sm[i] >= sm[i - 1]) and (i == len(sm) - 1 or sm[i] > sm[i + 1])]
+    need = max(min_count, 0.3 * float(sm.max()))
+    sm = sm.tolist()  # the scan below on Python floats: indexing numpy arrays one by one costs several times as much
+    n = len(sm)
+    peaks = [i for i in range(n) if sm[i] >= need and (i == 0 or sm[i] >= sm[i - 1]) and (i == n - 1 or sm[i] > sm[i + 1])]
+    lo = float(lo)
     vals = [lo + i + 0.5 for i in peaks]
     return vals[:n_each], vals[::-1][:n_each]
 
