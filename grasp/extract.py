@@ -587,8 +587,9 @@ pipeline frames with the detector's boxes):
   floats, only the three longest edge chains converted for the ellipse fits. numpy's cos, sin,
   hypot and arctan2 stay where they were: Python's math.hypot differs from numpy's (and numba's) in
   the last bit on 0.6 % of random pairs, which would move a tie.
-- In one process against the session's start (`scripts/ab_grasp_code.py --repeat 5`): all shapes
-  0.914-0.939x, circles 0.85-0.88x, polygons 0.90-0.95x, squares 0.93-0.98x, ellipses 0.89-1.01x.
+- In one process, the final code against the session's start (`scripts/ab_grasp_code.py --repeat 5`,
+  two runs): all shapes 0.936x and 0.920x, circles 0.851x, ellipses 0.944x and 0.900x, polygons
+  0.975x and 0.953x, squares 0.940x and 0.987x, irregular 0.976x and 1.026x.
   Inside the pipeline (`--pipeline`): the median detection 0.910x and 0.915x (1.232 -> 1.121 ms and
   1.170 -> 1.071 ms), frames 0.968x and 0.980x.
 - Tried, not kept:
