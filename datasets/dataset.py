@@ -277,6 +277,14 @@ def box_iou(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """IoU between xyxy boxes a [N, 4] and b [M, 4] -> [N, M]."""
     a = np.asarray(a, np.float64).reshape(-1, 4)
     b = np.asarray(b, np.float64).reshape(-1, 4)
+    if len(a) == 1 and len(b) == 1:
+        # one pair (the grasp side's box checks, once or twice a detection): the same arithmetic on
+        # Python floats, a fifth of the time of the array path below
+        ax0, ay0, ax1, ay1 = a[0].tolist()
+        bx0, by0, bx1, by1 = b[0].tolist()
+        inter = max(min(ax1, bx1) - max(ax0, bx0), 0.0) * max(min(ay1, by1) - max(ay0, by0), 0.0)
+        union = (ax1 - ax0) * (ay1 - ay0) + (bx1 - bx0) * (by1 - by0) - inter
+        return np.array([[inter / union if union > 0 else 0.0]])
     lt = np.maximum(a[:, None, :2], b[None, :, :2])
     rb = np.minimum(a[:, None, 2:], b[None, :, 2:])
     inter = np.clip(rb - lt, 0, None).prod(-1)

@@ -101,23 +101,19 @@ def symmetry_elements(symmetries: int) -> "tuple[int, ...]":
 def to_image(q: np.ndarray, reg: tuple[int, int, int, int]) -> tuple[np.ndarray, np.ndarray]:
     """A grid answer (6,) in the input region `reg` -> the pixel-edge box x0, y0, x1, y1 (sorted) and
     the centroid in pixel centres."""
-    # from_grid's arithmetic on Python floats: one detection's six numbers, where numpy's per-call cost
-    # was most of the time
-    rx0, ry0, rx1, ry1 = reg
-    a = np.asarray(q, np.float64).reshape(-1).tolist()
-    xs = [(a[i] + 1.0) * 0.5 * (rx1 - rx0) + rx0 for i in (0, 2, 4)]
-    ys = [(a[i] + 1.0) * 0.5 * (ry1 - ry0) + ry0 for i in (1, 3, 5)]
-    x0, x1 = sorted(xs[:2])
-    y0, y1 = sorted(ys[:2])
-    return np.array([x0, y0, x1, y1]), np.array([xs[2] - 0.5, ys[2] - 0.5])
+    o = from_grid(q, reg).tolist()
+    x0, x1 = sorted((o[0], o[2]))
+    y0, y1 = sorted((o[1], o[3]))
+    return np.array([x0, y0, x1, y1]), np.array([o[4] - 0.5, o[5] - 0.5])
 
 
 def from_grid(q: np.ndarray, reg: tuple[int, int, int, int]) -> np.ndarray:
     """Grid coordinates (..., 2k) as x, y pairs -> image pixel edges."""
     x0, y0, x1, y1 = reg
-    q = np.asarray(q, np.float64).reshape(-1, 2)
-    out = np.stack([(q[:, 0] + 1.0) * 0.5 * (x1 - x0) + x0, (q[:, 1] + 1.0) * 0.5 * (y1 - y0) + y0], -1)
-    return out.reshape(-1)
+    a = np.asarray(q, np.float64).reshape(-1, 2).tolist()
+    # on Python floats: a detection's few numbers, where numpy's per-call cost was most of the time
+    w, h = x1 - x0, y1 - y0
+    return np.array([c for u, v in a for c in ((u + 1.0) * 0.5 * w + x0, (v + 1.0) * 0.5 * h + y0)], np.float64)
 
 
 class BoxRefiner(crop_net.CropNet):

@@ -583,8 +583,8 @@ pipeline frames with the detector's boxes):
   us on one pair).
 - Kept: one kernel per kind of candidate, building and scoring it (`kernels.circle_candidates`,
   `contour_scores`, `ellipse_scores`, `rect_scores`, `scale_peaks`), the crop's box as Python
-  floats (`Crop.box_floats`) for the helpers' arithmetic, the refiner's `to_image` and IoU on
-  floats, only the three longest edge chains converted for the ellipse fits. numpy's cos, sin,
+  floats (`Crop.box_floats`) for the helpers' arithmetic, the refiner's `from_grid` and a single
+  pair's `datasets.box_iou` on floats, only the three longest edge chains converted for the ellipse fits. numpy's cos, sin,
   hypot and arctan2 stay where they were: Python's math.hypot differs from numpy's (and numba's) in
   the last bit on 0.6 % of random pairs, which would move a tie.
 - In one process, the final code against the session's start (`scripts/ab_grasp_code.py --repeat 5`,
@@ -621,6 +621,7 @@ from typing import Callable, Sequence
 import cv2
 import numpy as np
 
+from edgegrasp.datasets.dataset import box_iou
 from edgegrasp.grasp import box_refiner, centroid_net, kernels, stick_net
 from edgegrasp.grasp import shapes as _shapes
 from edgegrasp.grasp.camera import CameraIntrinsics, as_transform, camera_to_robot
@@ -784,16 +785,6 @@ def touches_border(box: Sequence[float], hw: tuple[int, int], margin: float) -> 
     return bool(box[0] <= margin or box[1] <= margin or box[2] >= W - 1 - margin or box[3] >= H - 1 - margin)
 
 
-def _iou(a: np.ndarray, b: np.ndarray) -> float:
-    """IoU of two xyxy boxes: `datasets.box_iou`'s arithmetic for one pair, on Python floats (a fifth of
-    its time)."""
-    ax0, ay0, ax1, ay1 = a.tolist()
-    bx0, by0, bx1, by1 = b.tolist()
-    inter = max(min(ax1, bx1) - max(ax0, bx0), 0.0) * max(min(ay1, by1) - max(ay0, by0), 0.0)
-    union = (ax1 - ax0) * (ay1 - ay0) + (bx1 - bx0) * (by1 - by0) - inter
-    return inter / union if union > 0 else 0.0
-
-
 def _refined_box(img: np.ndarray, box: np.ndarray, model: str, shape: str, p: GraspParams,
                  class_name: str | None) -> "tuple[list[float], Callable[[], np.ndarray] | None]":
     """The box refiner's box in the caller's convention (the refiner works on pixel edges), and a
@@ -824,10 +815,10 @@ def _refined_box(img: np.ndarray, box: np.ndarray, model: str, shape: str, p: Gr
             # A box that far off may have left part of the dish outside the first input region (a
             # chopstick pair's box that snapped to the bowl under it); the region around the answer holds it.
             second = run(b)
-            if _iou(second[0], given) >= p.box_refiner_min_iou:  # else the first answer stands
+            if box_iou(second[0], given)[0, 0] >= p.box_refiner_min_iou:  # else the first answer stands
                 first = second
     b, _, reg, maps, answers = first
-    if _iou(b, given) < p.box_refiner_min_iou:
+    if box_iou(b, given)[0, 0] < p.box_refiner_min_iou:
         return box.tolist(), None
     if min(given[0], given[1], W - given[2], H - given[3]) <= p.box_refiner_border_px:
         # The refiners never saw a dish cut by the border: on such a crop they answer a smaller, whole

@@ -67,6 +67,12 @@ def _open_detector(model: str, options: dict[str, Any], threads: int) -> Detecto
     return Detector(model, threads=threads, **options)
 
 
+def _stream_pipeline(make: Callable[[int], Detector], threads: int, pipeline_options: dict[str, Any]) -> GraspPipeline:
+    """One stream's pipeline: its detector on `threads`, and OpenCV on as many (unless the options say
+    otherwise), so that it does not spread over the other streams' cores."""
+    return GraspPipeline(make(threads), **{"opencv_threads": threads, **pipeline_options})
+
+
 # -- process workers: one pipeline per process, fed through its own pipe ------------------------------
 
 _SHM_CACHE = 64  # slot attachments a worker keeps open (the parent has at most max_pending slots at a time)
@@ -101,9 +107,7 @@ def _worker_main(conn, make: Callable[[int], Detector], threads: int, pipeline_o
     """
     cache: dict[str, shared_memory.SharedMemory] = {}
     try:
-        # OpenCV gets the stream's threads (unless the options say otherwise): it must not spread over
-        # the other workers' cores
-        pipeline = GraspPipeline(make(threads), **{"opencv_threads": threads, **pipeline_options})
+        pipeline = _stream_pipeline(make, threads, pipeline_options)
         pipeline.warmup()
         conn.send(("ready", pipeline.info))
     except BaseException as e:  # noqa: BLE001 - handed to the parent, which raises it
@@ -274,8 +278,7 @@ class StreamPipeline:
         self._key = 0  # the next frame key of the process workers
         self._done: dict[int, tuple[str, Any]] = {}  # process workers' replies, by frame key, not yet handed out
         if workers == "threads":
-            self.pipelines = [GraspPipeline(make(threads_per_stream), **{"opencv_threads": threads_per_stream, **pipeline_options})
-                              for _ in range(streams)]
+            self.pipelines = [_stream_pipeline(make, threads_per_stream, pipeline_options) for _ in range(streams)]
             for p in self.pipelines:
                 p.warmup()
             # a pipeline is used by one frame at a time: the session is thread-safe, the camera warning state is not

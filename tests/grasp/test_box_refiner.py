@@ -509,18 +509,18 @@ def test_to_image_is_from_grid_with_sorted_corners() -> None:
         q = rng.uniform(-1.2, 1.2, 6)
         reg = tuple(int(v) for v in (rng.integers(0, 50), rng.integers(0, 50), rng.integers(60, 200), rng.integers(60, 200)))
         out = br.from_grid(q, reg)
+        x0, y0, x1, y1 = reg  # from_grid's arithmetic on floats is numpy's on arrays, to the bit
+        assert np.array_equal(out, np.stack([(q[0::2] + 1.0) * 0.5 * (x1 - x0) + x0, (q[1::2] + 1.0) * 0.5 * (y1 - y0) + y0], -1).reshape(-1))
         box, c = br.to_image(q, reg)
         assert np.array_equal(box, [min(out[0], out[2]), min(out[1], out[3]), max(out[0], out[2]), max(out[1], out[3])])
         assert np.array_equal(c, out[4:6] - 0.5)
 
 
-def test_scalar_iou_equals_box_iou() -> None:
-    from edgegrasp.grasp.extract import _iou
-
+def test_one_pair_iou_equals_the_array_path() -> None:
     rng = np.random.default_rng(5)
     for _ in range(200):
         a = np.sort(rng.uniform(0, 100, (2, 2)), 0).T.reshape(-1)[[0, 2, 1, 3]]
         b = np.sort(rng.uniform(0, 100, (2, 2)), 0).T.reshape(-1)[[0, 2, 1, 3]]
-        assert _iou(a, b) == box_iou(a, b)[0, 0]
-    assert _iou(np.array([0.0, 0, 10, 10]), np.array([20.0, 20, 30, 30])) == 0.0
-    assert _iou(np.array([0.0, 0, 10, 10]), np.array([0.0, 0, 10, 10])) == 1.0
+        assert box_iou(a, b)[0, 0] == box_iou(np.stack([a, a]), b)[0, 0]
+    assert box_iou(np.array([0.0, 0, 10, 10]), np.array([20.0, 20, 30, 30]))[0, 0] == 0.0
+    assert box_iou(np.array([0.0, 0, 10, 10]), np.array([0.0, 0, 10, 10]))[0, 0] == 1.0
