@@ -887,6 +887,120 @@ def strongest_channel_np(gx, gy):
 strongest_channel = _pick(strongest_channel_np, strongest_channel_loop)
 
 
+# ---------------------------------------------------------------- Canny, two threshold pairs
+
+
+@_loop
+def _canny_int_thresholds(lo, hi):
+    """cv2.Canny's integer thresholds on squared L2 magnitudes (its `L2gradient` path)."""
+    if lo > hi:
+        lo, hi = hi, lo
+    lo, hi = min(32767.0, lo), min(32767.0, hi)
+    if lo > 0:
+        lo *= lo
+    if hi > 0:
+        hi *= hi
+    return math.floor(lo), math.floor(hi)
+
+
+@_loop
+def _canny_track(mp, stack, n, step):
+    """Hysteresis: grow the strong pixels (2) over the 8-connected candidates (0) of a padded map.
+    Returns how many pixels it marked."""
+    grown = 0
+    while n > 0:
+        n -= 1
+        q = stack[n]
+        for d in (-step - 1, -step, -step + 1, -1, 1, step - 1, step, step + 1):
+            if mp[q + d] == 0:
+                mp[q + d] = 2
+                stack[n] = q + d
+                n += 1
+                grown += 1
+    return grown
+
+
+@_loop
+def canny_pair_loop(dx, dy, lo1, hi1, lo2, hi2):
+    """cv2.Canny(dx, dy, lo, hi, L2gradient=True) for two threshold pairs over the same int16
+    gradients, sharing the magnitudes and the non-maximum suppression, which do not depend on the
+    thresholds: OpenCV's algorithm (the 22.5 / 67.5 degree sectors in fixed point, the same ties and
+    zero magnitude past the border), then hysteresis per pair. Gradients up to 2^15 / 2 in magnitude
+    (Sobel-3 of 8-bit images reaches 1020). Returns the two HxW uint8 maps (255 on edges) and the
+    first map's edge pixels as (N, 2) float64 x, y in row-major order (cv2.findNonZero's)."""
+    H, W = dx.shape
+    step = W + 2
+    L1, U1 = _canny_int_thresholds(lo1, hi1)
+    L2, U2 = _canny_int_thresholds(lo2, hi2)
+    low = min(L1, L2)
+    mag = np.zeros((H + 2) * step, np.int32)
+    for i in range(H):
+        o = (i + 1) * step + 1
+        for j in range(W):
+            a, b = np.int32(dx[i, j]), np.int32(dy[i, j])
+            mag[o + j] = a * a + b * b
+    m1 = np.ones((H + 2) * step, np.uint8)
+    m2 = np.ones((H + 2) * step, np.uint8)
+    s1 = np.empty(H * W, np.int64)
+    s2 = np.empty(H * W, np.int64)
+    n1 = n2 = 0
+    for i in range(H):
+        o = (i + 1) * step + 1
+        for j in range(W):
+            q = o + j
+            m = mag[q]
+            if m <= low:
+                continue
+            # Past the one threshold test, arithmetic instead of branches: the sector and the peak
+            # test are a coin toss per pixel, and mispredicted branches cost more than the sums.
+            xs, ys = np.int64(dx[i, j]), np.int64(dy[i, j])
+            x = abs(xs)
+            y = abs(ys) << 15
+            tg22x = x * 13573  # tan(22.5 deg) << 15, rounded as OpenCV does
+            h = np.int64(y < tg22x)  # horizontal neighbours
+            v = np.int64(y > tg22x + (x << 16))  # vertical (past 67.5 deg)
+            d = 1 - h - v  # diagonal: +1 / -1 column for gradients of equal / opposite signs
+            off = h + v * step + d * (step + 1 - 2 * np.int64((xs ^ ys) < 0))
+            # before the peak: strictly larger; after it: at least as large, strictly on diagonals
+            peak = np.int64((m > mag[q - off]) & (m + 1 - d > mag[q + off]))
+            t1 = peak * np.int64(m > U1)
+            t2 = peak * np.int64(m > U2)
+            m1[q] = np.uint8(1 - peak * np.int64(m > L1) + 2 * t1)  # 2 strong, 0 weak, 1 neither
+            m2[q] = np.uint8(1 - peak * np.int64(m > L2) + 2 * t2)
+            s1[n1] = q
+            n1 += t1
+            s2[n2] = q
+            n2 += t2
+    pts = np.empty((n1 + _canny_track(m1, s1, n1, step), 2))
+    _canny_track(m2, s2, n2, step)
+    e1 = np.empty((H, W), np.uint8)
+    e2 = np.empty((H, W), np.uint8)
+    k = 0
+    for i in range(H):
+        o = (i + 1) * step + 1
+        for j in range(W):
+            if m1[o + j] == 2:
+                e1[i, j] = 255
+                pts[k, 0] = j
+                pts[k, 1] = i
+                k += 1
+            else:
+                e1[i, j] = 0
+            e2[i, j] = 255 if m2[o + j] == 2 else 0
+    return e1, e2, pts
+
+
+def canny_pair_np(dx, dy, lo1, hi1, lo2, hi2):
+    """OpenCV form of `canny_pair`: two cv2.Canny calls and cv2.findNonZero."""
+    e1 = cv2.Canny(dx, dy, lo1, hi1, L2gradient=True)
+    nz = cv2.findNonZero(e1)
+    pts = np.zeros((0, 2)) if nz is None else nz.reshape(-1, 2).astype(np.float64)
+    return e1, cv2.Canny(dx, dy, lo2, hi2, L2gradient=True), pts
+
+
+canny_pair = _pick(canny_pair_np, canny_pair_loop)
+
+
 # ---------------------------------------------------------------- colour mask
 
 
@@ -1603,7 +1717,7 @@ near_surface = _pick(near_surface_np, near_surface_loop)
 NAMES = (
     "outline_support", "polylines_samples", "box_misfit", "outline_scores", "contour_scores", "circle_scores", "rect_scores", "points_in_box", "radial_peaks",
     "circle_candidates", "circle_refine",
-    "ellipse_samples", "ellipse_scores", "ellipse_band", "ellipse_scale_hist", "scale_peaks", "second_moments", "strongest_channel",
+    "ellipse_samples", "ellipse_scores", "ellipse_band", "ellipse_scale_hist", "scale_peaks", "second_moments", "strongest_channel", "canny_pair",
     "colour_mask", "otsu_contrast", "snap_sides", "segment_intersections", "centroid_maps",
     "area_resize", "near_surface",
 )  # fmt: skip

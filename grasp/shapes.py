@@ -322,11 +322,23 @@ class Crop:
 
     @cached_property
     def edges(self) -> np.ndarray:
+        """Canny (L2 gradient) at `canny_thresholds` on the `sobel` gradients."""
+        k = self.params.support_canny_scale
         lo, hi = self.canny_thresholds
-        return cv2.Canny(*self.sobel, lo, hi, L2gradient=True)
+        if k == 1.0:
+            return cv2.Canny(*self.sobel, lo, hi, L2gradient=True)
+        # Every fitter scores on the support map too: both maps (and the edge points) in one pass
+        d = self.__dict__
+        d["edges"], d["support_edges"], d["edge_points"] = kernels.canny_pair(*self.sobel, lo, hi, lo * k, hi * k)
+        return d["edges"]
 
     @cached_property
     def edge_points(self) -> np.ndarray:
+        """(N, 2) float64 x, y of the `edges` pixels, row by row."""
+        if "edges" not in self.__dict__:
+            self.edges  # noqa: B018 - with the support map, also gives the points
+            if "edge_points" in self.__dict__:
+                return self.__dict__["edge_points"]
         return _nonzero_points(self.edges)
 
     @cached_property
@@ -343,11 +355,10 @@ class Crop:
     def support_edges(self) -> np.ndarray:
         """Canny at `support_canny_scale` times the thresholds: the edge map candidates are scored on
         (weak outline edges count; texture edges that do not run along an outline do not, see support)."""
-        k = self.params.support_canny_scale
-        if k == 1.0:
+        if self.params.support_canny_scale == 1.0:
             return self.edges
-        lo, hi = self.canny_thresholds
-        return cv2.Canny(*self.sobel, lo * k, hi * k, L2gradient=True)
+        self.edges  # noqa: B018 - computes both maps
+        return self.__dict__["support_edges"]
 
     @cached_property
     def wall_allow(self) -> np.ndarray:

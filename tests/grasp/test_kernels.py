@@ -235,6 +235,47 @@ def test_strongest_channel_equals_the_float_magnitude_selection(form: str) -> No
     assert np.array_equal(dx, bx) and np.array_equal(dy, by)
 
 
+def _nonzero_xy(edges: np.ndarray) -> np.ndarray:
+    nz = cv2.findNonZero(edges)
+    return np.zeros((0, 2)) if nz is None else nz.reshape(-1, 2).astype(np.float64)
+
+
+@pytest.mark.parametrize("form", FORMS)
+def test_canny_pair_marks_a_step_on_the_first_of_two_equal_columns(form: str) -> None:
+    img = np.zeros((20, 30), np.uint8)
+    img[:, 10:] = 200  # Sobel-3 gives 800 on columns 9 and 10: the tie goes to the first
+    dx, dy = cv2.Sobel(img, cv2.CV_16S, 1, 0, ksize=3), cv2.Sobel(img, cv2.CV_16S, 0, 1, ksize=3)
+    strong, weak, pts = _k("canny_pair", form)(dx, dy, 100.0, 900.0, 50.0, 700.0)
+    want = np.zeros_like(img)
+    want[:, 9] = 255
+    assert np.array_equal(weak, want)
+    assert not strong.any() and pts.shape == (0, 2)  # 800 is under the first pair's high threshold
+    strong, _, pts = _k("canny_pair", form)(dx, dy, 100.0, 700.0, 50.0, 700.0)
+    assert np.array_equal(strong, want)
+    assert np.array_equal(pts, np.stack([np.full(20, 9.0), np.arange(20.0)], 1))
+
+
+@pytest.mark.parametrize("form", FORMS)
+def test_canny_pair_equals_two_opencv_cannys(form: str) -> None:
+    """Blurred noise, quantised gradients (ties in the non-maximum suppression) and thin or tiny
+    crops: the same maps as cv2.Canny with each pair, and the first map's points as cv2.findNonZero."""
+    rng = np.random.default_rng(8)
+    for t in range(60):
+        h, w = (int(v) for v in rng.integers(1, 45, 2))
+        img = rng.integers(0, 256, (h, w), np.uint8)
+        if t % 3:
+            img = cv2.GaussianBlur(img, (5, 5), 1.5)
+        dx, dy = cv2.Sobel(img, cv2.CV_16S, 1, 0, ksize=3), cv2.Sobel(img, cv2.CV_16S, 0, 1, ksize=3)
+        if t % 4 == 0:
+            dx, dy = (dx // 16 * 16).astype(np.int16), (dy // 16 * 16).astype(np.int16)
+        lo, hi = (float(v) for v in rng.uniform(0, 300, 2))  # either order: OpenCV swaps them
+        strong, weak, pts = _k("canny_pair", form)(dx, dy, lo, hi, 0.35 * lo, 0.35 * hi)
+        want = cv2.Canny(dx, dy, lo, hi, L2gradient=True)
+        assert np.array_equal(strong, want)
+        assert np.array_equal(weak, cv2.Canny(dx, dy, 0.35 * lo, 0.35 * hi, L2gradient=True))
+        assert np.array_equal(pts, _nonzero_xy(want))
+
+
 @pytest.mark.parametrize("form", FORMS)
 def test_box_misfit_sums_overhang_and_shortfall_per_side(form: str) -> None:
     box = np.array([10.0, 20.0, 50.0, 60.0])
