@@ -890,6 +890,9 @@ strongest_channel = _pick(strongest_channel_np, strongest_channel_loop)
 # ---------------------------------------------------------------- Canny, two threshold pairs
 
 
+_SQUARE3 = np.ones((3, 3), np.uint8)
+
+
 @_loop
 def _canny_int_thresholds(lo, hi):
     """cv2.Canny's integer thresholds on squared L2 magnitudes (its `L2gradient` path)."""
@@ -926,8 +929,9 @@ def canny_pair_loop(dx, dy, lo1, hi1, lo2, hi2):
     gradients, sharing the magnitudes and the non-maximum suppression, which do not depend on the
     thresholds: OpenCV's algorithm (the 22.5 / 67.5 degree sectors in fixed point, the same ties and
     zero magnitude past the border), then hysteresis per pair. Gradients up to 2^15 / 2 in magnitude
-    (Sobel-3 of 8-bit images reaches 1020). Returns the two HxW uint8 maps (255 on edges) and the
-    first map's edge pixels as (N, 2) float64 x, y in row-major order (cv2.findNonZero's)."""
+    (Sobel-3 of 8-bit images reaches 1020). Returns the two HxW uint8 maps (255 on edges), the
+    first map's edge pixels as (N, 2) float64 x, y in row-major order (cv2.findNonZero's), and the
+    second map dilated by the 3 x 3 square (cv2.dilate's, 255 within one pixel of an edge)."""
     H, W = dx.shape
     step = W + 2
     L1, U1 = _canny_int_thresholds(lo1, hi1)
@@ -971,31 +975,44 @@ def canny_pair_loop(dx, dy, lo1, hi1, lo2, hi2):
             n1 += t1
             s2[n2] = q
             n2 += t2
-    pts = np.empty((n1 + _canny_track(m1, s1, n1, step), 2))
+    pts = np.empty((n1 + _canny_track(m1, s1, n1, step) + 1, 2))  # a spare row: see below
     _canny_track(m2, s2, n2, step)
+    # The map codes are 0, 1 or 2 (edge): code >> 1 is 1 on edges only, and an OR of codes, shifted,
+    # says whether any of them is an edge. Loops without branches, over whole rows.
     e1 = np.empty((H, W), np.uint8)
     e2 = np.empty((H, W), np.uint8)
-    k = 0
     for i in range(H):
         o = (i + 1) * step + 1
         for j in range(W):
-            if m1[o + j] == 2:
-                e1[i, j] = 255
-                pts[k, 0] = j
-                pts[k, 1] = i
-                k += 1
-            else:
-                e1[i, j] = 0
-            e2[i, j] = 255 if m2[o + j] == 2 else 0
-    return e1, e2, pts
+            e1[i, j] = np.uint8(255) * (m1[o + j] >> 1)
+            e2[i, j] = np.uint8(255) * (m2[o + j] >> 1)
+    k = 0
+    for i in range(H):
+        o = (i + 1) * step + 1
+        for j in range(W):  # every pixel writes its point; edges keep it
+            pts[k, 0] = j
+            pts[k, 1] = i
+            k += np.int64(m1[o + j] >> 1)
+    # map 2 dilated by the 3 x 3 square: along the rows, then down the columns (padding codes are 1)
+    rows = np.empty((H + 2) * step, np.uint8)
+    for q in range(1, (H + 2) * step - 1):
+        rows[q] = (m2[q - 1] | m2[q] | m2[q + 1]) >> 1
+    near = np.empty((H, W), np.uint8)
+    for i in range(H):
+        o = (i + 1) * step + 1
+        for j in range(W):
+            q = o + j
+            near[i, j] = np.uint8(255) * (rows[q - step] | rows[q] | rows[q + step])
+    return e1, e2, pts[:k], near
 
 
 def canny_pair_np(dx, dy, lo1, hi1, lo2, hi2):
-    """OpenCV form of `canny_pair`: two cv2.Canny calls and cv2.findNonZero."""
+    """OpenCV form of `canny_pair`: two cv2.Canny calls, cv2.findNonZero and cv2.dilate."""
     e1 = cv2.Canny(dx, dy, lo1, hi1, L2gradient=True)
+    e2 = cv2.Canny(dx, dy, lo2, hi2, L2gradient=True)
     nz = cv2.findNonZero(e1)
     pts = np.zeros((0, 2)) if nz is None else nz.reshape(-1, 2).astype(np.float64)
-    return e1, cv2.Canny(dx, dy, lo2, hi2, L2gradient=True), pts
+    return e1, e2, pts, cv2.dilate(e2, _SQUARE3)
 
 
 canny_pair = _pick(canny_pair_np, canny_pair_loop)

@@ -327,9 +327,13 @@ class Crop:
         lo, hi = self.canny_thresholds
         if k == 1.0:
             return cv2.Canny(*self.sobel, lo, hi, L2gradient=True)
-        # Every fitter scores on the support map too: both maps (and the edge points) in one pass
+        # Every fitter scores on the support map too: both maps, the edge points and the support map's
+        # 3 x 3 dilation (`_support_near` at the default `support_px`) in one pass
         d = self.__dict__
-        d["edges"], d["support_edges"], d["edge_points"] = kernels.canny_pair(*self.sobel, lo, hi, lo * k, hi * k)
+        d["edges"], d["support_edges"], d["edge_points"], near3 = kernels.canny_pair(*self.sobel, lo, hi, lo * k, hi * k)
+        r = self.params.support_px
+        if math.floor(r) == 1 and r * r + 1e-9 >= 2.0:  # _disc_kernel(r) is the whole 3 x 3 square
+            d["_support_near"] = near3
         return d["edges"]
 
     @cached_property
@@ -385,6 +389,11 @@ class Crop:
     @cached_property
     def _support_near(self) -> np.ndarray:
         """Non-zero within `support_px` of a support edge (a dilation by the disc of that radius)."""
+        if self.params.support_canny_scale != 1.0:
+            self.edges  # noqa: B018 - gives the 3 x 3 dilation with the maps
+            near = self.__dict__.get("_support_near")
+            if near is not None:
+                return near
         return cv2.dilate(self.support_edges, _disc_kernel(self.params.support_px))
 
     @cached_property

@@ -245,12 +245,13 @@ def test_canny_pair_marks_a_step_on_the_first_of_two_equal_columns(form: str) ->
     img = np.zeros((20, 30), np.uint8)
     img[:, 10:] = 200  # Sobel-3 gives 800 on columns 9 and 10: the tie goes to the first
     dx, dy = cv2.Sobel(img, cv2.CV_16S, 1, 0, ksize=3), cv2.Sobel(img, cv2.CV_16S, 0, 1, ksize=3)
-    strong, weak, pts = _k("canny_pair", form)(dx, dy, 100.0, 900.0, 50.0, 700.0)
+    strong, weak, pts, near = _k("canny_pair", form)(dx, dy, 100.0, 900.0, 50.0, 700.0)
     want = np.zeros_like(img)
     want[:, 9] = 255
     assert np.array_equal(weak, want)
     assert not strong.any() and pts.shape == (0, 2)  # 800 is under the first pair's high threshold
-    strong, _, pts = _k("canny_pair", form)(dx, dy, 100.0, 700.0, 50.0, 700.0)
+    assert np.array_equal(np.flatnonzero(near.any(axis=0)), [8, 9, 10]) and near[:, 8:11].all()
+    strong, _, pts, _ = _k("canny_pair", form)(dx, dy, 100.0, 700.0, 50.0, 700.0)
     assert np.array_equal(strong, want)
     assert np.array_equal(pts, np.stack([np.full(20, 9.0), np.arange(20.0)], 1))
 
@@ -258,7 +259,8 @@ def test_canny_pair_marks_a_step_on_the_first_of_two_equal_columns(form: str) ->
 @pytest.mark.parametrize("form", FORMS)
 def test_canny_pair_equals_two_opencv_cannys(form: str) -> None:
     """Blurred noise, quantised gradients (ties in the non-maximum suppression) and thin or tiny
-    crops: the same maps as cv2.Canny with each pair, and the first map's points as cv2.findNonZero."""
+    crops: the same maps as cv2.Canny with each pair, the first map's points as cv2.findNonZero,
+    the second map's 3 x 3 dilation as cv2.dilate."""
     rng = np.random.default_rng(8)
     for t in range(60):
         h, w = (int(v) for v in rng.integers(1, 45, 2))
@@ -269,11 +271,12 @@ def test_canny_pair_equals_two_opencv_cannys(form: str) -> None:
         if t % 4 == 0:
             dx, dy = (dx // 16 * 16).astype(np.int16), (dy // 16 * 16).astype(np.int16)
         lo, hi = (float(v) for v in rng.uniform(0, 300, 2))  # either order: OpenCV swaps them
-        strong, weak, pts = _k("canny_pair", form)(dx, dy, lo, hi, 0.35 * lo, 0.35 * hi)
+        strong, weak, pts, near = _k("canny_pair", form)(dx, dy, lo, hi, 0.35 * lo, 0.35 * hi)
         want = cv2.Canny(dx, dy, lo, hi, L2gradient=True)
-        assert np.array_equal(strong, want)
-        assert np.array_equal(weak, cv2.Canny(dx, dy, 0.35 * lo, 0.35 * hi, L2gradient=True))
+        want_weak = cv2.Canny(dx, dy, 0.35 * lo, 0.35 * hi, L2gradient=True)
+        assert np.array_equal(strong, want) and np.array_equal(weak, want_weak)
         assert np.array_equal(pts, _nonzero_xy(want))
+        assert np.array_equal(near, cv2.dilate(want_weak, np.ones((3, 3), np.uint8)))
 
 
 @pytest.mark.parametrize("form", FORMS)

@@ -51,6 +51,25 @@ def test_strongest_channel_sobel_gives_opencv_colour_canny() -> None:
     assert np.array_equal(c.edges, cv2.Canny(c.blurred_color, lo, hi, L2gradient=True))
 
 
+@pytest.mark.parametrize("support_px", [1.5, 1.0, 2.5])
+@pytest.mark.parametrize("first", ["edges", "_support_near", "edge_points", "support_edges"])
+def test_shared_edge_maps_are_opencvs_whatever_is_asked_first(support_px: float, first: str) -> None:
+    """The Canny maps, the edge points and the support map's dilation come from one kernel call
+    (kernels.canny_pair; its 3 x 3 dilation where `support_px` makes the disc that square): the same
+    pixels as the OpenCV calls, in whichever order the fitters ask for them."""
+    c0 = _crop(2)
+    c = S.Crop(gray=None, box=c0.box, color=c0.color, params=c0.params.replace(support_px=support_px))
+    getattr(c, first)
+    lo, hi = c.canny_thresholds
+    k = c.params.support_canny_scale
+    dx, dy = c.sobel
+    weak = cv2.Canny(dx, dy, lo * k, hi * k, L2gradient=True)
+    assert np.array_equal(c.edges, cv2.Canny(dx, dy, lo, hi, L2gradient=True))
+    assert np.array_equal(c.support_edges, weak)
+    assert np.array_equal(c.edge_points, cv2.findNonZero(c.edges).reshape(-1, 2).astype(np.float64))
+    assert np.array_equal(c._support_near, cv2.dilate(weak, S._disc_kernel(support_px)))
+
+
 def test_blur_is_opencvs_gaussian_within_one_grey_level() -> None:
     c = _crop()
     ref = cv2.GaussianBlur(c.color, (0, 0), c.params.blur_sigma)  # OpenCV's own kernel side (9 for 1.2)
