@@ -1006,13 +1006,38 @@ def canny_pair_loop(dx, dy, lo1, hi1, lo2, hi2):
     return e1, e2, pts[:k], near
 
 
+@_loop
+def nonzero_points_loop(mask):
+    """(N, 2) float64 x, y of a uint8 map's non-zero pixels, row by row (cv2.findNonZero's order)."""
+    H, W = mask.shape
+    n = 0
+    for i in range(H):
+        for j in range(W):
+            n += np.int64(mask[i, j] != 0)
+    pts = np.empty((n + 1, 2))  # a spare row: every pixel writes its point, non-zero ones keep it
+    k = 0
+    for i in range(H):
+        for j in range(W):
+            pts[k, 0] = j
+            pts[k, 1] = i
+            k += np.int64(mask[i, j] != 0)
+    return pts[:n]
+
+
+def nonzero_points_np(mask):
+    """OpenCV form of `nonzero_points`."""
+    nz = cv2.findNonZero(mask)
+    return np.zeros((0, 2)) if nz is None else nz.reshape(-1, 2).astype(np.float64)
+
+
+nonzero_points = _pick(nonzero_points_np, nonzero_points_loop)
+
+
 def canny_pair_np(dx, dy, lo1, hi1, lo2, hi2):
     """OpenCV form of `canny_pair`: two cv2.Canny calls, cv2.findNonZero and cv2.dilate."""
     e1 = cv2.Canny(dx, dy, lo1, hi1, L2gradient=True)
     e2 = cv2.Canny(dx, dy, lo2, hi2, L2gradient=True)
-    nz = cv2.findNonZero(e1)
-    pts = np.zeros((0, 2)) if nz is None else nz.reshape(-1, 2).astype(np.float64)
-    return e1, e2, pts, cv2.dilate(e2, _SQUARE3)
+    return e1, e2, nonzero_points_np(e1), cv2.dilate(e2, _SQUARE3)
 
 
 canny_pair = _pick(canny_pair_np, canny_pair_loop)
@@ -1734,7 +1759,7 @@ near_surface = _pick(near_surface_np, near_surface_loop)
 NAMES = (
     "outline_support", "polylines_samples", "box_misfit", "outline_scores", "contour_scores", "circle_scores", "rect_scores", "points_in_box", "radial_peaks",
     "circle_candidates", "circle_refine",
-    "ellipse_samples", "ellipse_scores", "ellipse_band", "ellipse_scale_hist", "scale_peaks", "second_moments", "strongest_channel", "canny_pair",
+    "ellipse_samples", "ellipse_scores", "ellipse_band", "ellipse_scale_hist", "scale_peaks", "second_moments", "strongest_channel", "canny_pair", "nonzero_points",
     "colour_mask", "otsu_contrast", "snap_sides", "segment_intersections", "centroid_maps",
     "area_resize", "near_surface",
 )  # fmt: skip

@@ -77,12 +77,6 @@ class cached_property:  # noqa: N801 - functools.cached_property without its loc
         return value
 
 
-def _nonzero_points(mask: np.ndarray) -> np.ndarray:
-    """(N, 2) float64 (x, y) of a map's non-zero pixels."""
-    nz = cv2.findNonZero(mask)
-    return np.zeros((0, 2)) if nz is None else nz.reshape(-1, 2).astype(np.float64)
-
-
 class NoGrasp(Exception):
     """No grasp could be found on this crop; the message is the reason."""
 
@@ -343,7 +337,7 @@ class Crop:
             self.edges  # noqa: B018 - with the support map, also gives the points
             if "edge_points" in self.__dict__:
                 return self.__dict__["edge_points"]
-        return _nonzero_points(self.edges)
+        return kernels.nonzero_points(self.edges)
 
     @cached_property
     def edge_points_in_box(self) -> np.ndarray:
@@ -353,7 +347,7 @@ class Crop:
     @cached_property
     def support_edge_points(self) -> np.ndarray:
         """(N, 2) float pixel coordinates of `support_edges` over the whole crop."""
-        return _nonzero_points(self.support_edges)
+        return kernels.nonzero_points(self.support_edges)
 
     @cached_property
     def support_edges(self) -> np.ndarray:

@@ -241,6 +241,17 @@ def _nonzero_xy(edges: np.ndarray) -> np.ndarray:
 
 
 @pytest.mark.parametrize("form", FORMS)
+def test_nonzero_points_are_the_set_pixels_row_by_row(form: str) -> None:
+    rng = np.random.default_rng(4)
+    for h, w in ((1, 1), (1, 9), (7, 1), (23, 31)):
+        m = ((rng.random((h, w)) < 0.3) * rng.integers(1, 256, (h, w))).astype(np.uint8)
+        want = np.argwhere(m)[:, ::-1].astype(np.float64).reshape(-1, 2)  # (row, col) -> (x, y)
+        got = _k("nonzero_points", form)(m)
+        assert got.dtype == np.float64 and np.array_equal(got, want)
+    assert _k("nonzero_points", form)(np.zeros((5, 6), np.uint8)).shape == (0, 2)
+
+
+@pytest.mark.parametrize("form", FORMS)
 def test_canny_pair_marks_a_step_on_the_first_of_two_equal_columns(form: str) -> None:
     img = np.zeros((20, 30), np.uint8)
     img[:, 10:] = 200  # Sobel-3 gives 800 on columns 9 and 10: the tie goes to the first
