@@ -147,8 +147,10 @@ def fit_ellipse(points: np.ndarray) -> Ellipse:
     reading, then checked against the points' second moments: if the points
     spread more along the axis read as minor, the reading is flipped.
     """
-    pts = np.ascontiguousarray(points, dtype=np.float32).reshape(-1, 2)  # one compiled layout for the moments
-    (cx, cy), (w, h), ang = cv2.fitEllipseDirect(pts)
+    pts = np.ascontiguousarray(points, dtype=np.float32).reshape(-1, 2)  # one compiled layout for the kernels
+    ok, cx, cy, w, h, ang = kernels.ellipse_direct(pts)  # cv2.fitEllipseDirect's numbers, without its call
+    if not ok:  # the cases OpenCV settles its own way (random offsets, its other fit, an error)
+        (cx, cy), (w, h), ang = cv2.fitEllipseDirect(pts)
     if w >= h:
         a, b, major = w / 2.0, h / 2.0, ang
     else:

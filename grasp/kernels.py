@@ -842,6 +842,186 @@ def second_moments_np(pts, cx, cy):
 second_moments = _pick(second_moments_np, second_moments_loop)
 
 
+# ---------------------------------------------------------------- direct ellipse fit
+
+
+@_loop
+def _eigvec3(M, lam):
+    """A unit eigenvector of the 3x3 M for the real eigenvalue lam: the largest cross product of two rows of M - lam I."""
+    a = M.copy()
+    for i in range(3):
+        a[i, i] -= lam
+    best = -1.0
+    v = np.zeros(3)
+    for (r, s) in ((0, 1), (0, 2), (1, 2)):
+        c0 = a[r, 1] * a[s, 2] - a[r, 2] * a[s, 1]
+        c1 = a[r, 2] * a[s, 0] - a[r, 0] * a[s, 2]
+        c2 = a[r, 0] * a[s, 1] - a[r, 1] * a[s, 0]
+        nn = c0 * c0 + c1 * c1 + c2 * c2
+        if nn > best:
+            best = nn
+            v[0], v[1], v[2] = c0, c1, c2
+    nrm = math.sqrt(best)
+    if nrm > 0:
+        v /= nrm
+    return v
+
+
+@_loop
+def ellipse_direct_loop(pts):
+    """cv2.fitEllipseDirect of (K >= 5, 2) float32 points, as (ok, cx, cy, w, h, angle): OpenCV 5's
+    arithmetic (centred and scaled points, the 6 x 6 scatter matrix, the reduced 3 x 3 problem, its
+    eigenvector with 4ac - b^2 > 0, the same conic-to-box formulas and float32 results). The 3 x 3
+    eigenproblem is solved from its characteristic cubic, not by OpenCV's QR iterations, so a result
+    can differ in the last float32 digit (2 of 3,000 random point sets; none of the 823 fits of seed
+    5000's extractions). ok is False where OpenCV would shift the points by random offsets and try
+    again, fall back to cv2.fitEllipse, or divide by zero: the caller then asks OpenCV itself."""
+    n = pts.shape[0]
+    if n < 5:  # OpenCV raises its error
+        return False, 0.0, 0.0, 0.0, 0.0, 0.0
+    cx = 0.0
+    cy = 0.0
+    for i in range(n):
+        cx += float(pts[i, 0])  # float64 in plain Python too (NumPy 2 keeps float32 + float in float32)
+        cy += float(pts[i, 1])
+    cx /= n
+    cy /= n
+    s = 0.0
+    sxx = sxy = syy = 0.0
+    lo_x = hi_x = float(pts[0, 0])
+    lo_y = hi_y = float(pts[0, 1])
+    for i in range(n):
+        x, y = float(pts[i, 0]), float(pts[i, 1])
+        dx, dy = x - cx, y - cy
+        s += abs(dx) + abs(dy)
+        sxx += dx * dx
+        sxy += dx * dy
+        syy += dy * dy
+        lo_x, hi_x = min(lo_x, x), max(hi_x, x)
+        lo_y, hi_y = min(lo_y, y), max(hi_y, y)
+    # Nearly collinear points make the conic degenerate: OpenCV's eigen solver and this one then
+    # return different nonsense, so leave those (rare in a crop) to OpenCV.
+    half, dif = 0.5 * (sxx + syy), 0.5 * (sxx - syy)
+    rad = math.sqrt(dif * dif + sxy * sxy)
+    if not half - rad > 1e-4 * (half + rad):
+        return False, 0.0, 0.0, 0.0, 0.0, 0.0
+    feps = 1.1920928955078125e-07
+    scale = 100.0 / (s if s > feps else feps)
+    D = np.zeros((6, 6))
+    r = np.empty(6)
+    for i in range(n):
+        px = (float(pts[i, 0]) - cx) * scale
+        py = (float(pts[i, 1]) - cy) * scale
+        r[0], r[1], r[2], r[3], r[4], r[5] = px * px, px * py, py * py, px, py, 1.0
+        for a in range(6):
+            ra = r[a]
+            for b in range(a, 6):
+                D[a, b] += ra * r[b]
+    for a in range(6):
+        for b in range(a):
+            D[a, b] = D[b, a]
+    TM = np.empty((3, 3))
+    for k in range(3):
+        TM[0, k] = D[k,5]*D[3,5]*D[4,4] - D[k,5]*D[3,4]*D[4,5] - D[k,4]*D[3,5]*D[5,4] + D[k,3]*D[4,5]*D[5,4] + D[k,4]*D[3,4]*D[5,5] - D[k,3]*D[4,4]*D[5,5]
+        TM[1, k] = D[k,5]*D[3,3]*D[4,5] - D[k,5]*D[3,5]*D[4,3] + D[k,4]*D[3,5]*D[5,3] - D[k,3]*D[4,5]*D[5,3] - D[k,4]*D[3,3]*D[5,5] + D[k,3]*D[4,3]*D[5,5]
+        TM[2, k] = D[k,5]*D[3,4]*D[4,3] - D[k,5]*D[3,3]*D[4,4] - D[k,4]*D[3,4]*D[5,3] + D[k,3]*D[4,4]*D[5,3] + D[k,4]*D[3,3]*D[5,4] - D[k,3]*D[4,3]*D[5,4]
+    Ts = -(D[3,5]*D[4,4]*D[5,3]) + D[3,4]*D[4,5]*D[5,3] + D[3,5]*D[4,3]*D[5,4] - D[3,3]*D[4,5]*D[5,4] - D[3,4]*D[4,3]*D[5,5] + D[3,3]*D[4,4]*D[5,5]
+    if Ts == 0.0:
+        return False, 0.0, 0.0, 0.0, 0.0, 0.0
+    M = np.empty((3, 3))
+    for k in range(3):
+        M[0, k] = (D[2, k] + (D[2,3]*TM[0,k] + D[2,4]*TM[1,k] + D[2,5]*TM[2,k]) / Ts) / 2.0
+        M[1, k] = -D[1, k] - (D[1,3]*TM[0,k] + D[1,4]*TM[1,k] + D[1,5]*TM[2,k]) / Ts
+        M[2, k] = (D[0, k] + (D[0,3]*TM[0,k] + D[0,4]*TM[1,k] + D[0,5]*TM[2,k]) / Ts) / 2.0
+    det = (M[0,0]*(M[1,1]*M[2,2] - M[1,2]*M[2,1]) - M[0,1]*(M[1,0]*M[2,2] - M[1,2]*M[2,0]) + M[0,2]*(M[1,0]*M[2,1] - M[1,1]*M[2,0]))
+    if not abs(det) > 1.0e-10:
+        return False, 0.0, 0.0, 0.0, 0.0, 0.0
+    # real eigenvalues of M: roots of l^3 - t l^2 + q l - det
+    t = M[0,0] + M[1,1] + M[2,2]
+    q = (M[0,0]*M[1,1] - M[0,1]*M[1,0]) + (M[0,0]*M[2,2] - M[0,2]*M[2,0]) + (M[1,1]*M[2,2] - M[1,2]*M[2,1])
+    # depressed cubic x^3 + P x + Q with l = x + t/3
+    P = q - t * t / 3.0
+    Q = -2.0 * t * t * t / 27.0 + t * q / 3.0 - det
+    lams = np.empty(3)
+    nl = 0
+    disc = (Q / 2.0) ** 2 + (P / 3.0) ** 3
+    if disc < 0:  # three real roots (then P < 0)
+        rr = 2.0 * math.sqrt(-P / 3.0)
+        phi = math.acos(max(-1.0, min(1.0, 3.0 * Q / (P * rr))))
+        for k in range(3):
+            lams[k] = rr * math.cos((phi - 2.0 * math.pi * k) / 3.0) + t / 3.0
+        nl = 3
+    else:
+        sq = math.sqrt(disc)
+        u = -Q / 2.0 + sq
+        w = -Q / 2.0 - sq
+        lams[0] = math.copysign(abs(u) ** (1.0 / 3.0), u) + math.copysign(abs(w) ** (1.0 / 3.0), w) + t / 3.0
+        nl = 1
+    bestc = -math.inf
+    pv = np.zeros(3)
+    for k in range(nl):
+        lam = lams[k]
+        # polish the root (Newton on the characteristic polynomial)
+        for it in range(3):
+            f = ((lam - t) * lam + q) * lam - det
+            fp = (3.0 * lam - 2.0 * t) * lam + q
+            if fp == 0.0:
+                break
+            lam -= f / fp
+        v = _eigvec3(M, lam)
+        c = 4.0 * v[0] * v[2] - v[1] * v[1]
+        if c > bestc:
+            bestc = c
+            pv[:] = v
+    if not bestc > 0.0:
+        return False, 0.0, 0.0, 0.0, 0.0, 0.0
+    nrm = math.sqrt(pv[0] * pv[0] + pv[1] * pv[1] + pv[2] * pv[2])
+    sg = (-1.0 if pv[0] < 0.0 else 1.0) * (-1.0 if pv[1] < 0.0 else 1.0) * (-1.0 if pv[2] < 0.0 else 1.0)
+    if sg <= 0.0:
+        nrm = -nrm
+    p0, p1, p2 = pv[0] / nrm, pv[1] / nrm, pv[2] / nrm
+    Q0 = (TM[0,0]*p0 + TM[0,1]*p1 + TM[0,2]*p2) / Ts
+    Q1 = (TM[1,0]*p0 + TM[1,1]*p1 + TM[1,2]*p2) / Ts
+    Q2 = (TM[2,0]*p0 + TM[2,1]*p1 + TM[2,2]*p2) / Ts
+    u1 = p2*Q0*Q0 - p1*Q0*Q1 + p0*Q1*Q1 + p1*p1*Q2
+    u2 = p0*p2*Q2
+    l1 = math.sqrt(p1*p1 + (p0 - p2)*(p0 - p2))
+    l2 = p0 + p2
+    l3 = p1*p1 - 4*p0*p2
+    q1 = 2*p2*Q0 - p1*Q1
+    q2 = 2*p0*Q1 - p1*Q0
+    da, db = (l1 - l2) * l3, (l1 + l2) * l3
+    if l3 == 0.0 or da == 0.0 or db == 0.0 or not ((u1 - 4.0 * u2) / da >= 0.0 and -((u1 - 4.0 * u2) / db) >= 0.0):
+        return False, 0.0, 0.0, 0.0, 0.0, 0.0  # OpenCV divides by zero or takes a root of a negative here
+    x0 = (q1/l3/scale) + cx
+    y0 = (q2/l3/scale) + cy
+    a = math.sqrt(2.0)*math.sqrt((u1 - 4.0*u2)/((l1 - l2)*l3))/scale
+    b = math.sqrt(2.0)*math.sqrt(-1.0*((u1 - 4.0*u2)/((l1 + l2)*l3)))/scale
+    if p1 == 0:
+        theta = 0.0 if p0 < p2 else math.pi / 2.0
+    else:
+        theta = math.pi / 2.0 + 0.5 * math.atan2(p1, (p0 - p2))
+    W = np.float32(2.0 * a)
+    H = np.float32(2.0 * b)
+    if max(W, H) > 4.0 * max(hi_x - lo_x, hi_y - lo_y) + 10.0:  # ill-conditioned as well: OpenCV's answer
+        return False, 0.0, 0.0, 0.0, 0.0, 0.0
+    if W > H:
+        W, H = H, W
+        ang = np.float32(np.fmod(90 + theta * 180 / math.pi, 180.0))
+    else:
+        ang = np.float32(np.fmod(theta * 180 / math.pi, 180.0))
+    return True, float(np.float32(x0)), float(np.float32(y0)), float(W), float(H), float(ang)
+
+
+def ellipse_direct_np(pts):
+    """OpenCV form of `ellipse_direct`."""
+    (cx, cy), (w, h), ang = cv2.fitEllipseDirect(pts)
+    return True, cx, cy, w, h, ang
+
+
+ellipse_direct = _pick(ellipse_direct_np, ellipse_direct_loop)
+
+
 # ---------------------------------------------------------------- strongest channel
 
 
@@ -1759,7 +1939,7 @@ near_surface = _pick(near_surface_np, near_surface_loop)
 NAMES = (
     "outline_support", "polylines_samples", "box_misfit", "outline_scores", "contour_scores", "circle_scores", "rect_scores", "points_in_box", "radial_peaks",
     "circle_candidates", "circle_refine",
-    "ellipse_samples", "ellipse_scores", "ellipse_band", "ellipse_scale_hist", "scale_peaks", "second_moments", "strongest_channel", "canny_pair", "nonzero_points",
+    "ellipse_samples", "ellipse_scores", "ellipse_band", "ellipse_scale_hist", "scale_peaks", "second_moments", "ellipse_direct", "strongest_channel", "canny_pair", "nonzero_points",
     "colour_mask", "otsu_contrast", "snap_sides", "segment_intersections", "centroid_maps",
     "area_resize", "near_surface",
 )  # fmt: skip

@@ -2,8 +2,8 @@
 
 On a shared machine whole-process runs a few seconds apart differ by up to 1.3x with identical
 code, so two versions of the fitters can only be compared interleaved. This loads the other
-checkout's `grasp/kernels.py` and `grasp/shapes.py` as modules of their own, beside this
-package's, and swaps them into extraction (`extract` and every module that calls the kernels)
+checkout's `grasp/kernels.py`, `grasp/shapes.py` and `grasp/cvcompat.py` as modules of their own,
+beside this package's, and swaps them into extraction (`extract` and every module that calls the kernels)
 detection by detection. A and B take turns going first. Each detection keeps its fastest of --repeat runs.
 
 The dishes are those of `bench_grasp.py` with truth boxes: fully visible, not touching the
@@ -12,8 +12,9 @@ border. The script prints whether every grasp is identical (a pure speed change 
 
     .venv/bin/python scripts/ab_grasp_code.py --ref ../old-checkout --scenes 300 --seed 5000 --cache DIR
 
-Only kernels.py and shapes.py come from --ref. The rest of the grasp code (extract.py, the
-crop networks, params) is this checkout's for both, so a change elsewhere is not compared.
+Only kernels.py, shapes.py and cvcompat.py (the OpenCV wrappers the fitters call) come from --ref.
+The rest of the grasp code (extract.py, the crop networks, params) is this checkout's for both, so a
+change elsewhere is not compared.
 
 With --pipeline MODEL the same two versions run inside the whole pipeline instead (GraspPipeline:
 letterbox, inference on 2 threads, NMS, grasps with the detector's boxes, pick plan): every scene's
@@ -42,7 +43,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 import bench_grasp as B  # noqa: E402
 
 from edgegrasp.grasp import CameraIntrinsics, GraspParams  # noqa: E402
-from edgegrasp.grasp import crop_net, cvcompat, depth, stick_net  # noqa: E402
+from edgegrasp.grasp import crop_net, depth, stick_net  # noqa: E402
 from edgegrasp.grasp import extract as ex  # noqa: E402
 from edgegrasp.grasp import kernels as kernels_b  # noqa: E402
 from edgegrasp.grasp import shapes as shapes_b  # noqa: E402
@@ -62,9 +63,10 @@ def _no_disk_cache(module) -> None:
 
 
 def load_reference(grasp_dir: Path) -> tuple:
-    """The other checkout's kernels and shapes modules. Its shapes module imports
-    `edgegrasp.grasp.kernels`, so that name points at its kernels while the module loads."""
-    for name in ("kernels.py", "shapes.py"):
+    """The other checkout's kernels and shapes modules. Its shapes and cvcompat modules import
+    `edgegrasp.grasp.kernels` (and shapes `edgegrasp.grasp.cvcompat`), so those names point at its
+    own while they load."""
+    for name in ("kernels.py", "shapes.py", "cvcompat.py"):
         if not (grasp_dir / name).is_file():
             raise SystemExit(f"--ref: {grasp_dir / name} not found")
     import edgegrasp.grasp as G
@@ -79,17 +81,21 @@ def load_reference(grasp_dir: Path) -> tuple:
     k = load("edgegrasp_ref_kernels", grasp_dir / "kernels.py")
     for mod in (k, G.kernels):
         _no_disk_cache(mod)
-    saved = G.kernels
+    saved = G.kernels, G.cvcompat
     G.kernels, sys.modules["edgegrasp.grasp.kernels"] = k, k
     try:
+        c = load("edgegrasp_ref_cvcompat", grasp_dir / "cvcompat.py")
+        G.cvcompat, sys.modules["edgegrasp.grasp.cvcompat"] = c, c
         s = load("edgegrasp_ref_shapes", grasp_dir / "shapes.py")
     finally:
-        G.kernels, sys.modules["edgegrasp.grasp.kernels"] = saved, saved
+        (G.kernels, G.cvcompat) = saved
+        sys.modules["edgegrasp.grasp.kernels"], sys.modules["edgegrasp.grasp.cvcompat"] = saved
     return k, s
 
 
-USERS = (ex, crop_net, cvcompat, depth, stick_net)
-"""The grasp modules that call the kernels (besides shapes): each gets the version's kernels."""
+USERS = (ex, crop_net, depth, stick_net)
+"""The grasp modules that call the kernels besides shapes and cvcompat (each version's shapes call their
+own cvcompat, which calls their own kernels): each gets the version's kernels."""
 
 
 def use(kernels, shapes) -> None:

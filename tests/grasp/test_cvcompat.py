@@ -91,9 +91,13 @@ def test_fit_ellipse_survives_a_swapped_axis_convention(monkeypatch) -> None:
     pts = np.stack([50 + 30 * np.cos(t), 50 + 10 * np.sin(t)], 1)  # major axis along x
     real = cv2.fitEllipseDirect
     (c, (w, h), a) = real(pts.astype(np.float32))
-    monkeypatch.setattr(cvc.cv2, "fitEllipseDirect", lambda p: (c, (w, h), a + 90.0))  # a version that mislabels the angle
+    # a version that mislabels the angle, whether the compiled fit or OpenCV itself answers
+    monkeypatch.setattr(cvc.cv2, "fitEllipseDirect", lambda p: (c, (w, h), a + 90.0))
+    monkeypatch.setattr(cvc.kernels, "ellipse_direct", lambda p: (True, c[0], c[1], w, h, a + 90.0))
     e = cvc.fit_ellipse(pts)
     assert abs(cvc.fold_deg(e.major_deg)) < 0.5
+    monkeypatch.setattr(cvc.kernels, "ellipse_direct", lambda p: (False, 0.0, 0.0, 0.0, 0.0, 0.0))
+    assert abs(cvc.fold_deg(cvc.fit_ellipse(pts).major_deg)) < 0.5
 
 
 def test_fold() -> None:

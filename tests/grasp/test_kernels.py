@@ -397,6 +397,52 @@ def test_second_moments_about_a_point(form: str) -> None:
     assert _k("second_moments", form)(pts, 31.0, 19.5) == pytest.approx(want, rel=1e-9)
 
 
+def _noisy_conic(rng, arc: float) -> np.ndarray:
+    n = int(rng.integers(20, 400))
+    t = rng.uniform(0, arc, n)
+    a, b, th = rng.uniform(8, 80), rng.uniform(4, 60), rng.uniform(0, np.pi)
+    x, y = a * np.cos(t), b * np.sin(t)
+    pts = np.stack([60 + np.cos(th) * x - np.sin(th) * y, 50 + np.sin(th) * x + np.cos(th) * y], 1)
+    return (pts + rng.normal(0, rng.choice([0.3, 1.0]), pts.shape)).astype(np.float32)
+
+
+@pytest.mark.parametrize("form", FORMS)
+def test_ellipse_direct_gives_opencvs_numbers(form: str) -> None:
+    """Noisy ellipses, whole and as arcs, and pixel outlines: the same float32 box as cv2.fitEllipseDirect."""
+    rng = np.random.default_rng(12)
+    sets = [_noisy_conic(rng, arc) for arc in (2 * np.pi, 2.0, 1.0) for _ in range(40)]
+    r = rng.uniform(5, 60, 20)
+    t = np.linspace(0, 2 * np.pi, 90)
+    sets += [np.round(np.stack([40 + ri * np.cos(t), 40 + 0.7 * ri * np.sin(t)], 1)).astype(np.float32) for ri in r]
+    ok = 0
+    for pts in sets:
+        got = _k("ellipse_direct", form)(pts)
+        if got[0]:
+            ok += 1
+            (cx, cy), (w, h), ang = cv2.fitEllipseDirect(pts)
+            assert got[1:] == (cx, cy, w, h, ang)
+    assert ok >= 0.95 * len(sets)
+
+
+def test_ellipse_direct_leaves_degenerate_points_to_opencv(monkeypatch) -> None:
+    """Collinear points (where two eigen solvers disagree on nonsense; OpenCV retries with random
+    offsets) and too few points: not ok, so cvcompat.fit_ellipse asks OpenCV, which raises on the
+    four points as before."""
+    from edgegrasp.grasp import cvcompat as cvc
+
+    x = np.linspace(0, 50, 30)
+    line = np.stack([x, 0.5 * x + 3], 1).astype(np.float32)
+    four = np.array([[0, 0], [10, 0], [10, 5], [0, 5]], np.float32)
+    for pts in (line, four):
+        assert not K.ellipse_direct_loop(pts)[0]  # the numpy form is OpenCV's own call
+    asked, real = [], cv2.fitEllipseDirect
+    monkeypatch.setattr(cvc.cv2, "fitEllipseDirect", lambda p: asked.append(len(p)) or real(p))
+    cvc.fit_ellipse(line)
+    with pytest.raises(cv2.error):
+        cvc.fit_ellipse(four)
+    assert asked == [30, 4]
+
+
 @pytest.mark.parametrize("form", FORMS)
 def test_colour_mask_marks_the_colours_of_the_box(form: str) -> None:
     rng = np.random.default_rng(6)
