@@ -35,6 +35,10 @@ except ImportError:
 COMPILED = _njit is not None
 """Whether the public kernels are numba-compiled loops (else the numpy forms)."""
 
+_ix = np.uint64
+"""An array index known to be >= 0. numba wraps negative signed indices around, a test and a branch on
+every access that also keeps loops from vectorising; an unsigned index skips it (canny_pair: 0.86x)."""
+
 
 def _loop(fn):
     """The loop form: compiled when numba is present; its plain Python form stays as `fn.py_func`."""
@@ -77,10 +81,13 @@ def outline_support_loop(near, dx, dy, pts, normals, cos_min):
             if not (x > -1.0 and x < W and y > -1.0 and y < H):  # off the crop (NaN too)
                 continue
             ix, iy = int(np.rint(x)), int(np.rint(y))
-            if ix < 0 or iy < 0 or ix >= W or iy >= H or near[iy, ix] == 0:
+            if ix < 0 or iy < 0 or ix >= W or iy >= H:
                 continue
-            gx = np.float32(dx[iy, ix])
-            gy = np.float32(dy[iy, ix])
+            c, r = _ix(ix), _ix(iy)
+            if near[r, c] == 0:
+                continue
+            gx = np.float32(dx[r, c])
+            gy = np.float32(dy[r, c])
             mag = np.float32(math.sqrt(gx * gx + gy * gy)) + np.float32(1e-6)
             ux, uy = gx / mag, gy / mag
             dot = ux * normals[mn, k, 0] + uy * normals[mn, k, 1]
@@ -1093,11 +1100,11 @@ def _canny_track(mp, stack, n, step):
     grown = 0
     while n > 0:
         n -= 1
-        q = stack[n]
+        q = stack[_ix(n)]
         for d in (-step - 1, -step, -step + 1, -1, 1, step - 1, step, step + 1):
-            if mp[q + d] == 0:
-                mp[q + d] = 2
-                stack[n] = q + d
+            if mp[_ix(q + d)] == 0:
+                mp[_ix(q + d)] = 2
+                stack[_ix(n)] = q + d
                 n += 1
                 grown += 1
     return grown
@@ -1122,7 +1129,7 @@ def canny_pair_loop(dx, dy, lo1, hi1, lo2, hi2):
         o = (i + 1) * step + 1
         for j in range(W):
             a, b = np.int32(dx[i, j]), np.int32(dy[i, j])
-            mag[o + j] = a * a + b * b
+            mag[_ix(o + j)] = a * a + b * b
     m1 = np.ones((H + 2) * step, np.uint8)
     m2 = np.ones((H + 2) * step, np.uint8)
     s1 = np.empty(H * W, np.int64)
@@ -1132,7 +1139,7 @@ def canny_pair_loop(dx, dy, lo1, hi1, lo2, hi2):
         o = (i + 1) * step + 1
         for j in range(W):
             q = o + j
-            m = mag[q]
+            m = mag[_ix(q)]
             if m <= low:
                 continue
             # Past the one threshold test, arithmetic instead of branches: the sector and the peak
@@ -1146,14 +1153,14 @@ def canny_pair_loop(dx, dy, lo1, hi1, lo2, hi2):
             d = 1 - h - v  # diagonal: +1 / -1 column for gradients of equal / opposite signs
             off = h + v * step + d * (step + 1 - 2 * np.int64((xs ^ ys) < 0))
             # before the peak: strictly larger; after it: at least as large, strictly on diagonals
-            peak = np.int64((m > mag[q - off]) & (m + 1 - d > mag[q + off]))
+            peak = np.int64((m > mag[_ix(q - off)]) & (m + 1 - d > mag[_ix(q + off)]))
             t1 = peak * np.int64(m > U1)
             t2 = peak * np.int64(m > U2)
-            m1[q] = np.uint8(1 - peak * np.int64(m > L1) + 2 * t1)  # 2 strong, 0 weak, 1 neither
-            m2[q] = np.uint8(1 - peak * np.int64(m > L2) + 2 * t2)
-            s1[n1] = q
+            m1[_ix(q)] = np.uint8(1 - peak * np.int64(m > L1) + 2 * t1)  # 2 strong, 0 weak, 1 neither
+            m2[_ix(q)] = np.uint8(1 - peak * np.int64(m > L2) + 2 * t2)
+            s1[_ix(n1)] = q
             n1 += t1
-            s2[n2] = q
+            s2[_ix(n2)] = q
             n2 += t2
     pts = np.empty((n1 + _canny_track(m1, s1, n1, step) + 1, 2))  # a spare row: see below
     _canny_track(m2, s2, n2, step)
@@ -1164,25 +1171,25 @@ def canny_pair_loop(dx, dy, lo1, hi1, lo2, hi2):
     for i in range(H):
         o = (i + 1) * step + 1
         for j in range(W):
-            e1[i, j] = np.uint8(255) * (m1[o + j] >> 1)
-            e2[i, j] = np.uint8(255) * (m2[o + j] >> 1)
+            e1[i, j] = np.uint8(255) * (m1[_ix(o + j)] >> 1)
+            e2[i, j] = np.uint8(255) * (m2[_ix(o + j)] >> 1)
     k = 0
     for i in range(H):
         o = (i + 1) * step + 1
         for j in range(W):  # every pixel writes its point; edges keep it
             pts[k, 0] = j
             pts[k, 1] = i
-            k += np.int64(m1[o + j] >> 1)
+            k += np.int64(m1[_ix(o + j)] >> 1)
     # map 2 dilated by the 3 x 3 square: along the rows, then down the columns (padding codes are 1)
     rows = np.empty((H + 2) * step, np.uint8)
     for q in range(1, (H + 2) * step - 1):
-        rows[q] = (m2[q - 1] | m2[q] | m2[q + 1]) >> 1
+        rows[_ix(q)] = (m2[_ix(q - 1)] | m2[_ix(q)] | m2[_ix(q + 1)]) >> 1
     near = np.empty((H, W), np.uint8)
     for i in range(H):
         o = (i + 1) * step + 1
         for j in range(W):
             q = o + j
-            near[i, j] = np.uint8(255) * (rows[q - step] | rows[q] | rows[q + step])
+            near[i, j] = np.uint8(255) * (rows[_ix(q - step)] | rows[_ix(q)] | rows[_ix(q + step)])
     return e1, e2, pts[:k], near
 
 
@@ -1236,26 +1243,22 @@ def colour_mask_loop(img, box_mask, ratio):
     common inside the box (box_mask non-zero) than `ratio` times its share outside, plus 0.002;
     0 elsewhere and outside the box. Needs pixels both inside and outside the box."""
     H, W = box_mask.shape
-    h_in = np.zeros(512)
-    h_out = np.zeros(512)
-    code = np.empty((H, W), np.int32)
+    hist = np.zeros(1024)  # outside the box: colours 0-511; inside: 512-1023
+    code = np.empty((H, W), np.uint32)
     for y in range(H):
         for x in range(W):
-            k = (np.int32(img[y, x, 0]) >> 5) * 64 + (np.int32(img[y, x, 1]) >> 5) * 8 + (np.int32(img[y, x, 2]) >> 5)
+            k = (np.uint32(img[y, x, 0]) >> 5) * 64 + (np.uint32(img[y, x, 1]) >> 5) * 8 + (np.uint32(img[y, x, 2]) >> 5)
             code[y, x] = k
-            if box_mask[y, x]:
-                h_in[k] += 1.0
-            else:
-                h_out[k] += 1.0
+            hist[_ix(k + 512 * np.uint32(box_mask[y, x] != 0))] += 1.0
+    h_out, h_in = hist[:512], hist[512:]
     n_in, n_out = h_in.sum(), h_out.sum()
-    fg = np.zeros(512, np.bool_)
+    fg = np.zeros(512, np.uint8)
     for k in range(512):
         fg[k] = h_in[k] / n_in > ratio * (h_out[k] / n_out) + 0.002
-    out = np.zeros((H, W), np.uint8)
+    out = np.empty((H, W), np.uint8)
     for y in range(H):
         for x in range(W):
-            if box_mask[y, x] and fg[code[y, x]]:
-                out[y, x] = 255
+            out[y, x] = np.uint8(255) * (fg[_ix(code[y, x])] & np.uint8(box_mask[y, x] != 0))
     return out
 
 
@@ -1756,14 +1759,14 @@ def area_resize_loop(rows, ch, nw, nh):
     acc = np.empty(ch, np.float32)
     out = np.empty((nh, nw * ch), np.uint8)
     for r in range(nh):
-        src = rows[yi[r, 0]]
+        src = rows[_ix(yi[r, 0])]
         w0 = yw[r, 0]
         for i in range(n):
             row[i] = w0 * np.float32(src[i])
         for k in range(1, K):
             wk = yw[r, k]
             if wk != 0.0:
-                src = rows[yi[r, k]]
+                src = rows[_ix(yi[r, k])]
                 for i in range(n):
                     row[i] += wk * np.float32(src[i])
         if ch == 3:  # unrolled: independent sums
@@ -1772,9 +1775,9 @@ def area_resize_loop(rows, ch, nw, nh):
                 for m in range(L):
                     o = xi[j, m] * 3
                     wm = xw[j, m]
-                    a0 += wm * row[o]
-                    a1 += wm * row[o + 1]
-                    a2 += wm * row[o + 2]
+                    a0 += wm * row[_ix(o)]
+                    a1 += wm * row[_ix(o + 1)]
+                    a2 += wm * row[_ix(o + 2)]
                 out[r, 3 * j] = np.uint8(min(round(a0), 255.0))
                 out[r, 3 * j + 1] = np.uint8(min(round(a1), 255.0))
                 out[r, 3 * j + 2] = np.uint8(min(round(a2), 255.0))
@@ -1782,7 +1785,7 @@ def area_resize_loop(rows, ch, nw, nh):
             for j in range(nw):
                 a0 = np.float32(0.0)
                 for m in range(L):
-                    a0 += xw[j, m] * row[xi[j, m]]
+                    a0 += xw[j, m] * row[_ix(xi[j, m])]
                 out[r, j] = np.uint8(min(round(a0), 255.0))
         else:
             for j in range(nw):
