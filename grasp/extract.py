@@ -609,6 +609,7 @@ pipeline frames with the detector's boxes):
   detector ran in a loop on the other took 1.06-1.14 ms per detection, against 1.04-1.07 with the
   other core idle and 1.19-1.24 with inference between frames on the same core: splitting the
   stages over the two cores would buy about 10 % per detection, at a one-thread inference's latency.
+
 """
 
 from __future__ import annotations
@@ -671,6 +672,13 @@ def _to_u8(crop: np.ndarray) -> np.ndarray:
     return np.clip((f - lo) * (255.0 / (hi - lo)) + 0.5, 0, 255).astype(np.uint8)
 
 
+def _to_crop_px(q, sx: float, sy: float) -> np.ndarray:
+    """A work-crop point (x, y) in crop pixels (pixel centres map onto pixel centres); on Python floats,
+    the same numbers as the array arithmetic applied to the outline."""
+    x, y = np.asarray(q, np.float64).tolist()
+    return np.array([(x + 0.5) / sx - 0.5, (y + 0.5) / sy - 0.5])
+
+
 def _join(*notes: str | None) -> str | None:
     out = [n for n in notes if n]
     return "; ".join(out) if out else None
@@ -727,11 +735,10 @@ def extract_grasp_geometry(
             crop.caller_point_below = p.irregular_refiner_point_below
         fit = _shapes.FITTERS[shape.value](crop)
         if sx != 1.0 or sy != 1.0:
-            scale = np.array([sx, sy])
-            back = lambda q: (np.asarray(q, np.float64) + 0.5) / scale - 0.5  # noqa: E731
             inv = 1.0 / math.sqrt(sx * sy)
-            fit.point, fit.center = back(fit.point), back(fit.center)
-            fit.outline = None if fit.outline is None else back(fit.outline)
+            fit.point, fit.center = _to_crop_px(fit.point, sx, sy), _to_crop_px(fit.center, sx, sy)
+            if fit.outline is not None:
+                fit.outline = (np.asarray(fit.outline, np.float64) + 0.5) / np.array([sx, sy]) - 0.5
             fit.extent_closing *= inv
             fit.extent_across *= inv
     except _shapes.NoGrasp as e:

@@ -527,7 +527,7 @@ def closed_edge_contour(crop: Crop, simple: bool = False) -> np.ndarray | None:
     k = crop.params.ellipse_close_px
     edges = crop.edges
     if k > 1:
-        edges = cv2.morphologyEx(edges, cv2.MORPH_CLOSE, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (k, k)))
+        edges = cv2.morphologyEx(edges, cv2.MORPH_CLOSE, _ellipse_kernel(k))
     edges = cv2.bitwise_and(edges, crop.box_mask)
     c = _largest(_contours(edges, crop.params.min_fill_frac * _box_area(crop), simple))
     return None if c is None else c.reshape(-1, 2).astype(np.float64)
@@ -1058,7 +1058,8 @@ def fit_ellipse(crop: Crop) -> ShapeFit:
             s_paper = _ellipse_score(crop, e_paper)
             early = s_paper >= p.early_accept_score
     if p.use_fallbacks and not early:
-        per = np.pi * (crop.box[2] - crop.box[0] + crop.box[3] - crop.box[1]) / 2
+        x0, y0, x1, y1 = crop.box_floats
+        per = math.pi * (x1 - x0 + y1 - y0) / 2
         chains = _edge_chains(crop, int(0.2 * per), p.ellipse_max_chains)
         for ch in chains:
             cands.append((cvc.fit_ellipse(ch), "ellipse fitted to an edge chain"))

@@ -387,3 +387,15 @@ def test_rect_scores_kernel_equals_crop_score() -> None:
     assert np.array_equal(S._rect_scores(c, rects), want)
     args = (T, c._support_near, *c.sobel, c._cos_support, c.box, c.wall_allow, c.misfit_weight)
     assert np.allclose(K.rect_scores_np(C, *args), K.rect_scores_loop(C, *args), rtol=0, atol=1e-12)
+
+
+def test_work_crop_points_map_back_as_the_array_arithmetic_does() -> None:
+    """extract._to_crop_px (Python floats, for the grasp point and centre) gives the outline's numpy
+    arithmetic bit for bit."""
+    from edgegrasp.grasp.extract import _to_crop_px
+
+    rng = np.random.default_rng(5)
+    for _ in range(500):
+        q = rng.uniform(-2, 120, 2)
+        sx, sy = (float(v) for v in rng.uniform(0.3, 1.0, 2))
+        assert np.array_equal(_to_crop_px(q, sx, sy), (q + 0.5) / np.array([sx, sy]) - 0.5)
