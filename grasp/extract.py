@@ -610,6 +610,48 @@ pipeline frames with the detector's boxes):
   other core idle and 1.19-1.24 with inference between frames on the same core: splitting the
   stages over the two cores would buy about 10 % per detection, at a one-thread inference's latency.
 
+Time, session 27 (seed 5000; maps, fits and grasps identical: the 980 extractions in both kernel
+forms, 600 pipeline frames with the detector's boxes):
+
+- Where it went inside the pipeline (per-function self time over 200 fresh frames, polygons and
+  ellipses): the two Canny maps 84 us, cv2.findContours 30 us a call (2.3 a dish), the direct
+  ellipse fit 26 us a call (4.7 an ellipse dish), the area resize of big crops 108 us, the blur
+  61 us, the 3-channel Sobel 44 us, the colour mask 45 us.
+- Kept: `kernels.canny_pair`. It computes both Canny maps from one pass of magnitudes and
+  non-maximum suppression (OpenCV's fixed-point sectors and tie rules). It also returns the first
+  map's points (cv2.findNonZero's order) and the second map's 3 x 3 dilation (`_support_near` at
+  the default `support_px`). The maps equal cv2.Canny's on the 1,568 work crops of seed 5000 and
+  on 3,000 random ones. Past the threshold test its suppression is arithmetic, not branches:
+  51 against 55 us, where branch-free over every pixel took 67-128 us.
+- Kept: `kernels.nonzero_points` for the other cv2.findNonZero calls: 18.8 -> 10.6 us on the weak
+  maps.
+- Kept: `kernels.ellipse_direct`, cv2.fitEllipseDirect's arithmetic with the 3 x 3 eigenproblem
+  solved from its cubic. It gives the same float32 box on all 823 fits of the extractions and on
+  2,998 of 3,000 random sets (two differ in the last digit), at 13.9 -> 5.4 us a fit. Degenerate
+  sets go to OpenCV: nearly collinear points, and sets where OpenCV would shift the points at
+  random or divide by zero.
+- Kept: unsigned indices where a kernel computes its index (numba wraps signed ones around):
+  canny_pair 79 -> 68 us, colour_mask 33 -> 31 us, area_resize 60 -> 52 us.
+- Measured, not a cost to remove: the pipeline's penalty is the new frame, not the detector's use
+  of the core.
+  - The same frame four times over, with an inference before each: median detection 0.88 ms,
+    against 1.07-1.15 for each frame once. Repeated data finds the caches and the branch
+    predictors trained.
+  - The detector in its own process (one thread, pinned to the other core), grasps in this one:
+    98-100 frames/s against 62-65 for one pipeline, but the median detection was 1.08-1.10
+    against 1.06-1.15.
+  - Detector session options (no arena, no memory pattern, neither): extraction after inference
+    0.871-0.888 ms, all within noise.
+  - Garbage collection: 4 ms over 300 frames.
+- Tried, not kept:
+  - Reading the frame and depth once after inference: median detection 1.068 -> 1.038 ms, but
+    the grasp stage with the read cost the same (7.54 / 7.52 ms a frame).
+  - All of a frame's front ends before any fit: 7.79 / 7.81 ms a frame.
+  - A frame's detections grouped by shape: median 1.066 -> 1.041 and 1.172 -> 1.129 ms, frames
+    7.73 / 7.69 and 8.53 / 8.56 ms. It only moves the frame's first-detection penalty onto the
+    circles, so the median looks better with no time saved.
+  - A load per cache line of a big crop before its area resize: 1.020x.
+  - A numba Sobel fused with the strongest channel: bit-identical, 79 against 28 us.
 """
 
 from __future__ import annotations
