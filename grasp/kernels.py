@@ -1115,8 +1115,9 @@ def canny_pair_loop(dx, dy, lo1, hi1, lo2, hi2):
     """cv2.Canny(dx, dy, lo, hi, L2gradient=True) for two threshold pairs over the same int16
     gradients, sharing the magnitudes and the non-maximum suppression, which do not depend on the
     thresholds: OpenCV's algorithm (the 22.5 / 67.5 degree sectors in fixed point, the same ties and
-    zero magnitude past the border), then hysteresis per pair. Gradients up to 2^15 / 2 in magnitude
-    (Sobel-3 of 8-bit images reaches 1020). Returns the two HxW uint8 maps (255 on edges), the
+    zero magnitude past the border), then hysteresis per pair. Squared magnitudes are int32, as in
+    OpenCV: any int16 pair but both components near -32768 (Sobel-3 of 8-bit images reaches 1020
+    per axis). Returns the two HxW uint8 maps (255 on edges), the
     first map's edge pixels as (N, 2) float64 x, y in row-major order (cv2.findNonZero's), and the
     second map dilated by the 3 x 3 square (cv2.dilate's, 255 within one pixel of an edge)."""
     H, W = dx.shape
