@@ -1343,6 +1343,50 @@ def otsu_contrast_np(gray):
 otsu_contrast = _pick(otsu_contrast_np, otsu_contrast_loop)
 
 
+@_loop
+def otsu_mask_loop(gray, t, box_mask):
+    """The Otsu foreground of an HxW uint8 image inside the box (`Crop.otsu` before its opening):
+    pixels over t (cv2.threshold's THRESH_BINARY, floor(t) on 8-bit), the class flipped when it covers
+    more than half of the crop outside the box (box_mask zero), then cut to the box: box_mask's value
+    on the foreground, 0 elsewhere (cv2.bitwise_and). Returns (ok, mask); ok is False, with no mask
+    computed, when the box covers the whole crop (the caller then decides the polarity otherwise)."""
+    H, W = gray.shape
+    it = math.floor(t)
+    n_box = n_fg = n_fg_box = 0
+    for y in range(H):
+        for x in range(W):
+            fg = np.int64(gray[y, x] > it)
+            inb = np.int64(box_mask[y, x] != 0)
+            n_box += inb
+            n_fg += fg
+            n_fg_box += fg & inb
+    out = np.zeros((H, W), np.uint8)
+    n_out = H * W - n_box
+    if n_out <= 0:
+        return False, out
+    flip = (n_fg - n_fg_box) > 0.5 * n_out
+    for y in range(H):
+        for x in range(W):
+            fg = (gray[y, x] > it) != flip
+            out[y, x] = box_mask[y, x] if fg else 0
+    return True, out
+
+
+def otsu_mask_np(gray, t, box_mask):
+    """OpenCV form of `otsu_mask`."""
+    m = cv2.threshold(gray, t, 255, cv2.THRESH_BINARY)[1]
+    n_out = box_mask.size - cv2.countNonZero(box_mask)
+    if n_out <= 0:
+        return False, np.zeros(gray.shape, np.uint8)
+    # share of the margin outside the box that is foreground: (all fg - fg inside the box) / outside
+    if cv2.countNonZero(m) - cv2.countNonZero(cv2.bitwise_and(m, box_mask)) > 0.5 * n_out:
+        m = cv2.bitwise_not(m)
+    return True, cv2.bitwise_and(m, box_mask)
+
+
+otsu_mask = _pick(otsu_mask_np, otsu_mask_loop)
+
+
 # ---------------------------------------------------------------- square side snapping
 
 
@@ -1944,7 +1988,7 @@ NAMES = (
     "outline_support", "polylines_samples", "box_misfit", "outline_scores", "contour_scores", "circle_scores", "rect_scores", "points_in_box", "radial_peaks",
     "circle_candidates", "circle_refine",
     "ellipse_samples", "ellipse_scores", "ellipse_band", "ellipse_scale_hist", "scale_peaks", "second_moments", "ellipse_direct", "strongest_channel", "canny_pair", "nonzero_points",
-    "colour_mask", "otsu_contrast", "snap_sides", "segment_intersections", "centroid_maps",
+    "colour_mask", "otsu_contrast", "otsu_mask", "snap_sides", "segment_intersections", "centroid_maps",
     "area_resize", "near_surface",
 )  # fmt: skip
 """The kernels: each is `<name>_loop` when COMPILED, else `<name>_np` (tests and the bench swap them by name)."""

@@ -234,30 +234,21 @@ class Crop:
         return kernels.otsu_contrast(self.blurred)
 
     @cached_property
-    def otsu_raw(self) -> tuple[float, np.ndarray]:
-        t = self.otsu_split[0]  # OpenCV's Otsu threshold (kernels.otsu_contrast), not computed again
-        return t, cv2.threshold(self.blurred, t, 255, cv2.THRESH_BINARY)[1]
-
-    @cached_property
     def otsu(self) -> tuple[float, np.ndarray]:
         """Otsu threshold and the foreground mask (255 = dish) inside the box.
 
         Polarity: the class that covers less of the crop's margin outside the
         box is the dish. The mask is cut to the box (the dish lies inside it).
         """
-        t, m = self.otsu_raw
+        t = self.otsu_split[0]  # OpenCV's Otsu threshold (kernels.otsu_contrast), not computed again
         bm = self.box_mask
-        n_out = bm.size - cv2.countNonZero(bm)
-        if n_out > 0:
-            # share of the margin outside the box that is foreground: (all fg - fg inside the box) / outside
-            fg_out = cv2.countNonZero(m) - cv2.countNonZero(cv2.bitwise_and(m, bm))
-            flip = fg_out > 0.5 * n_out
-        else:
+        ok, m = kernels.otsu_mask(self.blurred, t, bm)  # threshold, polarity from the margin, cut to the box
+        if not ok:  # the box covers the whole crop: the polarity from the crop's outermost pixels
+            m = cv2.threshold(self.blurred, t, 255, cv2.THRESH_BINARY)[1]
             ring = np.concatenate([m[0], m[-1], m[:, 0], m[:, -1]])
-            flip = bool(ring.size and np.mean(ring > 0) > 0.5)
-        if flip:
-            m = cv2.bitwise_not(m)
-        m = cv2.bitwise_and(m, bm)
+            if ring.size and np.mean(ring > 0) > 0.5:
+                m = cv2.bitwise_not(m)
+            m = cv2.bitwise_and(m, bm)
         p = self.params.polygon_open_px
         if p > 1:
             m = cv2.morphologyEx(m, cv2.MORPH_OPEN, _ellipse_kernel(p))

@@ -484,6 +484,36 @@ def test_otsu_contrast_loop_takes_opencvs_threshold() -> None:
         assert c == pytest.approx(K.otsu_contrast_np(g)[1], abs=1e-9)
 
 
+@pytest.mark.parametrize("form", FORMS)
+def test_otsu_mask_is_the_dish_class_cut_to_the_box(form: str) -> None:
+    """A bright dish on a dark table and a dark dish on a bright one: the dish's class either way,
+    0 outside the box; a box over the whole crop leaves the polarity to the caller."""
+    box = np.zeros((40, 50), np.uint8)
+    box[5:35, 8:42] = 255
+    for dish, table in ((200, 40), (40, 200)):
+        g = np.full((40, 50), table, np.uint8)
+        cv2.circle(g, (25, 20), 12, dish, -1)
+        ok, m = _k("otsu_mask", form)(g, 120.0, box)
+        want = np.zeros_like(g)
+        want[(g == dish) & (box > 0)] = 255
+        assert ok and np.array_equal(m, want)
+    assert not _k("otsu_mask", form)(g, 120.0, np.full_like(box, 255))[0]
+
+
+def test_otsu_mask_forms_agree_on_random_crops() -> None:
+    """Random levels and boxes, thresholds between levels too (8-bit thresholds floor them)."""
+    rng = np.random.default_rng(9)
+    for _ in range(200):
+        h, w = (int(v) for v in rng.integers(3, 60, 2))
+        g = rng.integers(0, 256, (h, w)).astype(np.uint8)
+        box = np.zeros((h, w), np.uint8)
+        x0, y0 = int(rng.integers(0, w)), int(rng.integers(0, h))
+        box[y0 : y0 + int(rng.integers(1, h + 1)), x0 : x0 + int(rng.integers(1, w + 1))] = 255
+        t = float(rng.integers(0, 255)) + float(rng.choice([0.0, 0.5, 0.9]))
+        a, b = K.otsu_mask_np(g, t, box), K.otsu_mask_loop(g, t, box)
+        assert a[0] == b[0] and (not a[0] or np.array_equal(a[1], b[1]))
+
+
 def _square_edges(rng, noise: int = 60):
     """Edge pixels of an axis-aligned 40 x 30 rectangle [10, 50] x [20, 50] with an inner rim 6 px in,
     plus scattered noise."""

@@ -399,3 +399,26 @@ def test_work_crop_points_map_back_as_the_array_arithmetic_does() -> None:
         q = rng.uniform(-2, 120, 2)
         sx, sy = (float(v) for v in rng.uniform(0.3, 1.0, 2))
         assert np.array_equal(_to_crop_px(q, sx, sy), (q + 0.5) / np.array([sx, sy]) - 0.5)
+
+
+@pytest.mark.parametrize("whole", [False, True])
+def test_otsu_mask_is_the_opencv_steps(whole: bool) -> None:
+    """Crop.otsu's mask (kernels.otsu_mask; with a box over the whole crop, the polarity from the
+    crop's outermost pixels) equals threshold, polarity, cut and opening done with OpenCV."""
+    c0 = _crop(4)
+    h, w = c0.hw
+    box = np.array([-1.0, -1.0, w, h]) if whole else c0.box
+    c = S.Crop(gray=None, box=box, color=c0.color)
+    t = c.otsu_split[0]
+    m = cv2.threshold(c.blurred, t, 255, cv2.THRESH_BINARY)[1]
+    bm = c.box_mask
+    if whole:
+        assert bm.all()
+        ring = np.concatenate([m[0], m[-1], m[:, 0], m[:, -1]])
+        flip = np.mean(ring > 0) > 0.5
+    else:
+        flip = cv2.countNonZero(m) - cv2.countNonZero(cv2.bitwise_and(m, bm)) > 0.5 * (bm.size - cv2.countNonZero(bm))
+    if flip:
+        m = cv2.bitwise_not(m)
+    want = cv2.morphologyEx(cv2.bitwise_and(m, bm), cv2.MORPH_OPEN, S._ellipse_kernel(c.params.polygon_open_px))
+    assert c.otsu[0] == t and np.array_equal(c.otsu[1], want)
