@@ -632,6 +632,14 @@ forms, 600 pipeline frames with the detector's boxes):
   random or divide by zero.
 - Kept: unsigned indices where a kernel computes its index (numba wraps signed ones around):
   canny_pair 79 -> 68 us, colour_mask 33 -> 31 us, area_resize 60 -> 52 us.
+- Kept: `kernels.otsu_mask`, the Otsu mask's threshold, polarity and cut to the box in two passes,
+  where Crop.otsu made six to seven OpenCV calls. Same masks on 2,352 cases of seed 5000's crops;
+  6.3 -> 4.0 us warm; inside the pipeline against the commit before, the median detection took
+  0.985x and frames 0.995x.
+- All of these together against the session's start (`scripts/ab_grasp_code.py --repeat 5`): all
+  shapes 0.882x, circles 0.885x, ellipses 0.837x, polygons 0.957x, squares 0.914x, irregular
+  0.961x. Inside the pipeline (`--pipeline`): the median detection 1.133 -> 1.012 ms (0.893x),
+  frames 0.976x.
 - Measured, not a cost to remove: the pipeline's penalty is the new frame, not the detector's use
   of the core.
   - The same frame four times over, with an inference before each: median detection 0.88 ms,
@@ -652,6 +660,10 @@ forms, 600 pipeline frames with the detector's boxes):
     circles, so the median looks better with no time saved.
   - A load per cache line of a big crop before its area resize: 1.020x.
   - A numba Sobel fused with the strongest channel: bit-identical, 79 against 28 us.
+  - Otsu's histogram straight from the colour crop, skipping the gray image for circles and
+    ellipses. OpenCV's BGR2GRAY is (3735 B + 19235 G + 9798 R + 2^14) >> 15 on all 2^24
+    colours, so the numbers were the same, but it was no faster: circles 0.973x, ellipses 1.011x;
+    in the pipeline the median detection took 1.010x.
 """
 
 from __future__ import annotations
