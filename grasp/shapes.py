@@ -136,6 +136,15 @@ def _disc_kernel(radius: float) -> np.ndarray:
     return _KERNELS[key]
 
 
+def _disc_is_square3(radius: float) -> bool:
+    """Whether `_disc_kernel(radius)` is the whole 3 x 3 square (what kernels.canny_pair dilates by)."""
+    key = ("d3", radius)
+    if key not in _KERNELS:
+        k = _disc_kernel(radius)
+        _KERNELS[key] = k.shape == (3, 3) and bool(k.all())
+    return _KERNELS[key]
+
+
 _COS_OF_DEG: dict[float, float] = {}  # Crop._cos_support's cosines, by angle
 
 
@@ -306,28 +315,29 @@ class Crop:
         return kernels.strongest_channel(cv2.Sobel(src, cv2.CV_16S, 1, 0, ksize=3), cv2.Sobel(src, cv2.CV_16S, 0, 1, ksize=3))
 
     @cached_property
+    def _canny_pair(self) -> "tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None":
+        """Every fitter scores on the support map as well as the edges: both Canny maps, the edge
+        points and the support map's 3 x 3 dilation from one kernel call (kernels.canny_pair); None
+        when the two maps are one (`support_canny_scale` 1)."""
+        k = self.params.support_canny_scale
+        if k == 1.0:
+            return None
+        lo, hi = self.canny_thresholds
+        return kernels.canny_pair(*self.sobel, lo, hi, lo * k, hi * k)
+
+    @cached_property
     def edges(self) -> np.ndarray:
         """Canny (L2 gradient) at `canny_thresholds` on the `sobel` gradients."""
-        k = self.params.support_canny_scale
+        if self._canny_pair is not None:
+            return self._canny_pair[0]
         lo, hi = self.canny_thresholds
-        if k == 1.0:
-            return cv2.Canny(*self.sobel, lo, hi, L2gradient=True)
-        # Every fitter scores on the support map too: both maps, the edge points and the support map's
-        # 3 x 3 dilation (`_support_near` at the default `support_px`) in one pass
-        d = self.__dict__
-        d["edges"], d["support_edges"], d["edge_points"], near3 = kernels.canny_pair(*self.sobel, lo, hi, lo * k, hi * k)
-        r = self.params.support_px
-        if math.floor(r) == 1 and r * r + 1e-9 >= 2.0:  # _disc_kernel(r) is the whole 3 x 3 square
-            d["_support_near"] = near3
-        return d["edges"]
+        return cv2.Canny(*self.sobel, lo, hi, L2gradient=True)
 
     @cached_property
     def edge_points(self) -> np.ndarray:
         """(N, 2) float64 x, y of the `edges` pixels, row by row."""
-        if "edges" not in self.__dict__:
-            self.edges  # noqa: B018 - with the support map, also gives the points
-            if "edge_points" in self.__dict__:
-                return self.__dict__["edge_points"]
+        if self._canny_pair is not None:
+            return self._canny_pair[2]
         return kernels.nonzero_points(self.edges)
 
     @cached_property
@@ -344,10 +354,7 @@ class Crop:
     def support_edges(self) -> np.ndarray:
         """Canny at `support_canny_scale` times the thresholds: the edge map candidates are scored on
         (weak outline edges count; texture edges that do not run along an outline do not, see support)."""
-        if self.params.support_canny_scale == 1.0:
-            return self.edges
-        self.edges  # noqa: B018 - computes both maps
-        return self.__dict__["support_edges"]
+        return self.edges if self._canny_pair is None else self._canny_pair[1]
 
     @cached_property
     def wall_allow(self) -> np.ndarray:
@@ -374,12 +381,10 @@ class Crop:
     @cached_property
     def _support_near(self) -> np.ndarray:
         """Non-zero within `support_px` of a support edge (a dilation by the disc of that radius)."""
-        if self.params.support_canny_scale != 1.0:
-            self.edges  # noqa: B018 - gives the 3 x 3 dilation with the maps
-            near = self.__dict__.get("_support_near")
-            if near is not None:
-                return near
-        return cv2.dilate(self.support_edges, _disc_kernel(self.params.support_px))
+        r = self.params.support_px
+        if self._canny_pair is not None and _disc_is_square3(r):  # the kernel's dilation
+            return self._canny_pair[3]
+        return cv2.dilate(self.support_edges, _disc_kernel(r))
 
     @cached_property
     def _cos_support(self) -> float:
