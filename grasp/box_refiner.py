@@ -160,9 +160,22 @@ class BoxRefiner(crop_net.CropNet):
         """(k, 6) grid answers (-1 .. 1, the box's corners sorted) to `maps` (`network_input`) under
         each of the k symmetry `elements` (0..7, `SYMMETRIES`), each turned back into the frame of
         `maps`; in one run of the network."""
-        batch = maps[None] if elements == (0,) else np.stack([transform_maps(maps, g) for g in elements])
-        extra = {"class": np.repeat(self.class_input(class_name), len(elements), 0)} if self.classes else None
-        return np.stack([untransform_output(o, g) for o, g in zip(self.run(batch, extra), elements)])
+        return self.answers_many([(maps, class_name, elements)])[0]
+
+    def answers_many(self, crops: "list[tuple[np.ndarray, str | None, tuple[int, ...]]]") -> list[np.ndarray]:
+        """`answers` for several crops (maps, class name, elements) in one run of the network, whose
+        answers for a crop are the same numbers in a batch as alone (onnxruntime's CPU provider;
+        checked in the tests)."""
+        batch = np.stack([maps if g == 0 else transform_maps(maps, g) for maps, _, elements in crops for g in elements])
+        extra = None
+        if self.classes:
+            extra = {"class": np.concatenate([np.repeat(self.class_input(name), len(elements), 0) for _, name, elements in crops])}
+        out = self.run(batch, extra)
+        got, k = [], 0
+        for _, _, elements in crops:
+            got.append(np.stack([untransform_output(o, g) for o, g in zip(out[k:k + len(elements)], elements)]))
+            k += len(elements)
+        return got
 
     def refine(self, region: np.ndarray, reg: tuple[int, int, int, int], class_name: str | None = None,
                symmetries: int = 1) -> tuple[np.ndarray, np.ndarray]:

@@ -749,6 +749,13 @@ def extract_grasp_geometry(
     class_name: str | None = None,
 ) -> tuple[Grasp, GraspGeometry | None]:
     """As `extract_grasp`, also returning the fitted dish geometry (None when the grasp failed)."""
+    return _extract(image, box_xyxy, shape, depth, camera, cam_to_robot, params, class_name, None)
+
+
+def _extract(image, box_xyxy, shape, depth, camera, cam_to_robot, params, class_name,
+             first_pass: "_RefinerPass | None") -> tuple[Grasp, GraspGeometry | None]:
+    """`extract_grasp_geometry`, with the box refiner's first pass over this box when the frame's
+    batch already ran it (`_RefinerBatch`)."""
     shape = ShapeType.parse(shape)
     p = params or _DEFAULT_PARAMS
     if camera is not None and not isinstance(camera, CameraIntrinsics):
@@ -760,25 +767,16 @@ def extract_grasp_geometry(
             return Grasp.failed(shape, f"invalid image of shape {img.shape}"), None
         H, W = img.shape[:2]
         box = np.asarray(box_xyxy, dtype=np.float64).reshape(-1)
-        if box.size != 4:
-            return Grasp.failed(shape, "invalid box (not four finite numbers)"), None
+        problem = _box_problem(box, H, W, p)
+        if problem:
+            return Grasp.failed(shape, problem), None
         x1, y1, x2, y2 = box.tolist()
-        if not (math.isfinite(x1) and math.isfinite(y1) and math.isfinite(x2) and math.isfinite(y2)):
-            return Grasp.failed(shape, "invalid box (not four finite numbers)"), None
-        if x2 <= x1 or y2 <= y1:
-            return Grasp.failed(shape, "degenerate box"), None
-        if x2 <= 0 or y2 <= 0 or x1 >= W - 1 or y1 >= H - 1:
-            return Grasp.failed(shape, "box outside the image"), None
         m = p.border_margin_px
-        if p.reject_cut_off and touches_border((x1, y1, x2, y2), (H, W), m):
-            return Grasp.failed(shape, CUT_OFF_REASON), None
         bx1, by1, bx2, by2 = max(x1, 0.0), max(y1, 0.0), min(x2, W - 1.0), min(y2, H - 1.0)
-        if min(bx2 - bx1, by2 - by1) < p.min_box_px:
-            return Grasp.failed(shape, "box too small"), None
         refiner = box_refiner.setting(p, shape.value)
         refined_point = None
         if refiner:
-            (x1, y1, x2, y2), refined_point = _refined_box(img, box, refiner, shape.value, p, class_name)
+            (x1, y1, x2, y2), refined_point = _refined_box(img, box, refiner, shape.value, p, class_name, first_pass)
             if p.reject_cut_off and touches_border((x1, y1, x2, y2), (H, W), m):
                 return Grasp.failed(shape, CUT_OFF_REASON), None
             bx1, by1, bx2, by2 = max(x1, 0.0), max(y1, 0.0), min(x2, W - 1.0), min(y2, H - 1.0)
@@ -839,6 +837,25 @@ def extract_grasp_geometry(
     return g, geom
 
 
+def _box_problem(box: np.ndarray, H: int, W: int, p: GraspParams) -> str | None:
+    """Why a detection's box (float64, the caller's convention) gets no grasp before any fitting, or
+    None."""
+    if box.size != 4:
+        return "invalid box (not four finite numbers)"
+    x1, y1, x2, y2 = box.tolist()
+    if not (math.isfinite(x1) and math.isfinite(y1) and math.isfinite(x2) and math.isfinite(y2)):
+        return "invalid box (not four finite numbers)"
+    if x2 <= x1 or y2 <= y1:
+        return "degenerate box"
+    if x2 <= 0 or y2 <= 0 or x1 >= W - 1 or y1 >= H - 1:
+        return "box outside the image"
+    if p.reject_cut_off and touches_border((x1, y1, x2, y2), (H, W), p.border_margin_px):
+        return CUT_OFF_REASON
+    if min(min(x2, W - 1.0) - max(x1, 0.0), min(y2, H - 1.0) - max(y1, 0.0)) < p.min_box_px:
+        return "box too small"
+    return None
+
+
 def touches_border(box: Sequence[float], hw: tuple[int, int], margin: float) -> bool:
     """Whether a box (the caller's convention) comes within `margin` px of the image's outermost pixel
     centres: the cut-off test (`GraspParams.border_margin_px`)."""
@@ -846,29 +863,112 @@ def touches_border(box: Sequence[float], hw: tuple[int, int], margin: float) -> 
     return bool(box[0] <= margin or box[1] <= margin or box[2] >= W - 1 - margin or box[3] >= H - 1 - margin)
 
 
+@dataclass
+class _RefinerPass:
+    """One run of a box refiner over a box: its box (pixel edges) and centroid (pixel centres), the
+    input region, the input maps and the answers (one row per symmetry element)."""
+
+    box: np.ndarray
+    centroid: np.ndarray
+    region: tuple[int, int, int, int]
+    maps: np.ndarray
+    answers: np.ndarray
+
+
+def _refiner_input(img: np.ndarray, b: np.ndarray) -> tuple[tuple[int, int, int, int], np.ndarray]:
+    """The input region and maps of a box refiner for a pixel-edge box `b` in the image."""
+    reg = box_refiner.input_region(b, img.shape[:2])
+    return reg, box_refiner.network_input(_to_u8(img[reg[1]:reg[3], reg[0]:reg[2]]), reg)
+
+
+def _refiner_pass(reg, maps, answers: np.ndarray) -> _RefinerPass:
+    return _RefinerPass(*box_refiner.to_image(answers.mean(0), reg), reg, maps, answers)
+
+
+def _refiner_symmetries(shape: str, p: GraspParams) -> "tuple[int, ...]":
+    return box_refiner.symmetry_elements(p.irregular_refiner_symmetries if shape == "irregular" else 1)
+
+
+class _RefinerBatch:
+    """A frame's box refiner first passes, one network run per refiner over all its boxes (the inputs
+    made, the runs and their answers turned into `_RefinerPass`es), when the first detection asks.
+    Why: inside the pipeline a run of a crop network costs 2-2.5x its warm time (its weights and code
+    come back from memory), and a batch pays that once per frame. Keeps the time it took (ms) and
+    which detection asked first."""
+
+    def __init__(self, img, boxes, kinds, names, p: GraspParams) -> None:
+        self._args = (img, boxes, kinds, names, p)
+        self.ran: "dict[int, _RefinerPass]" = {}
+        self.asked_by: int | None = None
+        self.spent_ms = 0.0
+
+    def get(self, i: int) -> "_RefinerPass | None":
+        """Detection i's first pass; None where the batch left its box out (its extraction then runs
+        the pass itself) or where it has no refiner."""
+        if self.asked_by is None and box_refiner.setting(self._args[4], self._args[2][i].value):
+            self.asked_by = i
+            t0 = time.perf_counter()
+            try:
+                self.ran = _refiner_first_passes(*self._args)
+            finally:
+                self.spent_ms = (time.perf_counter() - t0) * 1e3
+        return self.ran.get(i)
+
+
+def _refiner_first_passes(img: np.ndarray, boxes: np.ndarray, shapes: "list[ShapeType]",
+                          class_names: "list[str | None]", p: GraspParams) -> "dict[int, _RefinerPass]":
+    """The box refiners' first passes over a frame's boxes (the caller's convention), by detection
+    index, one network run per refiner. Boxes refused before the refiner are left out, and so is a
+    box whose input fails here, or a batch whose run fails (non-finite answers): their extractions
+    run the pass themselves and meet the error there, as alone."""
+    half = 0.0 if p.box_pixel_edges else 0.5
+    H, W = img.shape[:2]
+    groups: dict[str, list] = {}
+    for i, (box, shape, name) in enumerate(zip(boxes, shapes, class_names)):
+        box = np.asarray(box, np.float64).reshape(-1)
+        if not box_refiner.setting(p, shape.value) or _box_problem(box, H, W, p):
+            continue
+        try:
+            reg, maps = _refiner_input(img, box + half)
+        except (ValueError, OverflowError, cv2.error):
+            continue
+        groups.setdefault(shape.value, []).append((i, reg, maps, name if p.box_refiner_class else None))
+    out: dict[int, _RefinerPass] = {}
+    for shape, items in groups.items():
+        net = box_refiner.load(box_refiner.setting(p, shape), shape)
+        elements = _refiner_symmetries(shape, p)
+        try:
+            got = net.answers_many([(maps, name, elements) for _, _, maps, name in items])
+        except ValueError:
+            continue
+        for (i, reg, maps, _), answers in zip(items, got):
+            out[i] = _refiner_pass(reg, maps, answers)
+    return out
+
+
 def _refined_box(img: np.ndarray, box: np.ndarray, model: str, shape: str, p: GraspParams,
-                 class_name: str | None) -> "tuple[list[float], Callable[[], np.ndarray] | None]":
+                 class_name: str | None, first_pass: "_RefinerPass | None" = None,
+                 ) -> "tuple[list[float], Callable[[], np.ndarray] | None]":
     """The box refiner's box in the caller's convention (the refiner works on pixel edges), and a
     function that gives its centroid (pixel centres) averaged over `irregular_refiner_point_symmetries`
     (run only when the centroid becomes the grasp point); the given box and None when the refined one
     is too far from it (`box_refiner_min_iou`), or when the given box is near the image border and the
     refined one does not reach it (`box_refiner_border_px`). An irregular box that the first pass moved
-    far is refined again from the answer (`irregular_second_pass_cells`)."""
+    far is refined again from the answer (`irregular_second_pass_cells`). `first_pass`: the first pass
+    over this box, already run (the frame's `_RefinerBatch`)."""
     half = 0.0 if p.box_pixel_edges else 0.5
     given = box + half
     H, W = img.shape[:2]
     name = class_name if p.box_refiner_class else None
     net = box_refiner.load(model, shape)
-    elements = box_refiner.symmetry_elements(p.irregular_refiner_symmetries if shape == "irregular" else 1)
+    elements = _refiner_symmetries(shape, p)
 
-    def run(b: np.ndarray) -> tuple:
-        reg = box_refiner.input_region(b, (H, W))
-        maps = box_refiner.network_input(_to_u8(img[reg[1]:reg[3], reg[0]:reg[2]]), reg)
-        answers = net.answers(maps, name, elements)
-        return (*box_refiner.to_image(answers.mean(0), reg), reg, maps, answers)
+    def run(b: np.ndarray) -> _RefinerPass:
+        reg, maps = _refiner_input(img, b)
+        return _refiner_pass(reg, maps, net.answers(maps, name, elements))
 
-    first = run(given)
-    b, reg = first[0], first[2]
+    first = first_pass if first_pass is not None else run(given)
+    b, reg = first.box, first.region
     cells = p.irregular_second_pass_cells
     if shape == "irregular" and cells >= 0:
         cell = np.array([reg[2] - reg[0], reg[3] - reg[1]] * 2) / box_refiner.GRID_CELLS
@@ -876,9 +976,9 @@ def _refined_box(img: np.ndarray, box: np.ndarray, model: str, shape: str, p: Gr
             # A box that far off may have left part of the dish outside the first input region (a
             # chopstick pair's box that snapped to the bowl under it); the region around the answer holds it.
             second = run(b)
-            if box_iou(second[0], given)[0, 0] >= p.box_refiner_min_iou:  # else the first answer stands
+            if box_iou(second.box, given)[0, 0] >= p.box_refiner_min_iou:  # else the first answer stands
                 first = second
-    b, _, reg, maps, answers = first
+    b, reg, maps, answers = first.box, first.region, first.maps, first.answers
     if box_iou(b, given)[0, 0] < p.box_refiner_min_iou:
         return box.tolist(), None
     if min(given[0], given[1], W - given[2], H - given[3]) <= p.box_refiner_border_px:
@@ -1059,18 +1159,35 @@ def extract_grasps_geometry(
     times_ms: list[float] | None = None,
 ) -> tuple[list[Grasp], list[GraspGeometry | None]]:
     """As `extract_grasps`, also returning each detection's `GraspGeometry` (for `plan_picks`).
-    times_ms: a list that gets each detection's extraction time (ms) appended, in order."""
-    grasps, geoms = [], []
-    for i in range(len(detections)):
+
+    The box refiners' first passes over the frame's boxes run as one batch per refiner
+    (`_RefinerBatch`), when the first detection that needs one asks; the grasps are the same as
+    one `extract_grasp_geometry` per detection. times_ms: a list that gets each detection's
+    extraction time (ms) appended, in order; the batch's time is shared out evenly over the boxes
+    it ran for."""
+    p = params or _DEFAULT_PARAMS
+    n = len(detections)
+    kinds = [_shape_for(shapes, int(detections.class_id[i])) for i in range(n)]
+    names = [detections.class_name(i) for i in range(n)]
+    img = np.asarray(image)
+    batch = None
+    if img.ndim in (2, 3) and img.size and any(box_refiner.setting(p, k.value) for k in kinds):
+        batch = _RefinerBatch(img, detections.xyxy, kinds, names, p)
+    grasps, geoms, spent = [], [], []
+    for i in range(n):
         t0 = time.perf_counter()
-        g, geo = extract_grasp_geometry(
-            image, detections.xyxy[i], _shape_for(shapes, int(detections.class_id[i])), depth, camera, cam_to_robot,
-            params, detections.class_name(i),
-        )
-        if times_ms is not None:
-            times_ms.append((time.perf_counter() - t0) * 1e3)
+        first = batch.get(i) if batch is not None else None
+        g, geo = _extract(image, detections.xyxy[i], kinds[i], depth, camera, cam_to_robot, params, names[i], first)
+        spent.append((time.perf_counter() - t0) * 1e3)
         grasps.append(g)
         geoms.append(geo)
+    if times_ms is not None:
+        if batch is not None and batch.ran:
+            # the batch ran inside the first asking detection's time: each box it ran for gets its share instead
+            spent[batch.asked_by] -= batch.spent_ms
+            for i in batch.ran:
+                spent[i] += batch.spent_ms / len(batch.ran)
+        times_ms.extend(spent)
     return grasps, geoms
 
 

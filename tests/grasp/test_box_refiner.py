@@ -524,3 +524,58 @@ def test_one_pair_iou_equals_the_array_path() -> None:
         assert box_iou(a, b)[0, 0] == box_iou(np.stack([a, a]), b)[0, 0]
     assert box_iou(np.array([0.0, 0, 10, 10]), np.array([20.0, 20, 30, 30]))[0, 0] == 0.0
     assert box_iou(np.array([0.0, 0, 10, 10]), np.array([0.0, 0, 10, 10]))[0, 0] == 1.0
+
+
+@pytest.mark.parametrize("shape", ["irregular", "square"])
+def test_a_batch_answers_each_crop_as_it_would_alone(shape: str, dishes, squares) -> None:
+    # the frame's first passes run as one batch (extract_grasps_geometry): onnxruntime must give a crop
+    # the same numbers in a batch as alone, with each crop's own class and symmetry elements
+    net = br.load("shipped", shape)
+    names = IRREGULAR if shape == "irregular" else SQUARE
+    crops = []
+    for k, (img, tb, _, name) in enumerate((dishes if shape == "irregular" else squares)[:5]):
+        reg = br.input_region(tb, img.shape[:2])
+        maps = br.network_input(img[reg[1]:reg[3], reg[0]:reg[2]], reg)
+        crops.append((maps, [name, None, names[(k + 1) % len(names)]][k % 3], (0,) if k % 2 else (0, 3, 5)))
+    together = net.answers_many(crops)
+    for (maps, name, elements), got in zip(crops, together):
+        alone = net.answers(maps, name, elements)
+        assert got.shape == (len(elements), 6) and np.array_equal(got, alone)
+
+
+def test_a_frame_gets_the_grasps_of_its_detections_one_by_one(dishes, squares) -> None:
+    # extract_grasps_geometry batches the refiners' first passes over the frame's boxes; the grasps
+    # must be those of one extract_grasp_geometry per box, including boxes refused before the refiner
+    # (cut off, too small) and a box that no refiner sees (a circle)
+    from edgegrasp.grasp import extract as ex
+    from edgegrasp.grasp import extract_grasp_geometry, extract_grasps_geometry
+    from edgegrasp.results import Detections
+
+    img = dishes[0][0]
+    sq_img, sq_box = squares[0][0], squares[0][1]
+    frame = img.copy()
+    h = int(sq_box[3] - sq_box[1]) + 4
+    w = int(sq_box[2] - sq_box[0]) + 4
+    y0, x0 = int(sq_box[1]) - 2, int(sq_box[0]) - 2
+    frame[300:300 + h, 8:8 + w] = sq_img[y0:y0 + h, x0:x0 + w]  # a square dish pasted into the frame
+    xyxy = [dishes[0][1], np.array([10.0, 302.0, 6.0 + w, 298.0 + h]), np.array([0.0, 0.0, 60.0, 50.0]),
+            np.array([200.0, 200.0, 203.0, 203.0]), np.array([150.0, 150.0, 260.0, 260.0])]
+    kinds = ["irregular", "square", "square", "irregular", "circle"]
+    names = ["leaf-dish", "square-bowl", "square-plate", "spoon", "round-plate"]
+    dets = Detections(np.array(xyxy, np.float32), np.full(5, 0.9, np.float32), np.arange(5), names)
+    runs = []
+    orig = ex._refiner_first_passes
+    ex._refiner_first_passes = lambda *a: runs.append(len(a[1])) or orig(*a)
+    try:
+        times: list[float] = []
+        grasps, geoms = extract_grasps_geometry(frame, dets, kinds, times_ms=times)
+    finally:
+        ex._refiner_first_passes = orig
+    assert runs == [5] and len(times) == 5 and all(t >= 0 for t in times)
+    for i in range(5):
+        g, geo = extract_grasp_geometry(frame, dets.xyxy[i], kinds[i], class_name=names[i])
+        assert repr(grasps[i]) == repr(g) and repr(geoms[i]) == repr(geo)
+    assert grasps[0].ok and grasps[1].ok
+    assert grasps[2].reason == CUT_OFF_REASON and grasps[3].reason == "box too small"
+    passes = orig(frame, dets.xyxy, [ex.ShapeType.parse(k) for k in kinds], names, GraspParams())
+    assert sorted(passes) == [0, 1]  # the refused boxes and the circle get no pass
