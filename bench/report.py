@@ -672,15 +672,18 @@ def _sections(results, rows, main, platforms, ref_platform, ablation, rob, plots
 
         ts = thr["settings"]
         secs.append(Section("Pipeline throughput", [Table(
-            ["Model", f"1 pipeline x {ts['threads']} threads FPS", "frame ms",
-             f"{ts['streams']} x {ts['threads_per_stream']}-thread pipelines FPS", "frame ms", "Speed-up"],
+            ["Model", f"1 pipeline x {ts['threads']} threads FPS", "frame ms", "staged FPS", "latency ms",
+             f"{ts['streams']} x {ts['threads_per_stream']}-thread pipelines FPS", "latency ms", "Speed-ups"],
             throughput_table(thr),
             caption=(f"Whole pipeline (preprocess, inference, NMS, grasps, pick plan) on frames that queue up: one "
-                     f"pipeline using every thread against {ts['streams']} pipelines side by side "
-                     f"(StreamPipeline, {ts.get('workers', 'threads')}, `predict --streams`), results in order. Median of {ts['blocks']} blocks of "
-                     f"{ts['frames_per_block']} frames, the two kinds alternating. Frame ms: each frame's own "
-                     "pipeline time, the latency a frame sees."),
-            id="table-throughput", align=["l"] + ["r"] * 5)], id="throughput"))
+                     f"pipeline using every thread; one stream in two stages (StagedPipeline, `predict --staged`: "
+                     f"detection on one thread in a worker process, grasps in this one); {ts['streams']} pipelines "
+                     f"side by side (StreamPipeline, {ts.get('workers', 'threads')}, `predict --streams`). Results "
+                     f"in order. Median of {ts['blocks']} blocks of {ts['frames_per_block']} frames, the kinds "
+                     "taking turns. Frame ms: one pipeline's time per frame, the latency a frame sees; latency ms: "
+                     "from handing a frame over to its result, with the frames in flight ahead of it. Speed-ups: "
+                     "staged / streams FPS over one pipeline's."),
+            id="table-throughput", align=["l"] + ["r"] * 7)], id="throughput"))
     secs.append(Section("Accuracy against size and speed (Fig. 7)", [
         Figure("plots/map_vs_params.png", plots["map_vs_params.png"], "mAP@0.5 against parameters"),
         Figure("plots/map_vs_gflops.png", plots["map_vs_gflops.png"], "mAP@0.5 against GFLOPs"),
@@ -809,9 +812,11 @@ def _csv(rows: Sequence[Row], rob: dict | None, throughput: dict | None = None) 
         by_label = {r.label: r for r in rows}
         for t in throughput["results"]:
             r = by_label.get(t["model"])
-            for kind in ("sequential", "streams"):
-                for k in ("fps", "frame_ms_p50"):
-                    put("throughput", r, kind, k, t[kind][k])
+            for kind in ("sequential", "staged", "streams"):
+                for k in ("fps", "frame_ms_p50", "latency_ms_p50"):
+                    if k in t[kind]:
+                        put("throughput", r, kind, k, t[kind][k])
+            put("throughput", r, "staged", "speedup", t["staged_speedup"])
             put("throughput", r, "streams", "speedup", t["speedup"])
     return buf.getvalue()
 

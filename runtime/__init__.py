@@ -10,10 +10,14 @@ Detector(model_path, threads=None, providers=None, conf=0.25, iou=0.45, max_det=
     .last_timing, Detector.from_preset(path, "paper") (conf 0.5, IoU 0.3).
 GraspPipeline(detector, camera=None, cam_to_robot=None, grasp_params=None, gripper=None)
     .run(color, depth=None) -> FrameResult (.detections, .grasps, .pick_order,
-    .picks, .timings, .to_json()).
+    .picks, .timings, .to_json()); .finish(color, depth, detections) for detections made
+    elsewhere (a GraspPipeline built from a ModelInfo has only this grasp stage).
 StreamPipeline(model_path, streams=2, threads_per_stream=None, workers="processes", **pipeline_options)
     .map(frames) -> FrameResults in input order, N single-thread pipelines side by side in
     worker processes (or threads) (throughput on small CPUs; edgegrasp.runtime.streams).
+StagedPipeline(model_path, detector_threads=1, **pipeline_options)
+    .map(frames) -> FrameResults in input order, one stream in two stages on two cores: detection
+    in a worker process, grasps here on each frame while the worker detects the next.
 read_model_info(path) -> ModelInfo; ModelLoadError / ModelMetadataError.
 letterbox(image, imgsz, pad_value=114) -> (chw float32, LetterboxTransform); to_rgb(image, color).
 batched_nms / postprocess / vote_boxes (numpy, class-aware NMS, then box voting: each kept box
@@ -47,7 +51,7 @@ from edgegrasp.runtime.sources import (
     read_depth,
     read_image,
 )
-from edgegrasp.runtime.streams import FrameError, StreamPipeline
+from edgegrasp.runtime.streams import FrameError, StagedPipeline, StreamPipeline
 
 __all__ = [
     "BOX_VOTE_IOU",
@@ -68,6 +72,7 @@ __all__ = [
     "ModelNotFoundError",
     "Preprocess",
     "SourceError",
+    "StagedPipeline",
     "StreamPipeline",
     "Thresholds",
     "Timing",

@@ -13,6 +13,7 @@ import numpy as np
 
 from edgegrasp.results import Detections, Grasp, results_to_json
 from edgegrasp.runtime.detector import Detector, Timing
+from edgegrasp.runtime.model_info import ModelInfo
 from edgegrasp.runtime.sources import check_depth
 
 
@@ -105,6 +106,13 @@ def load_transform(cam_to_robot: Any) -> np.ndarray | None:
     return as_transform(cam_to_robot)
 
 
+_DETECTION_STAGES = ("preprocess_ms", "inference_ms", "nms_ms")
+
+
+def _stage_ms(timing: Timing) -> dict[str, float]:
+    return {"preprocess_ms": timing.preprocess_ms, "inference_ms": timing.inference_ms, "nms_ms": timing.nms_ms}
+
+
 class GraspPipeline:
     """detector -> extract_grasps -> plan_picks, with per-stage timings.
 
@@ -113,6 +121,8 @@ class GraspPipeline:
     gripper: GripperSpec for plan_picks (its default when None); plan_options: more
     plan_picks keywords (drop_point_uv, drop_point_xyz, contained_frac).
     grasps=False skips grasp extraction and planning (detection only).
+    detector: a Detector, a model path, or the model's ModelInfo for a pipeline of the grasp stage
+    alone, given detections made elsewhere through `finish` (StagedPipeline's detection process).
     opencv_threads: OpenCV's thread count, set for the whole process (cv2.setNumThreads) when the
     pipeline is built; None leaves it as it is. The default, 1: grasp extraction works on crops of
     at most about 100 px, where OpenCV's worker threads cost more than they split (the grasp
@@ -138,25 +148,37 @@ class GraspPipeline:
             import cv2
 
             cv2.setNumThreads(opencv_threads)
-        self.detector = detector if isinstance(detector, Detector) else Detector(detector)
+        if isinstance(detector, ModelInfo):
+            self.detector: Detector | None = None
+            self._info = detector
+        else:
+            self.detector = detector if isinstance(detector, Detector) else Detector(detector)
+            self._info = self.detector.info
         self.camera = load_camera(camera)
         self.cam_to_robot = load_transform(cam_to_robot)
         self.grasp_params = grasp_params
         self.gripper = gripper
         self.grasps_enabled = grasps
         self.plan_options = dict(plan_options or {})
-        self.shapes = list(self.detector.info.shapes)
+        self.shapes = list(self._info.shapes)
         self._warned_camera = False
 
     @property
-    def info(self):
-        return self.detector.info
+    def info(self) -> ModelInfo:
+        return self._info
+
+    def _detector(self) -> Detector:
+        if self.detector is None:
+            raise RuntimeError("this GraspPipeline was built from a ModelInfo and has no detector: "
+                               "give it detections with finish()")
+        return self.detector
 
     def warmup(self) -> None:
         """Run the detector on a blank frame and grasp extraction on a drawn dish, so the first real
         frame pays neither onnxruntime's lazy initialisation nor the loading of the compiled grasp
         kernels (seconds when numba compiles them for the first time on a machine)."""
-        self.detector.warmup()
+        if self.detector is not None:
+            self.detector.warmup()
         if self.grasps_enabled:
             from edgegrasp.grasp import warm_up
 
@@ -190,8 +212,24 @@ class GraspPipeline:
         conf / iou / tta: this frame's detector settings (None: the detector's own)."""
         if depth is not None:
             depth = check_depth(depth, color.shape, what=f"depth of {name}" if name else "depth")
-        dets, timing = self.detector.detect_with_timing(color, color_order, conf=conf, iou=iou, tta=tta)
-        return self._finish(color, depth, dets, timing, name)
+        dets, timing = self._detector().detect_with_timing(color, color_order, conf=conf, iou=iou, tta=tta)
+        return self._finish(color, depth, dets, _stage_ms(timing), name)
+
+    def finish(
+        self,
+        color: np.ndarray,
+        depth: np.ndarray | None,
+        detections: Detections,
+        timings: dict[str, float] | None = None,
+        name: str | None = None,
+    ) -> FrameResult:
+        """The grasp stage (extraction, 3-D, pick plan) of a frame whose `detections` were made
+        elsewhere by this pipeline's model; `timings`: the detection stage's (preprocess_ms,
+        inference_ms, nms_ms), kept in the result."""
+        if depth is not None:
+            depth = check_depth(depth, color.shape, what=f"depth of {name}" if name else "depth")
+        stages = {k: float((timings or {}).get(k, 0.0)) for k in _DETECTION_STAGES}
+        return self._finish(color, depth, detections, stages, name)
 
     def run_batch(
         self,
@@ -206,12 +244,12 @@ class GraspPipeline:
         for i, d in enumerate(depths):
             if d is not None:
                 depths[i] = check_depth(d, frames[i].shape, what=f"depth of {names[i] or i}")
-        dets, timing = self.detector.detect_batch_with_timing(frames, color_order)
-        per = timing.per_frame()
+        dets, timing = self._detector().detect_batch_with_timing(frames, color_order)
+        per = _stage_ms(timing.per_frame())
         return [self._finish(f, d, r, per, n) for f, d, r, n in zip(frames, depths, dets, names)]
 
-    def _finish(self, image, depth, dets: Detections, timing: Timing, name) -> FrameResult:
-        timings = {"preprocess_ms": timing.preprocess_ms, "inference_ms": timing.inference_ms, "nms_ms": timing.nms_ms}
+    def _finish(self, image, depth, dets: Detections, stages: dict[str, float], name) -> FrameResult:
+        timings = dict(stages)
         grasps: list[Grasp] | None = None
         plan: Any = None
         order: list[int] = []

@@ -33,6 +33,7 @@ at import time needs the usual `if __name__ == "__main__":` guard.
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import multiprocessing
 import multiprocessing.connection
@@ -458,4 +459,87 @@ class StreamPipeline:
         self.close()
 
 
-__all__ = ["WORKERS", "FrameError", "StreamPipeline"]
+class StagedPipeline:
+    """One stream of frames in two stages on two cores: detection (letterbox, inference, NMS) in a
+    worker process, and grasp extraction, 3-D and the pick plan here, on each frame while the worker
+    detects the next ones.
+
+    Why: one GraspPipeline runs its stages one after the other, so while it fits grasps the core that
+    shared the inference waits; here both stages run at once. Measured on the 2-core CPU (INT8,
+    416x416, seed 5000's 300 scenes in six passes, grasps identical to one pipeline's): 85-107
+    frames/s against 60-76 for one pipeline in the same runs; the median detection's extraction
+    0.85-1.12 ms against 0.79-1.06 (the detector on the other core slows the grasp code a little).
+    The cost is latency: each frame waits for a one-thread inference, and with frames queued (the
+    three in flight) 25-35 ms from hand-over to result against 12-14 for one pipeline.
+
+    Against StreamPipeline (whole frames in parallel): fewer frames per second where frames queue
+    up, but one copy of the grasp side (its models and sessions) and each frame's grasps in this
+    process, where the caller's camera, transform and grasp settings live.
+
+    model: an exported .onnx path, or a picklable callable threads -> Detector (as StreamPipeline);
+    detector_threads: the worker's onnxruntime threads (default 1: the other core is this one's);
+    max_pending: frames in flight (default 3: the worker never waits for its next frame);
+    detector_options go to the Detector (conf, iou, max_det, ...); pipeline_options to this process's
+    GraspPipeline (camera, cam_to_robot, grasp_params, gripper, plan_options, opencv_threads).
+    Frames: as StreamPipeline (source Frames, images, (color, depth[, name]) tuples); only the colour
+    image goes to the worker, the depth stays here. Results come in order; a frame that fails raises
+    FrameError with its index when its turn comes.
+    """
+
+    def __init__(
+        self,
+        model: str | os.PathLike | Callable[[int], Detector],
+        detector_threads: int = 1,
+        max_pending: int = 3,
+        detector_options: dict[str, Any] | None = None,
+        **pipeline_options: Any,
+    ) -> None:
+        if "grasps" in pipeline_options:
+            raise ValueError("a StagedPipeline is its grasp stage: for detection alone use a GraspPipeline or "
+                             "StreamPipeline with grasps=False")
+        self._detect = StreamPipeline(model, streams=1, threads_per_stream=detector_threads, max_pending=max_pending,
+                                      detector_options=detector_options, grasps=False, opencv_threads=detector_threads)
+        try:
+            self.grasp_pipeline = GraspPipeline(self._detect.info, **pipeline_options)
+            self.grasp_pipeline.warmup()
+        except BaseException:
+            self._detect.close()
+            raise
+
+    @property
+    def info(self):
+        return self._detect.info
+
+    def map(self, frames: Iterable[FrameLike], **run_options: Any) -> Iterator[FrameResult]:
+        """FrameResults for `frames`, in their order; run_options (color_order, conf, iou) go to every
+        frame's detection."""
+        kept: deque[tuple[np.ndarray, Any, str | None]] = deque()  # frames sent to detection, oldest first
+
+        def to_detection() -> Iterator[Any]:
+            for frame in frames:
+                color, depth, name, kw = StreamPipeline._unpack(frame, {})
+                kept.append((color, depth, name))
+                # the worker gets the colour image (and the frame's channel order) only
+                yield dataclasses.replace(frame, depth=None) if isinstance(frame, Frame) else (color, None, name)
+
+        for index, res in enumerate(self._detect.map(to_detection(), **run_options)):
+            color, depth, name = kept.popleft()
+            try:
+                yield self.grasp_pipeline.finish(color, depth, res.detections, res.timings, name)
+            except Exception as e:  # noqa: BLE001 - as StreamPipeline: raised with the frame's position
+                raise FrameError(index, name, e) from e
+
+    def run_all(self, frames: Iterable[FrameLike], **run_options: Any) -> list[FrameResult]:
+        return list(self.map(frames, **run_options))
+
+    def close(self) -> None:
+        self._detect.close()
+
+    def __enter__(self) -> "StagedPipeline":
+        return self
+
+    def __exit__(self, *exc: Any) -> None:
+        self.close()
+
+
+__all__ = ["WORKERS", "FrameError", "StagedPipeline", "StreamPipeline"]

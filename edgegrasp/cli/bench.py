@@ -32,9 +32,10 @@ def bench(
     memory: bool = typer.Option(True, "--memory/--no-memory", help="Measure load time and peak RSS of each model "
                                                                   "in a fresh subprocess."),
     grasps: bool = typer.Option(True, "--grasps/--no-grasps", help="Include grasp extraction in the pipeline timing."),
-    streams: int = typer.Option(0, "--streams", min=0, help="Also measure pipeline throughput of N single-thread "
-                                                            "pipelines side by side (StreamPipeline) against one "
-                                                            "pipeline with the largest --threads (0: off)."),
+    streams: int = typer.Option(0, "--streams", min=0, help="Also measure pipeline throughput: one pipeline with the "
+                                                            "largest --threads, the staged pipeline (StagedPipeline) "
+                                                            "and N single-thread pipelines side by side "
+                                                            "(StreamPipeline) (0: off)."),
     stream_frames: int = typer.Option(40, "--stream-frames", min=1, help="Frames per throughput block (3 blocks)."),
     tta: bool = typer.Option(False, "--tta", help="Also run each edgegrasp model with the detector's test-time "
                                                   "augmentation (a mirrored second pass, boxes fused), labelled +tta."),
@@ -100,16 +101,21 @@ def bench(
         from edgegrasp.bench.throughput import throughput_table
 
         st = throughput["settings"]
-        t2 = Table(title=f"pipeline throughput: 1 pipeline x {st['threads']} threads against {st['streams']} "
+        from edgegrasp.bench.throughput import THROUGHPUT_COLUMNS
+
+        t2 = Table(title=f"pipeline throughput: 1 pipeline x {st['threads']} threads, staged, {st['streams']} "
                          f"pipelines x {st['threads_per_stream']} (median of {st['blocks']} blocks of "
                          f"{st['frames_per_block']} frames)")
-        for col in ("model", "1 pipeline FPS", "frame ms", f"{st['streams']} streams FPS", "frame ms", "speed-up"):
+        for col in ("model",) + THROUGHPUT_COLUMNS:
+            col = col.format(streams=st["streams"])
             t2.add_column(col, justify="left" if col == "model" else "right", no_wrap=col == "model")
         for row in throughput_table(throughput):
             t2.add_row(*[_esc(c) for c in row])
         console.print(t2)
-        console.print("streams: frames in flight on every core at once; each frame takes about a one-thread "
-                      "pipeline's time (frame ms), results stay in order.", highlight=False)
+        console.print("staged: one stream in two stages on two cores (detection on one thread in a worker "
+                      "process, grasps here; `predict --staged`); streams: whole frames in flight on every core "
+                      "(`predict --streams`). Latency: from handing a frame over to its result, with the frames "
+                      "in flight ahead of it; results stay in order.", highlight=False)
     for label, value in environment_lines(result.environment):
         console.print(f"[bold]{escape(label)}:[/] {escape(str(value))}", highlight=False)
 

@@ -70,6 +70,7 @@ def predict(
     max_det: int = typer.Option(300, "--max-det", min=1, help="Maximum detections per image."),
     threads: Optional[int] = typer.Option(None, "--threads", min=1, help="onnxruntime intra-op threads (default: all cores; with --streams: per stream, default cores / N)."),
     streams: int = typer.Option(1, "--streams", min=1, help="Run N pipelines side by side on successive frames (folders, videos): more frames per second, each frame about a one-thread pipeline's latency; output stays in order."),
+    staged: bool = typer.Option(False, "--staged", help="One stream in two stages on two cores: detection in a worker process (--threads, default 1), grasps here on each frame while the worker detects the next; more frames per second than one pipeline, more latency; output stays in order."),
     no_grasp: bool = typer.Option(False, "--no-grasp", help="Detection only, skip grasp extraction."),
     min_grasp_quality: float = typer.Option(0.0, "--min-grasp-quality", min=0.0, max=1.0, help="Refuse grasps whose fitted outline's quality (0..1) is below this: reason 'doubtful fit', left out of the pick order (default 0: off)."),
     grasp_params_spec: Optional[str] = typer.Option(None, "--grasp-params", help=GRASP_PARAMS_HELP),
@@ -94,8 +95,17 @@ def predict(
     gp = grasp_params(grasp_params_spec, min_grasp_quality)
     if gp is not None:
         options["grasp_params"] = gp
+    if staged and streams > 1:
+        raise fail("--staged and --streams are two ways to run frames in parallel: choose one")
+    if staged and no_grasp:
+        raise fail("--staged splits detection from grasps: without grasps use --streams")
     try:
-        if streams > 1:
+        if staged:
+            from edgegrasp.runtime.streams import StagedPipeline
+
+            options.pop("grasps")
+            pipeline = StagedPipeline(model, detector_threads=threads or 1, detector_options=nms, **options)
+        elif streams > 1:
             from edgegrasp.runtime.streams import StreamPipeline
 
             pipeline = StreamPipeline(model, streams=streams, threads_per_stream=threads, detector_options=nms, **options)
@@ -119,12 +129,12 @@ def predict(
 
 
 def _results(pipeline, src):
-    """(frame, FrameResult) in source order, from one pipeline or from StreamPipeline's workers."""
+    """(frame, FrameResult) in source order, from one pipeline, StreamPipeline's workers or a StagedPipeline."""
     from collections import deque
 
-    from edgegrasp.runtime.streams import FrameError, StreamPipeline
+    from edgegrasp.runtime.streams import FrameError, StagedPipeline, StreamPipeline
 
-    if not isinstance(pipeline, StreamPipeline):
+    if not isinstance(pipeline, (StreamPipeline, StagedPipeline)):
         for frame in src:
             try:
                 yield frame, pipeline.run(frame.image, frame.depth, color_order=frame.color, name=frame.name)

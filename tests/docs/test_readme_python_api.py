@@ -1,6 +1,7 @@
 """The README's "Python API (robot side)" block runs as written (wrapped in a main() under the __main__
 guard, as the README tells a script to do: the stream workers start with "spawn"), on a table with a
-plate drawn in the block's box and a folder of rendered frames with depth."""
+plate drawn in the block's box and a folder of rendered frames with depth, through the stream and the
+staged pipelines."""
 
 from __future__ import annotations
 
@@ -59,5 +60,12 @@ def test_readme_python_api_block_runs(tmp_path: Path) -> None:
     assert "0.575" in lines[0]  # depth_m: the plate's top
     frame = json.loads(lines[1])
     assert frame["image_size"] == [416, 416] and "timings" in frame and isinstance(frame["objects"], list)
-    names = [ln.split()[0] for ln in lines[2:]]
+    streams, staged = lines[2:5], lines[5:]
+    names = [ln.split()[0] for ln in streams]
     assert names == ["f8.png", "f9.png", "f10.png"]  # the folder's files in natural order, each with its depth
+    assert [ln.split()[0] for ln in staged] == names  # the staged pipeline: the same frames, the same pick orders
+    def order(line: str) -> str:
+        return line[line.index("["):line.index("]") + 1]
+
+    assert [order(ln) for ln in staged] == [order(ln) for ln in streams]
+    assert all(float(ln.rsplit(None, 1)[1]) > 0 for ln in staged)  # grasp_ms

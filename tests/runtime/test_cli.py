@@ -71,7 +71,7 @@ def test_predict_bad_inputs_exit_2(toy_model, folder, tmp_path):
     assert r.exit_code == 2 and "missing" in r.output
 
 
-def test_predict_streams_gives_the_same_frames_in_order(toy_model, folder, tmp_path):
+def test_predict_streams_and_staged_give_the_same_frames_in_order(toy_model, folder, tmp_path):
     def lines(*extra):
         r = CliRunner().invoke(app, ["predict", str(toy_model), str(folder), "--json", "--threads", "1", *extra])
         assert r.exit_code == 0, r.output
@@ -84,14 +84,18 @@ def test_predict_streams_gives_the_same_frames_in_order(toy_model, folder, tmp_p
     one = lines()
     assert lines("--streams", "3", "--save", str(tmp_path / "ann")) == one
     assert sorted(p.name for p in (tmp_path / "ann").iterdir()) == ["000000.png", "000001.png", "000002.png"]
+    assert lines("--staged") == one
+    for bad in (["--staged", "--streams", "2"], ["--staged", "--no-grasp"]):
+        r = CliRunner().invoke(app, ["predict", str(toy_model), str(folder), *bad])
+        assert r.exit_code == 2 and "--staged" in r.output
     depth = tmp_path / "depth"
     depth.mkdir()
     cv2.imwrite(str(depth / "000000.png"), np.full((64, 96), 500, np.uint16))
     cv2.imwrite(str(depth / "000001.png"), np.full((10, 10), 500, np.uint16))  # wrong size for its frame
     cv2.imwrite(str(depth / "000002.png"), np.full((48, 64), 500, np.uint16))
-    r = CliRunner().invoke(app, ["predict", str(toy_model), str(folder), "--depth", str(depth), "--streams", "2",
-                                 "--json"])
-    assert r.exit_code == 2 and "000001" in r.output and "depth" in r.output
+    for mode in (["--streams", "2"], ["--staged"]):
+        r = CliRunner().invoke(app, ["predict", str(toy_model), str(folder), "--depth", str(depth), *mode, "--json"])
+        assert r.exit_code == 2 and "000001" in r.output and "depth" in r.output
 
 
 def test_serve_help():

@@ -1,5 +1,6 @@
 """StreamPipeline: N single-thread pipelines side by side give the sequential pipeline's results, in order,
-with worker processes (the default) and with worker threads."""
+with worker processes (the default) and with worker threads. StagedPipeline: detection in a worker
+process and grasps in this one give the same results, in order."""
 
 from __future__ import annotations
 
@@ -14,7 +15,7 @@ import cv2
 import numpy as np
 import pytest
 
-from edgegrasp.runtime import Detector, FrameError, GraspPipeline, ModelLoadError, StreamPipeline, open_source
+from edgegrasp.runtime import Detector, FrameError, GraspPipeline, ModelLoadError, StagedPipeline, StreamPipeline, open_source
 from edgegrasp.runtime.preprocess import letterbox_transform
 
 
@@ -211,3 +212,56 @@ def test_process_workers_report_a_bad_model_and_an_unpicklable_factory(plate_mod
     # a partial of a module-level callable pickles: the benchmark's peer factories go this way
     with StreamPipeline(functools.partial(Detector, plate_model), streams=2, threads_per_stream=1) as sp:
         assert sp.run_all(_scenes(2))[1].grasps[0].ok
+
+
+def test_staged_pipeline_detects_in_a_worker_and_fits_here_with_the_sequential_results(plate_model, monkeypatch):
+    frames = _scenes(7)
+    seq = GraspPipeline(Detector(plate_model, threads=1))
+    want = [seq.run(c, d, name=n) for c, d, n in frames]
+    fitted_here: list[int] = []
+    real = GraspPipeline.finish
+
+    def finish(self, *a, **k):
+        fitted_here.append(os.getpid())
+        return real(self, *a, **k)
+
+    monkeypatch.setattr(GraspPipeline, "finish", finish)  # this process's class: the worker keeps its own
+    before = _spawned()
+    with StagedPipeline(plate_model, max_pending=2) as sp:
+        workers = _spawned() - before
+        assert len(workers) == 1 and os.getpid() not in workers
+        assert sp.info.names == seq.info.names and sp.grasp_pipeline.detector is None
+        got = sp.run_all(frames)
+        only_color = sp.run_all(c for c, _, _ in frames[:2])
+    assert fitted_here == [os.getpid()] * 9
+    assert [r.name for r in got] == [n for _, _, n in frames]
+    for g, w in zip(got, want):
+        np.testing.assert_array_equal(g.detections.xyxy, w.detections.xyxy)
+        assert repr(g.grasps) == repr(w.grasps) and g.pick_order == w.pick_order == [0]
+        assert set(g.timings) == set(w.timings) and g.timings["inference_ms"] > 0
+    assert [round(r.grasps[0].depth_m * 1000) for r in got] == [400 + 10 * i for i in range(7)]  # depth stayed here
+    assert only_color[0].grasps[0].depth_m is None
+    assert not (_spawned() & workers)  # the detection worker exited
+
+
+def test_staged_pipeline_names_a_bad_frame_and_a_grasp_stage_needs_detections(plate_model, tmp_path):
+    frames = _scenes(4)
+    bad = (frames[0][0], np.zeros((10, 10), np.uint16), "broken.png")  # depth of the wrong size: the grasp side's check
+    with StagedPipeline(plate_model) as sp:
+        it = sp.map(frames[:2] + [bad] + frames[2:])
+        assert [next(it).name, next(it).name] == ["frame0.png", "frame1.png"]
+        with pytest.raises(FrameError) as e:
+            next(it)
+        assert e.value.index == 2 and "broken.png" in str(e.value) and "depth" in str(e.value)
+        for c, _, n in frames[:2]:  # source Frames keep their channel order on the way to the worker
+            cv2.imwrite(str(tmp_path / n), c)
+        with open_source(str(tmp_path)) as src:
+            assert [r.grasps[0].ok for r in sp.map(src)] == [True, True]
+    with pytest.raises(ValueError, match="grasp stage"):
+        StagedPipeline(plate_model, grasps=False)
+    grasp_only = GraspPipeline(Detector(plate_model).info)
+    with pytest.raises(RuntimeError, match="finish"):
+        grasp_only.run(frames[0][0])
+    full = GraspPipeline(Detector(plate_model, threads=1)).run(frames[0][0], frames[0][1])
+    done = grasp_only.finish(frames[0][0], frames[0][1], full.detections, full.timings)
+    assert repr(done.grasps) == repr(full.grasps) and done.timings["inference_ms"] == full.timings["inference_ms"]
