@@ -75,7 +75,7 @@ only ratios of interleaved runs mean anything; px = median / p95, all shapes):
   one pass; side snapping of all rectangles in one pass; closed-form Kasa and
   line fits): ~0.75x; same errors.
 - Circles: HoughCircles on the edge map downscaled to `circle_hough_px` 48
-  (p95 3.7 -> 3.3), the inscribed circle scored with the Hough circles, no
+  (p95 3.7 -> 3.3; 40 since session 28), the inscribed circle scored with the Hough circles, no
   mask-outline candidates (`circle_mask_outlines`: never changed median/p95):
   circle ~0.6x.
 - Squares: Hough at 1 deg (`hough_theta_deg`; p95 3.8 / 5.3 -> 4.2 / 4.4 on
@@ -664,6 +664,43 @@ forms, 600 pipeline frames with the detector's boxes):
     ellipses. OpenCV's BGR2GRAY is (3735 B + 19235 G + 9798 R + 2^14) >> 15 on all 2^24
     colours, so the numbers were the same, but it was no faster: circles 0.973x, ellipses 1.011x;
     in the pipeline the median detection took 1.010x.
+
+Time, session 28 (seed 5000's 300 frames through `GraspPipeline`, detector boxes at conf 0.25;
+grasps identical wherever code changed: the 980 extractions, 900 pipeline frames):
+
+- Kept: the box refiners' first passes over a frame's boxes in one run per refiner
+  (`_RefinerBatch`, `BoxRefiner.answers_many`); onnxruntime gives a crop the same numbers in a
+  batch as alone. A run has a cost of its own that inside the pipeline is most of it: a refiner's
+  run of one crop took 550-590 us there (220-290 warm), of two 990-1,010, of three 1,280-1,360, of
+  four 1,470-1,520. A/B in one process over 900 frames: squares 1.869 -> 1.718 ms median,
+  irregular 2.747 -> 2.657, the grasp stage 0.988x, frames 1.000x.
+- Kept: `runtime.StagedPipeline` (detection on one thread in a worker process, grasps here, the
+  stages of successive frames at once): 85-107 frames/s against 60-76 for one pipeline in the same
+  runs, the median detection about as before (0.85-1.12 ms against 0.79-1.06).
+- Tried, not kept: the refiners' batch on a helper thread while the frame's other detections are
+  fitted first (in the grasp stage the detector's second core is idle). The grasp stage took
+  0.948-0.975x, but everything on the main thread slowed (circles 0.59 -> 0.72 and 0.65 -> 0.72
+  ms), with the batch's numpy glue in the thread (the GIL) and with only the onnxruntime run there
+  alike: the two cores slow each other down.
+- Tried, not kept: the grasp stage split over two processes (the other one holding the frames too,
+  detections shared by expected cost): grasp stage 0.79x, frames 0.908x (70.0 -> 77.1 frames/s),
+  less than the staged pipeline gives, for a second copy of the grasp side.
+- Measured: what ran just before sets a small call's cost. The same cv2.fillPoly of a 135-point
+  outline and the same 5 x 5 blur of a 100 x 100 colour crop (the same data every time) took
+  32 / 52 us right after inference, 14 / 28 us after the frame's grasps and 6.5 / 17 us run again
+  at once. Data eviction alone costs less: an extraction after an 8 MB or 32 MB sweep of memory
+  took 1-14 % longer than warm (two runs), reading the dish's pixels back after the sweep changed
+  nothing, and a cold 110 x 110 x 3 copy out of a frame took 5.5 us against 2.0. A dish's first
+  extraction ever took 1.10x its second.
+- Measured: onnxruntime's `session.intra_op.allow_spinning` 0 for the detector (it already stops
+  spinning after each run): extraction 1.116 / 1.119 ms, inference 6.96 -> 8.00 ms.
+- Where the median sits (detector boxes, 1,349 detections, a run whose median was 0.967 ms): at
+  least a tenth of each shape's detections are refused at once (cut off; 0.01-0.03 ms), a quarter
+  of the squares; then circles p25 / p50 / p75 0.37 / 0.61 / 0.89 ms, ellipses 0.58 / 0.81 / 1.08,
+  polygons 0.61 / 0.83 / 1.23, squares 1.72 median, irregular 2.75. The median is a big circle's
+  or a middling ellipse's or polygon's time. By the box's long side (a slower run, median 1.048):
+  circles 0.56 ms at 40-60 px and 0.84-0.97 above 60, ellipses 0.97-1.17 above 80, polygons
+  0.90-1.12 above 60; level above the work size (crops over 115 px are downscaled to 96).
 """
 
 from __future__ import annotations
@@ -892,9 +929,9 @@ def _refiner_symmetries(shape: str, p: GraspParams) -> "tuple[int, ...]":
 class _RefinerBatch:
     """A frame's box refiner first passes, one network run per refiner over all its boxes (the inputs
     made, the runs and their answers turned into `_RefinerPass`es), when the first detection asks.
-    Why: inside the pipeline a run of a crop network costs 2-2.5x its warm time (its weights and code
-    come back from memory), and a batch pays that once per frame. Keeps the time it took (ms) and
-    which detection asked first."""
+    Why: each run has a cost of its own, which inside the pipeline is most of it (a refiner's run of
+    one crop ~550-590 us there, of two ~990, against ~220-290 us warm), and a batch pays it once per
+    frame. Keeps the time it took (ms) and which detection asked first."""
 
     def __init__(self, img, boxes, kinds, names, p: GraspParams) -> None:
         self._args = (img, boxes, kinds, names, p)

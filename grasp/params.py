@@ -103,8 +103,12 @@ class GraspParams:
     round to 0 on 8-bit images, so 7 gives the same pixels, faster)."""
 
     # ---- circle ----------------------------------------------------------
-    circle_hough_px: int = 48
-    """HoughCircles runs on the blurred edge map downscaled to this long side (speed; 0 = work size)."""
+    circle_hough_px: int = 40
+    """HoughCircles runs on the blurred edge map downscaled to this long side (speed; 0 = work size).
+    48 -> 40 (session 28): circles 0.90-0.94x the time, px median / p95 with truth boxes 0.451 / 3.56
+    -> 0.417 / 3.41 (seed 5000), 0.366 / 2.72 -> 0.366 / 2.51 (1000), held out 0.337 / 2.86 -> 0.316 /
+    3.02 (3000), 0.320 / 3.07 -> 0.320 / 2.69 (9000), 0.319 / 3.19 -> 0.327 / 2.99 (11000); detector
+    boxes (seed 5000) 0.648 / 4.15 -> 0.641 / 3.61; ok shares unchanged. 32: 0.85-0.87x, worse medians."""
     circle_dp: float = 1.0
     circle_param1: float = 100.0
     """HoughCircles' internal Canny high threshold (it runs on the blurred Canny map, so edges are strong)."""

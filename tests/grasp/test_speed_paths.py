@@ -168,6 +168,7 @@ def test_circle_lsq_closed_form_matches_lstsq() -> None:
     [
         {"circle_hough_px": 0},
         {"circle_hough_px": 32},
+        {"circle_hough_px": 48},
         {"circle_peak_centres": 1},
         {"circle_peak_centres": 0},
         {"circle_mask_outlines": ("Otsu", "colour"), "early_accept_score": 2.0},
