@@ -675,8 +675,8 @@ grasps identical wherever code changed: the 980 extractions, 900 pipeline frames
   four 1,470-1,520. A/B in one process over 900 frames: squares 1.869 -> 1.718 ms median,
   irregular 2.747 -> 2.657, the grasp stage 0.988x, frames 1.000x.
 - Kept: `runtime.StagedPipeline` (detection on one thread in a worker process, grasps here, the
-  stages of successive frames at once): 85-107 frames/s against 60-76 for one pipeline in the same
-  runs, the median detection about as before (0.85-1.12 ms against 0.79-1.06).
+  stages of successive frames at once): 83-107 frames/s against 60-78 for one pipeline in the same
+  runs (eight passes), the median detection a little slower (0.85-1.12 ms against 0.77-1.06).
 - Tried, not kept: the refiners' batch on a helper thread while the frame's other detections are
   fitted first (in the grasp stage the detector's second core is idle). The grasp stage took
   0.948-0.975x, but everything on the main thread slowed (circles 0.59 -> 0.72 and 0.65 -> 0.72
@@ -694,6 +694,25 @@ grasps identical wherever code changed: the 980 extractions, 900 pipeline frames
   extraction ever took 1.10x its second.
 - Measured: onnxruntime's `session.intra_op.allow_spinning` 0 for the detector (it already stops
   spinning after each run): extraction 1.116 / 1.119 ms, inference 6.96 -> 8.00 ms.
+- Kept: `circle_hough_px` 48 -> 40 (GraspParams has the errors on five seed ranges): circles
+  0.90-0.94x in the grasp bench, 0.949x and 0.966x inside the pipeline.
+- Tried, not kept: cv2.fillPoly and cv2.erode of an outline's depth mask as one numba loop. It
+  gave OpenCV's masks wherever the rounded vertices lie inside the mask (70 % of seed 5000's
+  outlines; OpenCV clips the others' outlines its own way, so they went to OpenCV), and the grasps
+  were identical, but inside the pipeline the outline's depth took 116 us a call against 108:
+  a compiled loop that runs once per detection finds its code and data as cold as OpenCV's.
+- Tried, not kept (`scripts/bench_grasp.py --compare`, seed 5000, fastest of 3): `early_accept_score`
+  0.8 (all 0.995x; square p95 4.66 -> 5.52, polygon median 0.65 -> 0.77 px) and 0.85; `blur_ksize` 5
+  (1.01x, medians worse); `ellipse_max_chains` 2 (ellipses 0.977x); `ellipse_mask_outlines` none
+  (ellipses 0.92-0.95x, but p95 5.77 -> 8.76 px on seed 3000 and 2.37 -> 5.51 on 11000);
+  `crop_margin_frac` 0.10 (0.962x, polygon median 0.65 -> 0.69, ellipse p95 1.90 -> 2.01).
+- The session's grasp changes against its start, inside the pipeline (the start emulated in the
+  same process: no batch, `circle_hough_px` 48; 900 frames each, two runs): the median detection
+  1.044 -> 1.038 and 1.013 -> 0.998 ms (0.994x, 0.986x), the grasp stage 0.982x and 0.986x,
+  frames 0.992x and 0.997x.
+- The machine's spells: the grasp bench (`--repeat 3`, all shapes, fastest of 3) gave 0.501 ms at
+  about 12:45 UTC and 0.773-0.849 ms between 12:59 and 13:09, the same code; frames/s of one
+  pipeline on seed 5000 ranged 59-82 over the session.
 - Where the median sits (detector boxes, 1,349 detections, a run whose median was 0.967 ms): at
   least a tenth of each shape's detections are refused at once (cut off; 0.01-0.03 ms), a quarter
   of the squares; then circles p25 / p50 / p75 0.37 / 0.61 / 0.89 ms, ellipses 0.58 / 0.81 / 1.08,

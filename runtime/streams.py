@@ -466,9 +466,9 @@ class StagedPipeline:
 
     Why: one GraspPipeline runs its stages one after the other, so while it fits grasps the core that
     shared the inference waits; here both stages run at once. Measured on the 2-core CPU (INT8,
-    416x416, seed 5000's 300 scenes in six passes, grasps identical to one pipeline's): 85-107
-    frames/s against 60-76 for one pipeline in the same runs; the median detection's extraction
-    0.85-1.12 ms against 0.79-1.06 (the detector on the other core slows the grasp code a little).
+    416x416, seed 5000's 300 scenes in eight passes, grasps identical to one pipeline's): 83-107
+    frames/s against 60-78 for one pipeline in the same runs; the median detection's extraction
+    0.85-1.12 ms against 0.77-1.06 (the detector on the other core slows the grasp code a little).
     The cost is latency: each frame waits for a one-thread inference, and with frames queued (the
     three in flight) 25-35 ms from hand-over to result against 12-14 for one pipeline.
 
