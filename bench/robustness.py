@@ -39,6 +39,7 @@ from typing import Any, Callable, Sequence
 import cv2
 import numpy as np
 
+from edgegrasp.datasets.dataset import box_iou
 from edgegrasp.runtime.detector import PAPER_THRESHOLDS
 from edgegrasp.runtime.evaluate import MAP_CONF, MAP_IOU, MAP_NMS, OPERATING_CONF, OPERATING_IOU, predict
 
@@ -217,24 +218,10 @@ def apply_condition(ts: SweepScene, c: Condition) -> SweepScene:
 # ------------------------------------------------------------------------------ scoring
 
 
-def _iou(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    if len(a) == 0 or len(b) == 0:
-        return np.zeros((len(a), len(b)))
-    x1 = np.maximum(a[:, None, 0], b[None, :, 0])
-    y1 = np.maximum(a[:, None, 1], b[None, :, 1])
-    x2 = np.minimum(a[:, None, 2], b[None, :, 2])
-    y2 = np.minimum(a[:, None, 3], b[None, :, 3])
-    inter = np.clip(x2 - x1, 0, None) * np.clip(y2 - y1, 0, None)
-    area_a = (a[:, 2] - a[:, 0]) * (a[:, 3] - a[:, 1])
-    area_b = (b[:, 2] - b[:, 0]) * (b[:, 3] - b[:, 1])
-    union = area_a[:, None] + area_b[None, :] - inter
-    return np.where(union > 0, inter / np.maximum(union, 1e-12), 0.0)
-
-
 def match_detections(det_boxes: np.ndarray, det_scores: np.ndarray, gt_boxes: np.ndarray,
                      min_iou: float = MATCH_IOU) -> dict[int, int]:
     """Greedy by confidence: {truth index: detection index} for pairs with IoU >= min_iou (class-agnostic)."""
-    ious = _iou(np.asarray(det_boxes, np.float64).reshape(-1, 4), np.asarray(gt_boxes, np.float64).reshape(-1, 4))
+    ious = box_iou(det_boxes, gt_boxes)
     taken: dict[int, int] = {}
     for d in np.argsort(-np.asarray(det_scores), kind="stable"):
         if ious.shape[1] == 0:
