@@ -710,9 +710,10 @@ grasps identical wherever code changed: the 980 extractions, 900 pipeline frames
   same process: no batch, `circle_hough_px` 48; 900 frames each, two runs): the median detection
   1.044 -> 1.038 and 1.013 -> 0.998 ms (0.994x, 0.986x), the grasp stage 0.982x and 0.986x,
   frames 0.992x and 0.997x.
-- The machine's spells: the grasp bench (`--repeat 3`, all shapes, fastest of 3) gave 0.501 ms at
-  about 12:45 UTC and 0.773-0.849 ms between 12:59 and 13:09, the same code; frames/s of one
-  pipeline on seed 5000 ranged 59-82 over the session.
+- The machine's spells: the grasp bench (`--repeat 3`, all shapes, fastest of 3) gave 0.50-0.66 ms
+  at 12:44-12:46 UTC (three runs) and 0.77-0.85 ms between 12:59 and 13:09 (the first on the code
+  before the `circle_hough_px` change only); frames/s of one pipeline on seed 5000 ranged 59-82
+  over the session.
 - Where the median sits (detector boxes, 1,349 detections, a run whose median was 0.967 ms): at
   least a tenth of each shape's detections are refused at once (cut off; 0.01-0.03 ms), a quarter
   of the squares; then circles p25 / p50 / p75 0.37 / 0.61 / 0.89 ms, ellipses 0.58 / 0.81 / 1.08,
