@@ -701,6 +701,10 @@ grasps identical wherever code changed: the 980 extractions, 900 pipeline frames
   outlines; OpenCV clips the others' outlines its own way, so they went to OpenCV), and the grasps
   were identical, but inside the pipeline the outline's depth took 116 us a call against 108:
   a compiled loop that runs once per detection finds its code and data as cold as OpenCV's.
+- Tried, not pursued: the square refiner quantized to INT8 (onnxruntime QDQ, U8 activations and S8
+  per-channel weights, convolutions only): 237 against 218 us warm for one crop, 417 against 549
+  for three. A frame has one or two crops per refiner, and the quantization would have had to
+  keep the 6 px p95 of irregular dishes.
 - Tried, not kept (`scripts/bench_grasp.py --compare`, seed 5000, fastest of 3): `early_accept_score`
   0.8 (all 0.995x; square p95 4.66 -> 5.52, polygon median 0.65 -> 0.77 px) and 0.85; `blur_ksize` 5
   (1.01x, medians worse); `ellipse_max_chains` 2 (ellipses 0.977x); `ellipse_mask_outlines` none
