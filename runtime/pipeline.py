@@ -106,11 +106,11 @@ def load_transform(cam_to_robot: Any) -> np.ndarray | None:
     return as_transform(cam_to_robot)
 
 
-_DETECTION_STAGES = ("preprocess_ms", "inference_ms", "nms_ms")
+_DETECTION_STAGES = ("preprocess_ms", "inference_ms", "nms_ms")  # FrameResult.timings' keys, Timing's fields
 
 
 def _stage_ms(timing: Timing) -> dict[str, float]:
-    return {"preprocess_ms": timing.preprocess_ms, "inference_ms": timing.inference_ms, "nms_ms": timing.nms_ms}
+    return {k: getattr(timing, k) for k in _DETECTION_STAGES}
 
 
 class GraspPipeline:
