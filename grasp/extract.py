@@ -702,7 +702,7 @@ grasps identical wherever code changed: the 980 extractions, 900 pipeline frames
   were identical, but inside the pipeline the outline's depth took 116 us a call against 108:
   a compiled loop that runs once per detection finds its code and data as cold as OpenCV's.
 - Tried, not kept: the staged pipeline's worker and this process's thread pinned to a core each
-  (sched_setaffinity): the median detection 0.95x-0.82x in one run of three pairs, within 2 % either
+  (sched_setaffinity): the median detection 0.95x-0.82x in one run of three pairs, within 3 % either
   way in the next run of four. Pinning only the worker, or one pipeline's main thread, did nothing.
 - Tried, not pursued: the square refiner quantized to INT8 (onnxruntime QDQ, U8 activations and S8
   per-channel weights, convolutions only): 237 against 218 us warm for one crop, 417 against 549
