@@ -960,8 +960,9 @@ class _RefinerBatch:
     one crop ~550-590 us there, of two ~990, against ~220-290 us warm), and a batch pays it once per
     frame. Keeps the time it took (ms) and which detection asked first."""
 
-    def __init__(self, img, boxes, kinds, names, p: GraspParams) -> None:
-        self._args = (img, boxes, kinds, names, p)
+    def __init__(self, img, boxes, kinds, names, p: GraspParams, refined: "set[int]") -> None:
+        self._frame = (img, boxes, kinds, names, p)  # what `_refiner_first_passes` takes
+        self.refined = refined  # the detections whose shape type has a refiner
         self.ran: "dict[int, _RefinerPass]" = {}
         self.asked_by: int | None = None
         self.spent_ms = 0.0
@@ -969,11 +970,11 @@ class _RefinerBatch:
     def get(self, i: int) -> "_RefinerPass | None":
         """Detection i's first pass; None where the batch left its box out (its extraction then runs
         the pass itself) or where it has no refiner."""
-        if self.asked_by is None and box_refiner.setting(self._args[4], self._args[2][i].value):
+        if self.asked_by is None and i in self.refined:
             self.asked_by = i
             t0 = time.perf_counter()
             try:
-                self.ran = _refiner_first_passes(*self._args)
+                self.ran = _refiner_first_passes(*self._frame)
             finally:
                 self.spent_ms = (time.perf_counter() - t0) * 1e3
         return self.ran.get(i)
@@ -1234,9 +1235,10 @@ def extract_grasps_geometry(
     kinds = [_shape_for(shapes, int(detections.class_id[i])) for i in range(n)]
     names = [detections.class_name(i) for i in range(n)]
     img = np.asarray(image)
+    refined = {i for i, k in enumerate(kinds) if box_refiner.setting(p, k.value)}
     batch = None
-    if img.ndim in (2, 3) and img.size and any(box_refiner.setting(p, k.value) for k in kinds):
-        batch = _RefinerBatch(img, detections.xyxy, kinds, names, p)
+    if img.ndim in (2, 3) and img.size and refined:
+        batch = _RefinerBatch(img, detections.xyxy, kinds, names, p, refined)
     grasps, geoms, spent = [], [], []
     for i in range(n):
         t0 = time.perf_counter()

@@ -109,6 +109,11 @@ def load_transform(cam_to_robot: Any) -> np.ndarray | None:
 _DETECTION_STAGES = ("preprocess_ms", "inference_ms", "nms_ms")  # FrameResult.timings' keys, Timing's fields
 
 
+def _frame_depth(depth: np.ndarray | None, color: np.ndarray, name: str | None) -> np.ndarray | None:
+    """The frame's depth checked against its colour image (`check_depth`), or None."""
+    return None if depth is None else check_depth(depth, color.shape, what=f"depth of {name}" if name else "depth")
+
+
 def _stage_ms(timing: Timing) -> dict[str, float]:
     return {k: getattr(timing, k) for k in _DETECTION_STAGES}
 
@@ -210,8 +215,7 @@ class GraspPipeline:
     ) -> FrameResult:
         """One frame: `color` is the camera image (BGR by default), `depth` an aligned HxW depth frame.
         conf / iou / tta: this frame's detector settings (None: the detector's own)."""
-        if depth is not None:
-            depth = check_depth(depth, color.shape, what=f"depth of {name}" if name else "depth")
+        depth = _frame_depth(depth, color, name)
         dets, timing = self._detector().detect_with_timing(color, color_order, conf=conf, iou=iou, tta=tta)
         return self._finish(color, depth, dets, _stage_ms(timing), name)
 
@@ -226,8 +230,7 @@ class GraspPipeline:
         """The grasp stage (extraction, 3-D, pick plan) of a frame whose `detections` were made
         elsewhere by this pipeline's model; `timings`: the detection stage's (preprocess_ms,
         inference_ms, nms_ms), kept in the result."""
-        if depth is not None:
-            depth = check_depth(depth, color.shape, what=f"depth of {name}" if name else "depth")
+        depth = _frame_depth(depth, color, name)
         stages = {k: float((timings or {}).get(k, 0.0)) for k in _DETECTION_STAGES}
         return self._finish(color, depth, detections, stages, name)
 

@@ -517,7 +517,7 @@ class StagedPipeline:
 
         def to_detection() -> Iterator[Any]:
             for frame in frames:
-                color, depth, name, kw = StreamPipeline._unpack(frame, {})
+                color, depth, name, _ = StreamPipeline._unpack(frame, {})
                 kept.append((color, depth, name))
                 # the worker gets the colour image (and the frame's channel order) only
                 yield dataclasses.replace(frame, depth=None) if isinstance(frame, Frame) else (color, None, name)

@@ -48,6 +48,7 @@ def _quartiles(v: list[float]) -> dict:
 
 def run(args: argparse.Namespace) -> dict:
     from edgegrasp.grasp import CameraIntrinsics
+    from edgegrasp.grasp.extract import _shape_for  # the shape type of a class id, as extraction takes it
     from edgegrasp.runtime import Detector, GraspPipeline, StagedPipeline
     from edgegrasp.weights import shipped_model
 
@@ -60,7 +61,7 @@ def run(args: argparse.Namespace) -> dict:
     seq.warmup()
     staged = StagedPipeline(model, detector_options=nms, camera=camera) if args.staged else None
     kinds = ["sequential"] + (["staged"] if staged else [])
-    shapes = [str(getattr(s, "value", s)) for s in seq.info.shapes]
+    shapes = list(seq.info.shapes)
     passes: list[dict] = []
     by_shape: dict[str, dict[str, list[float]]] = {k: defaultdict(list) for k in kinds}
     try:
@@ -83,7 +84,7 @@ def run(args: argparse.Namespace) -> dict:
                 each = [t for r in results for t in r.grasp_ms_each]
                 for r in results:
                     for c, t in zip(r.detections.class_id, r.grasp_ms_each):
-                        by_shape[kind][shapes[int(c)] if 0 <= int(c) < len(shapes) else "irregular"].append(t)
+                        by_shape[kind][_shape_for(shapes, int(c)).value].append(t)
                 row[kind] = {"fps": round(fps, 1), "median_ms": round(float(np.median(each)), 3) if each else None,
                              "detections": len(each)}
             if staged is not None and got["staged"] != got["sequential"]:
