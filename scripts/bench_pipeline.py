@@ -7,19 +7,25 @@ Each pass sends the same rendered scenes (colour and depth, 416x416 by default) 
 - a StagedPipeline (detection on one thread in a worker process, grasps here): one stream in two
   stages on two cores (--no-staged leaves it out),
 
-the two kinds taking turns which goes first. It prints, per pass and kind, frames per second
+- the same frames' grasp stage alone ("grasps only": `GraspPipeline.finish` on the detections one
+  pipeline made of each frame, so no inference runs between frames; --no-grasps-only leaves it
+  out): what extraction costs with the caches its own, as where the detector runs on a GPU. The
+  pipelines' excess over it is what their context costs the grasp code (the inference evicting the
+  caches of one pipeline; the staged caller sleeping while it waits for the worker),
+
+the kinds taking turns which goes first. It prints, per pass and kind, frames per second
 (frames / wall time) and the median detection's grasp extraction time inside the pipeline
 (`FrameResult.grasp_ms_each`: the detector's boxes, each frame new, after inference has had the
 caches; refused boxes count, as in the issue's "per detection"), and per shape type the median
 and quartiles over all passes, against the targets: a median of at most 1 ms per detection and 62
-frames/s or more. Both kinds give the same grasps (checked on every frame; a difference is an
-error).
+frames/s or more (for grasps only, frames/s of the grasp stage, not a pipeline's). All kinds give the
+same grasps (checked on every frame; a difference is an error).
 
 The machine this runs on is shared: the same code measures up to 1.6x apart within half an hour
 (README, "Grasp points"), so compare figures of one run only and read the passes' spread.
 
     .venv/bin/python scripts/bench_pipeline.py --scenes 300 --seed 5000 --cache DIR
-    .venv/bin/python scripts/bench_pipeline.py --scenes 50 --passes 1 --no-staged --json out.json
+    .venv/bin/python scripts/bench_pipeline.py --scenes 50 --passes 1 --no-staged --no-grasps-only --json out.json
 """
 
 from __future__ import annotations
@@ -60,7 +66,8 @@ def run(args: argparse.Namespace) -> dict:
     seq = GraspPipeline(Detector(model, threads=args.threads, **nms), camera=camera)
     seq.warmup()
     staged = StagedPipeline(model, detector_options=nms, camera=camera) if args.staged else None
-    kinds = ["sequential"] + (["staged"] if staged else [])
+    kinds = ["sequential"] + (["staged"] if staged else []) + (["grasps_only"] if args.grasps_only else [])
+    made: list = []  # one pipeline's detections and detection-stage timings of each frame (grasps only)
     shapes = list(seq.info.shapes)
     passes: list[dict] = []
     by_shape: dict[str, dict[str, list[float]]] = {k: defaultdict(list) for k in kinds}
@@ -69,6 +76,9 @@ def run(args: argparse.Namespace) -> dict:
             t0 = time.perf_counter()
             if kind == "sequential":
                 results = [seq.run(c, d, color_order="rgb") for c, d in frames]
+                made[:] = [(r.detections, r.timings) for r in results]
+            elif kind == "grasps_only":
+                results = [seq.finish(c, d, dets, t) for (c, d), (dets, t) in zip(frames, made)]
             else:
                 results = list(staged.map(frames, color_order="rgb"))
             return len(frames) / (time.perf_counter() - t0), results, [repr(r.grasps) for r in results]
@@ -87,8 +97,9 @@ def run(args: argparse.Namespace) -> dict:
                         by_shape[kind][_shape_for(shapes, int(c)).value].append(t)
                 row[kind] = {"fps": round(fps, 1), "median_ms": round(float(np.median(each)), 3) if each else None,
                              "detections": len(each)}
-            if staged is not None and got["staged"] != got["sequential"]:
-                raise RuntimeError(f"pass {p + 1}: the staged pipeline's grasps differ from one pipeline's")
+            for kind in kinds[1:]:
+                if got[kind] != got["sequential"]:
+                    raise RuntimeError(f"pass {p + 1}: the grasps of {kind} differ from those of one pipeline (sequential)")
             passes.append(row)
     finally:
         if staged is not None:
@@ -111,7 +122,8 @@ def print_table(res: dict) -> None:
     for row in res["passes"]:
         print(f"{row['pass']:>4}  " + "  ".join(f"{row[k]['fps']:>14.1f}  {row[k]['median_ms'] or 0:>9.3f}" for k in kinds))
     for k in kinds:
-        print(f"{k}: grasp extraction per detection inside the pipeline, ms (p25 / median / p75)")
+        where = "with the detections made beforehand" if k == "grasps_only" else "inside the pipeline"
+        print(f"{k}: grasp extraction per detection {where}, ms (p25 / median / p75)")
         for s, q in res["shapes"][k].items():
             if q["n"]:
                 print(f"  {s:<10} n {q['n']:>5}  {q['p25']:.3f} / {q['median']:.3f} / {q['p75']:.3f}")
@@ -119,8 +131,10 @@ def print_table(res: dict) -> None:
     for k in kinds:
         fps = [row[k]["fps"] for row in res["passes"]]
         med = [row[k]["median_ms"] for row in res["passes"] if row[k]["median_ms"] is not None]
-        print(f"{k}: {sum(f >= t['fps'] for f in fps)} of {len(fps)} passes at {t['fps']:g} frames/s or more "
-              f"({min(fps):.1f}-{max(fps):.1f}); {sum(m <= t['median_ms'] for m in med)} of {len(med)} with the "
+        rate = (f"{sum(f >= t['fps'] for f in fps)} of {len(fps)} passes at {t['fps']:g} frames/s or more "
+                f"({min(fps):.1f}-{max(fps):.1f})") if k != "grasps_only" else \
+            f"the grasp stage alone at {min(fps):.1f}-{max(fps):.1f} frames/s (not a pipeline's rate)"
+        print(f"{k}: {rate}; {sum(m <= t['median_ms'] for m in med)} of {len(med)} with the "
               f"median detection at {t['median_ms']:g} ms or less ({min(med, default=0):.3f}-{max(med, default=0):.3f})")
     c = res["config"]
     print(f"scenes {c['scenes']} from seed {c['seed']} at {c['imgsz']}; {Path(c['model']).name}, conf {c['conf']}, "
@@ -137,7 +151,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--iou", type=float, default=0.3, help="NMS IoU (0.3: the paper's, and the sessions' figures)")
     ap.add_argument("--threads", type=int, default=2, help="onnxruntime threads of the one pipeline")
     ap.add_argument("--passes", type=int, default=3)
-    ap.add_argument("--no-staged", dest="staged", action="store_false", help="time one pipeline only")
+    ap.add_argument("--no-staged", dest="staged", action="store_false", help="leave the staged pipeline out")
+    ap.add_argument("--no-grasps-only", dest="grasps_only", action="store_false",
+                    help="leave out the grasp stage alone on the detections made beforehand")
     ap.add_argument("--cache", default=None, help="cache rendered scenes in this folder")
     ap.add_argument("--json", default=None, help="write the results here ('-' for stdout)")
     args = ap.parse_args(argv)
