@@ -728,6 +728,51 @@ grasps identical wherever code changed: the 980 extractions, 900 pipeline frames
   or a middling ellipse's or polygon's time. By the box's long side (a slower run, median 1.048):
   circles 0.56 ms at 40-60 px and 0.84-0.97 above 60, ellipses 0.97-1.17 above 80, polygons
   0.90-1.12 above 60; level above the work size (crops over 115 px are downscaled to 96).
+
+Time, session 29 (seed 5000's 300 frames, detector boxes at conf 0.25; prototypes outside the
+package unless said; the machine ran slow for most of the session: one pipeline 52-70 frames/s):
+
+- What the pipeline costs the grasp code. The same frames' grasps on detections made beforehand
+  (`GraspPipeline.finish`, no inference between frames), frame by frame in turn with one pipeline,
+  four passes: median detection 0.82-1.01 ms alone against 0.88-1.14 in the pipeline (1.07-1.27x).
+  In three passes taking turns: alone 0.78-0.84 ms, the staged pipeline 1.04-1.10, one pipeline
+  1.02-1.06.
+  `scripts/bench_pipeline.py` now has the stage alone as a third kind ("grasps only"). Its run at
+  15:35 UTC: alone 0.76-0.80 ms, one pipeline 0.98-1.06, staged 0.92-1.08.
+- Why the staged pipeline's caller pays it too, though its core runs no inference:
+  - Grasps alone pinned to one core, with an inference loop pinned to the other: no slower
+    (0.64-0.82 against 0.70-0.85 ms in the same runs).
+  - In turns frame by frame, eight passes, means of the pass medians (grasps alone, one core):
+    nothing before a frame 0.920 ms; a 3 ms sleep 1.044; a 520 KB copy and a pickle round trip of a
+    frame's result 0.952; the result sent through a pipe to a process that answers after 3 ms
+    1.078.
+  - The staged caller waits 0.9-3.3 ms for the worker before most frames (median; the worker's
+    one-thread inference is the slower stage), and a core that sleeps finds its caches cold.
+  - Tried, not kept: the caller polling the worker's pipe for up to 20 ms instead of sleeping in
+    `multiprocessing.connection.wait`. Frame by frame in turn, pinned, eight passes: 0.983x. It
+    also burns the core while it waits.
+- Measured, not taken (they trade accuracy for time; `scripts/bench_grasp.py --compare`):
+  - A smaller work size per shape, inside the pipeline (one pass each, both in turns): circles at
+    64 px 0.972x the median detection; circles and polygons at 72, 0.941x; circles 64, polygons 80,
+    ellipses 88, 0.944x; circles 64, ellipses 80, polygons 72 with `early_accept_score` 0.7,
+    0.900x (two passes).
+  - Their cost with the detector's boxes, held out (seeds 3000 / 9000):
+    - circles at 64: median 0.48 -> 0.62 and 0.45 -> 0.68 px, p95 level;
+    - ellipses at 72: p95 7.29 -> 7.53 and 5.64 -> 9.46;
+    - polygons at 72 with early acceptance at 0.7: median 0.64 -> 0.99 and 0.59 -> 0.90, p95
+      3.90 -> 5.01 and 3.23 -> 4.06.
+  - Early acceptance at 0.7 for polygons alone: their p95 level or within 0.33 px on five ranges,
+    truth and detector boxes, for 0.05-0.16 px more median.
+    - On seed 5000, the closed Canny outline won for 39 of 98 polygons, the colour outline for 33
+      and the paper's Otsu outline for 26.
+    - The paper's outline scored 0.62 median: each candidate is needed.
+- Where extraction's time goes (py-spy, native frames, 97 Hz, two pipeline passes, samples inside
+  `_extract`): OpenCV 24 %, onnxruntime 14 % (the crop networks), numpy's C code 13 % (mostly the
+  making of small arrays and ufunc dispatch), compiled kernels ~12 % (no symbols), Python lines 19
+  %, malloc / free and the rest of libc and libm 10 %.
+  - A circle makes ~100 Python calls and ~100 calls of builtins; an ellipse 185 and 233; a polygon
+    124 and 165.
+  - `kernels.colour_mask` takes 18 us warm on a 100 x 100 crop and 45-80 inside the pipeline.
 """
 
 from __future__ import annotations
