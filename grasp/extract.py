@@ -751,6 +751,10 @@ package unless said; the machine ran slow for most of the session: one pipeline 
   - Tried, not kept: the caller polling the worker's pipe for up to 20 ms instead of sleeping in
     `multiprocessing.connection.wait`. Frame by frame in turn, pinned, eight passes: 0.983x. It
     also burns the core while it waits.
+  - The staged worker on two onnxruntime threads (`StagedPipeline(detector_threads=2)`), four
+    passes in turns with the default one: 70-83 against 89-106 frames/s, and the median detection
+    0.97-1.14 against 0.87-1.03 ms. Its second thread runs on the caller's core, so the default
+    stays 1.
 - Measured, not taken (they trade accuracy for time; `scripts/bench_grasp.py --compare`):
   - A smaller work size per shape, inside the pipeline (one pass each, both in turns): circles at
     64 px 0.972x the median detection; circles and polygons at 72, 0.941x; circles 64, polygons 80,
