@@ -738,7 +738,7 @@ package unless said; the machine ran slow for most of the session: one pipeline 
   In three passes taking turns: alone 0.78-0.84 ms, the staged pipeline 1.04-1.10, one pipeline
   1.02-1.06.
   `scripts/bench_pipeline.py` now has the stage alone as a third kind ("grasps only"). Its run at
-  15:35 UTC: alone 0.76-0.80 ms, one pipeline 0.98-1.06, staged 0.92-1.08.
+  14:34 UTC: alone 0.76-0.80 ms, one pipeline 0.98-1.06, staged 0.92-1.08.
 - Why the staged pipeline's caller pays it too, though its core runs no inference:
   - Grasps alone pinned to one core, with an inference loop pinned to the other: no slower
     (0.64-0.82 against 0.70-0.85 ms in the same runs).
