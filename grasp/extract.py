@@ -751,6 +751,15 @@ package unless said; the machine ran slow for most of the session: one pipeline 
   - Tried, not kept: the caller polling the worker's pipe for up to 20 ms instead of sleeping in
     `multiprocessing.connection.wait`. Frame by frame in turn, pinned, eight passes: 0.983x. It
     also burns the core while it waits.
+  - The staged caller's excess taken apart with a worker whose detector answers from a cache after
+    a first pass (the grasps the same), both pinned, four passes in turns with grasps alone each;
+    staged / alone, the four passes' ratios:
+    - answering at once (no inference, no wait): 0.98-1.14;
+    - after a 9 ms sleep (the caller waits, no inference): 1.13-1.19;
+    - after a 9 ms busy wait: 1.09-1.19;
+    - after a real inference whose answer it drops: 1.07-1.45.
+    - So the hand-over, the wait and the inference on the other core each cost a few per cent;
+      none alone is the excess.
   - The staged worker on two onnxruntime threads (`StagedPipeline(detector_threads=2)`), four
     passes in turns with the default one: 70-83 against 89-106 frames/s, and the median detection
     0.97-1.14 against 0.87-1.03 ms. Its second thread runs on the caller's core, so the default
