@@ -737,8 +737,10 @@ package unless said; the machine ran slow for most of the session: one pipeline 
   four passes: median detection 0.82-1.01 ms alone against 0.88-1.14 in the pipeline (1.07-1.27x).
   In three passes taking turns: alone 0.78-0.84 ms, the staged pipeline 1.04-1.10, one pipeline
   1.02-1.06.
-  `scripts/bench_pipeline.py` now has the stage alone as a third kind ("grasps only"). Its run at
-  14:34 UTC: alone 0.76-0.80 ms, one pipeline 0.98-1.06, staged 0.92-1.08.
+  `scripts/bench_pipeline.py` now has the stage alone as a third kind ("grasps only"). Its runs at
+  14:34 / 14:58 UTC: alone 0.76-0.80 / 0.85-0.90 ms, one pipeline 0.98-1.06 / 0.97-1.03, staged
+  0.92-1.08 / 1.00-1.04. Over the session's 40 passes of grasps alone (these scripts and the
+  prototypes), the median detection was 0.61-0.98 ms.
 - Why the staged pipeline's caller pays it too, though its core runs no inference:
   - Grasps alone pinned to one core, with an inference loop pinned to the other: no slower
     (0.64-0.82 against 0.70-0.85 ms in the same runs).
