@@ -766,6 +766,11 @@ package unless said; the machine ran slow for most of the session: one pipeline 
     passes in turns with the default one: 70-83 against 89-106 frames/s, and the median detection
     0.97-1.14 against 0.87-1.03 ms. Its second thread runs on the caller's core, so the default
     stays 1.
+- Tried, not kept: transparent huge pages for the malloc heap (`GLIBC_TUNABLES=glibc.malloc.hugetlb=1`;
+  THP is "madvise" here, and the process then held ~550 MB of huge pages). A first three pairs of
+  runs looked 0.85-0.9x. Then five pairs of `bench_pipeline.py --passes 2`, taking turns which went
+  first: one pipeline's median detection 0.944 ms without and 0.946 with; staged 0.960 and 0.945;
+  grasps alone 0.808 and 0.745; the pairs' differences ran both ways.
 - Measured, not taken (they trade accuracy for time; `scripts/bench_grasp.py --compare`):
   - A smaller work size per shape, inside the pipeline (one pass each, both in turns): circles at
     64 px 0.972x the median detection; circles and polygons at 72, 0.941x; circles 64, polygons 80,
