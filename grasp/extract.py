@@ -1026,8 +1026,8 @@ class _RefinerBatch:
     frame. Keeps the time it took (ms) and which detection asked first."""
 
     def __init__(self, img, boxes, kinds, names, p: GraspParams, refined: "set[int]") -> None:
-        self._frame = (img, boxes, kinds, names, p)  # what `_refiner_first_passes` takes
         self.refined = refined  # the detections whose shape type has a refiner
+        self._frame = (img, boxes, kinds, names, p, refined)  # what `_refiner_first_passes` takes
         self.ran: "dict[int, _RefinerPass]" = {}
         self.asked_by: int | None = None
         self.spent_ms = 0.0
@@ -1045,18 +1045,25 @@ class _RefinerBatch:
         return self.ran.get(i)
 
 
+def _with_refiner(shapes: "list[ShapeType]", p: GraspParams) -> "set[int]":
+    """The indices of the detections whose shape type has a box refiner under `p`."""
+    return {i for i, k in enumerate(shapes) if box_refiner.setting(p, k.value)}
+
+
 def _refiner_first_passes(img: np.ndarray, boxes: np.ndarray, shapes: "list[ShapeType]",
-                          class_names: "list[str | None]", p: GraspParams) -> "dict[int, _RefinerPass]":
-    """The box refiners' first passes over a frame's boxes (the caller's convention), by detection
-    index, one network run per refiner. Boxes refused before the refiner are left out, and so is a
+                          class_names: "list[str | None]", p: GraspParams,
+                          refined: "set[int] | None" = None) -> "dict[int, _RefinerPass]":
+    """The box refiners' first passes over a frame's boxes (the caller's convention) of the detections
+    in `refined` (default `_with_refiner`: those whose shape type has a refiner), by detection index,
+    one network run per refiner. Boxes refused before the refiner are left out, and so is a
     box whose input fails here, or a batch whose run fails (non-finite answers): their extractions
     run the pass themselves and meet the error there, as alone."""
     half = 0.0 if p.box_pixel_edges else 0.5
     H, W = img.shape[:2]
     groups: dict[str, list] = {}
-    for i, (box, shape, name) in enumerate(zip(boxes, shapes, class_names)):
-        box = np.asarray(box, np.float64).reshape(-1)
-        if not box_refiner.setting(p, shape.value) or _box_problem(box, H, W, p):
+    for i in sorted(_with_refiner(shapes, p) if refined is None else refined):
+        box, shape, name = np.asarray(boxes[i], np.float64).reshape(-1), shapes[i], class_names[i]
+        if _box_problem(box, H, W, p):
             continue
         try:
             reg, maps = _refiner_input(img, box + half)
@@ -1300,7 +1307,7 @@ def extract_grasps_geometry(
     kinds = [_shape_for(shapes, int(detections.class_id[i])) for i in range(n)]
     names = [detections.class_name(i) for i in range(n)]
     img = np.asarray(image)
-    refined = {i for i, k in enumerate(kinds) if box_refiner.setting(p, k.value)}
+    refined = _with_refiner(kinds, p)
     batch = None
     if img.ndim in (2, 3) and img.size and refined:
         batch = _RefinerBatch(img, detections.xyxy, kinds, names, p, refined)
