@@ -4,7 +4,7 @@ Why: a pair's grasp point (its hull centroid) lies up to a twentieth of its
 length from the middle toward the thick end, so it depends on 1-3 px of taper
 that the box refiner's 64 px crop of the whole box no longer shows, and on both
 ends of the pair, which the detector's box often misses. Tracing the sticks
-with edges or colour was tried three times (`grasp/extract.py` notes, "Sticks
+with edges or colour was tried three times (`docs/grasp-notes.md`, "Sticks
 traced past the box"): table patterns, wood grain and the dishes the sticks
 lie across led every tracer astray. A network trained on generated pairs, with
 the generator's exact centroid, reads the same strip without being told which
