@@ -1,11 +1,11 @@
 """Small networks that correct a detector's box of an irregular or a square dish before the grasp fit.
 
 Why: with the detector's boxes, irregular dishes miss the 6 px grasp target
-although the fitter meets it with the truth boxes (README, "Grasp points"):
+although the fitter meets it with the truth boxes (README, "Box refiners"):
 the box of a chopstick pair is off by a tenth of its diagonal, or snaps to
 the bowl the sticks lie across, and the fitter builds its hull from the edges
 inside the box. Fixes on the grasp side that grew or traced boxes from edges
-(`edgegrasp.grasp.extract` notes, sessions 15 and 18) could not tell a wrong
+(`docs/grasp-notes.md`, sessions 15 and 18) could not tell a wrong
 box from table grain. This network looks at the box with `MARGIN` of context
 on each side at `INPUT_PX`, finer than the detector's stride-8 features, and
 was trained on the shipped detector's own boxes of scenes neither saw

@@ -22,7 +22,9 @@ frames/s or more (for grasps only, frames/s of the grasp stage, not a pipeline's
 same grasps (checked on every frame; a difference is an error).
 
 The machine this runs on is shared: the same code measures up to 1.6x apart within half an hour
-(README, "Grasp points"), so compare figures of one run only and read the passes' spread.
+(`docs/grasp-notes.md`), so compare figures of one run only and read the passes' spread. With grasps
+only in the run, each pipeline's median detection is also given as a ratio to the grasp stage
+alone's in the same pass: what the pipeline's context costs the grasp code, whatever the spell.
 
     .venv/bin/python scripts/bench_pipeline.py --scenes 300 --seed 5000 --cache DIR
     .venv/bin/python scripts/bench_pipeline.py --scenes 50 --passes 1 --no-staged --no-grasps-only --json out.json
@@ -100,6 +102,10 @@ def run(args: argparse.Namespace) -> dict:
             for kind in kinds[1:]:
                 if got[kind] != got["sequential"]:
                     raise RuntimeError(f"pass {p + 1}: the grasps of {kind} differ from those of one pipeline (sequential)")
+            alone = row.get("grasps_only", {}).get("median_ms")
+            for kind in kinds:
+                if kind != "grasps_only" and alone and row[kind]["median_ms"] is not None:
+                    row[kind]["median_vs_grasps_only"] = round(row[kind]["median_ms"] / alone, 3)
             passes.append(row)
     finally:
         if staged is not None:
@@ -136,6 +142,10 @@ def print_table(res: dict) -> None:
             f"the grasp stage alone at {min(fps):.1f}-{max(fps):.1f} frames/s (not a pipeline's rate)"
         print(f"{k}: {rate}; {sum(m <= t['median_ms'] for m in med)} of {len(med)} with the "
               f"median detection at {t['median_ms']:g} ms or less ({min(med, default=0):.3f}-{max(med, default=0):.3f})")
+        ratios = [row[k]["median_vs_grasps_only"] for row in res["passes"] if "median_vs_grasps_only" in row[k]]
+        if ratios:
+            print(f"  {k}'s median detection over the grasp stage alone's, pass by pass: "
+                  + ", ".join(f"{r:.2f}x" for r in ratios))
     c = res["config"]
     print(f"scenes {c['scenes']} from seed {c['seed']} at {c['imgsz']}; {Path(c['model']).name}, conf {c['conf']}, "
           f"IoU {c['iou']}, one pipeline on {c['threads']} threads")
