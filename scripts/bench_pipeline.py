@@ -24,7 +24,8 @@ same grasps (checked on every frame; a difference is an error).
 The machine this runs on is shared: the same code measures up to 1.6x apart within half an hour
 (`docs/grasp-notes.md`), so compare figures of one run only and read the passes' spread. With grasps
 only in the run, each pipeline's median detection is also given as a ratio to the grasp stage
-alone's in the same pass: what the pipeline's context costs the grasp code, whatever the spell.
+alone's in the same pass: what the pipeline's context costs the grasp code, less dependent on the
+spell than either median.
 
     .venv/bin/python scripts/bench_pipeline.py --scenes 300 --seed 5000 --cache DIR
     .venv/bin/python scripts/bench_pipeline.py --scenes 50 --passes 1 --no-staged --no-grasps-only --json out.json
