@@ -158,19 +158,19 @@ THROUGHPUT_COLUMNS = ("1 pipeline FPS", "frame ms", "staged FPS", "latency ms", 
                       "staged / streams speed-up")
 
 
+def _ratio(v: float | None) -> str:
+    return f"{v:.2f}x" if v else "-"
+
+
 def throughput_table(res: dict) -> list[list[str]]:
     """Rows under THROUGHPUT_COLUMNS (after the model): one pipeline's FPS and frame ms, the staged
     pipeline's and the streams' FPS and latency, and their speed-ups over one pipeline."""
     rows = []
     for r in res["results"]:
         s, g, p = r["sequential"], r["staged"], r["streams"]
-
-        def x(v) -> str:
-            return f"{v:.2f}x" if v else "-"
-
         rows.append([r["model"], f"{s['fps']:.1f}", f"{s['frame_ms_p50']:.2f}", f"{g['fps']:.1f}",
                      f"{g['latency_ms_p50']:.2f}", f"{p['fps']:.1f}", f"{p['latency_ms_p50']:.2f}",
-                     f"{x(r['staged_speedup'])} / {x(r['speedup'])}"])
+                     f"{_ratio(r['staged_speedup'])} / {_ratio(r['speedup'])}"])
     return rows
 
 

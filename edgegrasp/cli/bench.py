@@ -98,11 +98,9 @@ def bench(
     from rich.markup import escape
 
     if throughput:
-        from edgegrasp.bench.throughput import throughput_table
+        from edgegrasp.bench.throughput import THROUGHPUT_COLUMNS, throughput_table
 
         st = throughput["settings"]
-        from edgegrasp.bench.throughput import THROUGHPUT_COLUMNS
-
         t2 = Table(title=f"pipeline throughput: 1 pipeline x {st['threads']} threads, staged, {st['streams']} "
                          f"pipelines x {st['threads_per_stream']} (median of {st['blocks']} blocks of "
                          f"{st['frames_per_block']} frames)")
